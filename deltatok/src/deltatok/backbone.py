@@ -1,0 +1,97 @@
+"""The frozen DINOv3 ViT (transformers' public `DINOv3ViTModel`): uint8 RGB in, patch features out."""
+
+import contextlib
+from pathlib import Path
+
+import torch
+from torch import nn
+from transformers import DINOv3ViTConfig, DINOv3ViTModel
+
+from deltatok.configuration import BackboneConfig
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+GATED_HELP = (
+    "DINOv3 weights are gated on the Hugging Face Hub: accept the licence at "
+    "https://huggingface.co/{model} while logged in, then `hf auth login` (or set HF_TOKEN) on a machine with access; "
+    "or download the repo once and pass its local folder instead of the hub id."
+)
+
+
+class DinoBackbone(nn.Module):
+    """Frozen feature extractor. `forward(images)` maps uint8 RGB (..., 3, H, W) to (..., N, D): the last hidden state
+    (after DINOv3's final LayerNorm) without the CLS and register tokens, N = (H / 16) * (W / 16), in float32."""
+
+    def __init__(self, vit: DINOv3ViTModel, bf16: bool = False, max_batch: int = 64):
+        super().__init__()
+        self.vit = vit.eval().requires_grad_(False)
+        self.bf16, self.max_batch = bf16, max_batch
+        self.patch_size = int(vit.config.patch_size)
+        self.hidden_size = int(vit.config.hidden_size)
+        self.num_prefix_tokens = 1 + int(vit.config.num_register_tokens)
+        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(3, 1, 1), persistent=False)
+        self._black: dict[tuple[int, int, str], torch.Tensor] = {}
+
+    @classmethod
+    def from_config(cls, config: BackboneConfig) -> "DinoBackbone":
+        if config.random_init:
+            vit_config = DINOv3ViTConfig(
+                hidden_size=config.hidden_size,
+                num_hidden_layers=config.num_layers,
+                num_attention_heads=config.num_heads,
+                intermediate_size=config.intermediate_size,
+                num_register_tokens=config.num_register_tokens,
+                patch_size=config.patch_size,
+            )
+            return cls(DINOv3ViTModel(vit_config), config.bf16, config.max_batch)
+        return cls(load_vit(config.model), config.bf16, config.max_batch)
+
+    def train(self, mode: bool = True) -> "DinoBackbone":
+        return super().train(False)  # frozen: never leave eval mode (no RoPE augmentation, no dropout)
+
+    def grid(self, height: int, width: int) -> tuple[int, int]:
+        p = self.patch_size
+        if height % p or width % p:
+            raise ValueError(
+                f"image {height}x{width} is not a multiple of the patch size {p}: resize or crop to e.g. "
+                f"{height // p * p}x{width // p * p}"
+            )
+        return height // p, width // p
+
+    def autocast(self, device: torch.device) -> contextlib.AbstractContextManager:
+        return torch.autocast(device.type, dtype=torch.bfloat16) if self.bf16 else contextlib.nullcontext()
+
+    @torch.no_grad()
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        assert images.dtype == torch.uint8, f"images must be uint8 RGB, got {images.dtype}"
+        assert images.dim() >= 4 and images.shape[-3] == 3, f"images must be (..., 3, H, W), got {tuple(images.shape)}"
+        *lead, _, h, w = images.shape
+        self.grid(h, w)
+        flat = images.reshape(-1, 3, h, w)
+        out = [self._features(chunk) for chunk in flat.split(self.max_batch)]
+        return torch.cat(out).reshape(*lead, -1, self.hidden_size)
+
+    def _features(self, images_b3hw: torch.Tensor) -> torch.Tensor:
+        pixels = (images_b3hw.to(self.mean.device, torch.float32) / 255.0 - self.mean) / self.std
+        with self.autocast(pixels.device):
+            hidden = self.vit(pixel_values=pixels).last_hidden_state
+        return hidden[:, self.num_prefix_tokens :].float()
+
+    def black(self, height: int, width: int) -> torch.Tensor:
+        """Features (N, D) of an all-black RGB frame (the reference of token 0), computed once per resolution."""
+        key = (height, width, str(self.mean.device))
+        if key not in self._black:
+            self._black[key] = self(torch.zeros(1, 3, height, width, dtype=torch.uint8, device=self.mean.device))[0]
+        return self._black[key]
+
+
+def load_vit(model: str) -> DINOv3ViTModel:
+    """DINOv3 weights from a local folder, the local hub cache, or the hub; a clear error when none can be had."""
+    try:
+        return DINOv3ViTModel.from_pretrained(model)
+    except OSError as err:
+        if Path(model).is_dir():
+            raise
+        raise OSError(f"could not load DINOv3 '{model}' ({err.__class__.__name__}). " + GATED_HELP.format(model=model)) from err

@@ -1,0 +1,83 @@
+"""Typed configurations of the backbone and the tokenizer, with the presets used across the project."""
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Self
+
+DINOV3_VITB16 = "facebook/dinov3-vitb16-pretrain-lvd1689m"
+
+
+class JsonConfig:
+    """Dataclass mixin: `to_dict` / `from_dict` that reject unknown keys, so a stale config.json fails loudly."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)  # type: ignore[arg-type]
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Self:
+        names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ValueError(f"{cls.__name__}: unknown fields {unknown}; known fields are {sorted(names)}")
+        return cls(**data)
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+
+    @classmethod
+    def load(cls, path: str | Path) -> Self:
+        return cls.from_dict(json.loads(Path(path).read_text()))
+
+
+@dataclass
+class BackboneConfig(JsonConfig):
+    """The frozen DINOv3 ViT. `model` is a hub id or a local folder; `random_init` builds the architecture with random
+    weights (tests, benchmarks) from the size fields below instead of loading anything."""
+
+    model: str = DINOV3_VITB16
+    random_init: bool = False
+    hidden_size: int = 768
+    num_layers: int = 12
+    num_heads: int = 12
+    intermediate_size: int = 3072
+    num_register_tokens: int = 4
+    patch_size: int = 16
+    bf16: bool = False  # bf16 autocast for the forward pass (about 2x on CPUs with AMX, and on GPUs)
+    max_batch: int = 64  # frames per backbone call; larger inputs are split so memory stays bounded
+
+    @classmethod
+    def paper(cls) -> Self:
+        return cls()
+
+    @classmethod
+    def tiny(cls) -> Self:
+        return cls(random_init=True, hidden_size=64, num_layers=2, num_heads=2, intermediate_size=128)
+
+
+@dataclass
+class DeltaTokConfig(JsonConfig):
+    """DeltaTok: encoder g(prev, cur) -> one token, decoder h(token, prev) -> cur (reference doc §1.2)."""
+
+    hidden_size: int = 768
+    num_heads: int = 12
+    num_encoder_layers: int = 12
+    num_decoder_layers: int = 12
+    mlp_hidden: int = 2048  # SwiGLU width, 2/3 of DINOv3's 4x MLP
+    layer_scale_init: float = 1e-5
+    rope_theta: float = 100.0
+    # DINOv3's RoPE coordinate augmentation, active in training mode only (transformers' DINOv3 defaults).
+    rope_shift: float | None = None
+    rope_jitter: float | None = None
+    rope_rescale: float | None = 2.0
+    layer_norm_eps: float = 1e-5
+    initializer_range: float = 0.02
+
+    @classmethod
+    def paper(cls) -> Self:
+        return cls()
+
+    @classmethod
+    def tiny(cls) -> Self:
+        return cls(hidden_size=64, num_heads=2, num_encoder_layers=2, num_decoder_layers=2, mlp_hidden=128)

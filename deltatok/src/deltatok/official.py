@@ -1,0 +1,52 @@
+"""Loading the released checkpoints of the official implementation (`Amazon-FAR/deltatok-kinetics`).
+
+They are pickled `pytorch_model.bin` dicts, optionally nested under "state_dict", read with
+`torch.load(weights_only=True)` (never unpickled). Their names already match this project's modules, except that some
+files call the QK-norm weights `q_norm_prerope` / `k_norm_prerope`.
+"""
+
+from pathlib import Path
+
+import torch
+
+from deltatok.configuration import DeltaTokConfig
+from deltatok.hub import check_state_dict, resolve_file
+from deltatok.modeling_deltatok import DeltaTok
+
+OFFICIAL_FILE = "pytorch_model.bin"
+ALIASES = {".attention.q_norm_prerope.": ".attention.q_norm.", ".attention.k_norm_prerope.": ".attention.k_norm."}
+
+
+def read_official(name_or_path: str | Path, prefix: str = "") -> dict[str, torch.Tensor]:
+    """The tensors of an official checkpoint (a .bin file, a folder holding one, or a hub id), `prefix` stripped."""
+    path = Path(name_or_path)
+    if not path.is_file():
+        path = resolve_file(name_or_path, OFFICIAL_FILE)
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    if isinstance(state, dict) and isinstance(state.get("state_dict"), dict):
+        state = state["state_dict"]
+    if not isinstance(state, dict):
+        raise ValueError(f"{path} holds a {type(state).__name__}, not a state dict")
+    return {k.removeprefix(prefix): v for k, v in state.items() if k.startswith(prefix)}
+
+
+def canonical_names(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    out = {}
+    for key, value in state.items():
+        for old, new in ALIASES.items():
+            key = key.replace(old, new)
+        out[key] = value
+    return out
+
+
+def load_official(name_or_path: str | Path, config: DeltaTokConfig | None = None) -> DeltaTok:
+    """A DeltaTok with the official weights (the released one is the `paper` size); fails naming mismatched keys."""
+    return deltatok_from_state(read_official(name_or_path), config or DeltaTokConfig.paper(), str(name_or_path))
+
+
+def deltatok_from_state(state: dict[str, torch.Tensor], config: DeltaTokConfig, source: str) -> DeltaTok:
+    model = DeltaTok(config)
+    state = canonical_names(state)
+    check_state_dict(model, state, source)
+    model.load_state_dict(state)
+    return model.eval()
