@@ -1,0 +1,73 @@
+"""The Gymnasium base shared by the LIBERO and built-in environments: validation, step limits, settle steps."""
+
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+
+from .convention import DEFAULT_RESOLUTION, GRIPPER_OPEN, action_space, observation_space, validate_action
+from .perturb import Perturbation
+
+
+@dataclass
+class EnvConfig:
+    resolution: int = DEFAULT_RESOLUTION
+    max_steps: int | None = None  # None: the suite's standard limit
+    settle_steps: int = 10  # no-op steps (gripper open) after reset, as in the standard LIBERO protocol
+    perturbation: Perturbation | None = None
+
+
+NOOP = np.array([0, 0, 0, 0, 0, 0, GRIPPER_OPEN], dtype=np.float64)
+
+
+class DeltaWAMEnv(gym.Env):
+    """Subclasses implement ``_reset_sim(seed, options)``, ``_physics_step(action)``, ``_observe()``, ``_success()``."""
+
+    metadata = {"render_modes": ["rgb_array"]}
+    default_max_steps: int = 300
+    instruction: str = ""
+
+    def __init__(self, config: EnvConfig):
+        if config.resolution <= 0 or config.resolution % 16:
+            raise ValueError(f"resolution must be a positive multiple of 16 (the patch size), got {config.resolution}")
+        self.config = config
+        self.max_steps = config.max_steps or self.default_max_steps
+        self.observation_space = observation_space(config.resolution)
+        self.action_space = action_space()
+        self.steps = 0
+        self._last_obs = None
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self._reset_sim(seed, options or {})
+        if self.config.perturbation is not None:
+            self.config.perturbation.apply(self, seed)
+        for _ in range(self.config.settle_steps):
+            self._physics_step(NOOP)
+        self.steps = 0
+        self._last_obs = self._observe()
+        return self._last_obs, {"success": False, "instruction": self.instruction}
+
+    def step(self, action):
+        a = validate_action(action)
+        self._physics_step(a)
+        self.steps += 1
+        success = self._success()
+        self._last_obs = self._observe()
+        truncated = self.steps >= self.max_steps and not success
+        return self._last_obs, float(success), success, truncated, {"success": success}
+
+    def render(self):
+        return np.concatenate([self._last_obs[v] for v in ("agentview", "eye_in_hand")], axis=1)
+
+    # Hooks for the built-in perturbation families (perturb.py).
+    def mj_model_data(self):
+        raise NotImplementedError
+
+    def robot_joint_qpos_indices(self) -> np.ndarray:
+        raise NotImplementedError
+
+    agent_camera: str = "agentview"
+
+    def after_state_edit(self):
+        """Called after the simulator state or model was edited in place (perturbations)."""

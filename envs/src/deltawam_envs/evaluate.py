@@ -1,0 +1,207 @@
+"""``evaluate(policy, tasks, trials, seeds, workers)``: parallel, resumable, with a time limit per episode.
+
+Episodes run in worker processes (spawned, so each owns its GL context); a worker that crashes, or an episode that runs
+past ``timeout_s``, is recorded as an error for that episode, the worker is replaced and the run goes on. Every finished
+episode is appended to ``<out_dir>/episodes.jsonl`` at once; running the same command again skips the episodes already
+there (and, with ``retry_errors``, re-runs the failed ones). ``config.json`` (the resolved config and the package
+versions), ``summary.json``, ``summary.md`` and ``videos/`` (the first ``videos_per_task`` trials of the first seed of
+every task) are written beside it.
+"""
+
+import contextlib
+import json
+import multiprocessing as mp
+import time
+from collections import deque
+from dataclasses import asdict, dataclass, field
+from multiprocessing.connection import wait
+from pathlib import Path
+
+from tqdm import tqdm
+
+from .base import EnvConfig
+from .episode import EpisodeRunner, EpisodeSpec
+from .perturb import Perturbation
+from .registry import resolve_tasks
+from .results import append_record, format_table, latest_by_key, read_records, summarize
+from .versions import versions
+
+
+@dataclass
+class EvalConfig:
+    tasks: list[str] = field(default_factory=lambda: ["builtin"])
+    trials: int = 50
+    seeds: list[int] = field(default_factory=lambda: [7])
+    workers: int = 1  # 0: run in this process (no time limit enforced)
+    resolution: int = 256
+    max_steps: int | None = None  # None: each suite's standard limit
+    settle_steps: int = 10
+    perturbation: str | None = None  # camera | lighting | robot_init
+    severity: float = 0.5
+    timeout_s: float = 900.0  # per episode, including a fresh worker's start-up and environment creation
+    videos_per_task: int = 1
+    fps: int = 20
+    retry_errors: bool = False
+    out_dir: str = "runs/eval"
+
+    def env_config(self) -> EnvConfig:
+        p = Perturbation(self.perturbation, self.severity) if self.perturbation else None
+        return EnvConfig(self.resolution, self.max_steps, self.settle_steps, p)
+
+
+PRESETS = {
+    "protocol": EvalConfig(trials=50, seeds=[7], resolution=256),  # openpi's LIBERO protocol
+    "paper": EvalConfig(trials=50, seeds=[7], resolution=512),
+    "smoke": EvalConfig(trials=2, seeds=[0], resolution=128, max_steps=20, videos_per_task=1),
+}
+
+
+def evaluate(policy, tasks="builtin", trials: int = 50, seeds=(7,), workers: int = 1, **overrides) -> dict:
+    """Evaluate ``policy`` on a suite name, a ``suite:task`` string or a list of them; returns the summary."""
+    cfg = EvalConfig(tasks=[tasks] if isinstance(tasks, str) else list(tasks), trials=trials, seeds=list(seeds))
+    cfg.workers = workers
+    for k, v in overrides.items():
+        if not hasattr(cfg, k):
+            raise TypeError(f"unknown evaluation option {k!r}; valid: {', '.join(asdict(cfg))}")
+        setattr(cfg, k, v)
+    return run_evaluation(policy, cfg)
+
+
+def plan(cfg: EvalConfig) -> list[EpisodeSpec]:
+    out, video_dir = [], Path(cfg.out_dir) / "videos"
+    for ref in _resolve_available(cfg.tasks):
+        for si, seed in enumerate(cfg.seeds):
+            for trial in range(cfg.trials):
+                video = None
+                if si == 0 and trial < cfg.videos_per_task:
+                    video = str(video_dir / f"{ref.suite}_{ref.task}_seed{seed}_trial{trial}.mp4")
+                out.append(EpisodeSpec(ref.suite, ref.task, seed, trial, video))
+    return out
+
+
+def _resolve_available(specs):
+    from .libero_plus import LiberoPlusUnavailable
+
+    refs = []
+    for s in specs:
+        try:
+            refs += resolve_tasks(s)
+        except LiberoPlusUnavailable as e:
+            print(f"[deltawam-envs] skipping {s}: {e}")
+    return refs
+
+
+def run_evaluation(policy, cfg: EvalConfig) -> dict:
+    out = Path(cfg.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    log = out / "episodes.jsonl"
+    (out / "config.json").write_text(json.dumps({"config": asdict(cfg), "versions": versions()}, indent=2))
+    done = latest_by_key(read_records(log))
+    finished = {k for k, r in done.items() if r["status"] == "ok" or not cfg.retry_errors}
+    todo = [s for s in plan(cfg) if s.key not in finished]
+    bar = tqdm(total=len(todo), desc="episodes", unit="ep", dynamic_ncols=True)
+    n_ok = 0
+
+    def record(r: dict) -> None:
+        nonlocal n_ok
+        append_record(log, r)
+        n_ok += r["success"]
+        bar.update(1)
+        bar.set_postfix(success=f"{n_ok}/{bar.n}")
+
+    if cfg.workers <= 0:
+        runner = EpisodeRunner(cfg.env_config(), cfg.fps)
+        for spec in todo:
+            record(runner.run(policy, spec))
+        runner.close()
+    else:
+        _run_pool(policy, cfg, todo, record)
+    bar.close()
+    summary = summarize(read_records(log))
+    summary["versions"] = versions()
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    table = format_table(summary)
+    (out / "summary.md").write_text(table + "\n")
+    print(table)
+    return summary
+
+
+def _worker(conn, policy, env_config: EnvConfig, fps: int) -> None:
+    runner = EpisodeRunner(env_config, fps)
+    while True:
+        spec = conn.recv()
+        if spec is None:
+            break
+        conn.send(runner.run(policy, spec))
+    runner.close()
+
+
+class _Slot:
+    def __init__(self, ctx, policy, cfg: EvalConfig):
+        self.conn, child = ctx.Pipe()
+        self.proc = ctx.Process(target=_worker, args=(child, policy, cfg.env_config(), cfg.fps), daemon=True)
+        self.proc.start()
+        child.close()
+        self.spec, self.started = None, 0.0
+
+    def send(self, spec: EpisodeSpec) -> None:
+        self.spec, self.started = spec, time.monotonic()
+        self.conn.send(spec)
+
+    def kill(self) -> None:
+        self.proc.kill()
+        self.proc.join(5)
+        self.conn.close()
+
+
+def _error(spec: EpisodeSpec, message: str, started: float) -> dict:
+    return {
+        "key": spec.key,
+        **asdict(spec),
+        "video_path": None,
+        "status": "error",
+        "success": False,
+        "error": message,
+        "wall_s": round(time.monotonic() - started, 3),
+    }
+
+
+def _run_pool(policy, cfg: EvalConfig, todo: list[EpisodeSpec], record) -> None:
+    ctx = mp.get_context("spawn")
+    queue = deque(todo)
+    slots = [_Slot(ctx, policy, cfg) for _ in range(min(cfg.workers, len(todo)))]
+    try:
+        while queue or any(s.spec for s in slots):
+            for s in slots:
+                if s.spec is None and queue:
+                    s.send(queue.popleft())
+            busy = [s for s in slots if s.spec is not None]
+            ready = wait([s.conn for s in busy], timeout=0.5)
+            for i, s in enumerate(slots):
+                if s.spec is None:
+                    continue
+                failure = None
+                if s.conn in ready:
+                    try:
+                        record(s.conn.recv())
+                        s.spec = None
+                        continue
+                    except (EOFError, OSError):
+                        failure = "worker died"
+                if failure is None and not s.proc.is_alive():
+                    failure = "worker died"
+                if failure is None and time.monotonic() - s.started > cfg.timeout_s:
+                    failure = f"timeout: episode ran past {cfg.timeout_s:.0f} s"
+                if failure:
+                    code = s.proc.exitcode
+                    s.kill()
+                    record(_error(s.spec, failure + (f" (exit code {code})" if code else ""), s.started))
+                    slots[i] = _Slot(ctx, policy, cfg)
+    finally:
+        for s in slots:
+            if s.proc.is_alive():
+                with contextlib.suppress(OSError):
+                    s.conn.send(None)
+                s.proc.join(10)
+                if s.proc.is_alive():
+                    s.kill()

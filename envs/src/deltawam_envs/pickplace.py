@@ -1,0 +1,189 @@
+"""The built-in pick-and-place task: pick the block up and place it on the target pad the instruction names.
+
+Block position and yaw, the three pad positions, the target colour and the phrasing are drawn per episode from the
+reset seed. Control runs at 20 Hz (25 physics steps of 2 ms). Actions follow the package convention: ``a[0:3]`` move the
+grasp point by up to 3 cm per step in the world frame, ``a[5]`` turns the gripper by up to 0.3 rad per step about the
+vertical (the gantry has no roll or pitch, so ``a[3:5]`` are accepted and have no effect), ``a[6]`` closes (+1) or opens
+(-1) the gripper. Success: the block rests on the named pad, released.
+"""
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from ._gl import gl_error
+from .base import DeltaWAMEnv, EnvConfig
+from .convention import VIEWS, make_state
+from .pickplace_scene import BLOCK_HALF, FINGER_CLOSED, PAD_COLORS, PAD_HALF, scene_xml
+
+SUITE = "builtin"
+TASKS = ("pick_place",)
+MAX_STEPS = 150
+POS_SCALE, YAW_SCALE = 0.03, 0.3
+SUBSTEPS = 25
+WORKSPACE = 0.2  # block and pads lie in [-0.2, 0.2]^2
+MIN_SEPARATION = 0.11
+PHRASES = (
+    "put the yellow block on the {} pad",
+    "place the yellow block on the {} square",
+    "pick up the yellow block and put it on the {} target",
+)
+_COLORS = tuple(PAD_COLORS)
+
+
+@dataclass
+class Layout:
+    pads: np.ndarray  # (3, 2) xy of the red, green, blue pads
+    target: int  # index into the pad colours
+    phrase: int
+
+
+class PickPlaceEnv(DeltaWAMEnv):
+    default_max_steps = MAX_STEPS
+    robot_init_scale = 0.05
+
+    def __init__(self, config: EnvConfig | None = None, task: str = "pick_place"):
+        if task not in TASKS:
+            raise ValueError(f"unknown built-in task {task!r}; valid: {', '.join(TASKS)}")
+        super().__init__(config or EnvConfig())
+        self.task = task
+        self.model = mujoco.MjModel.from_xml_string(scene_xml(max(512, self.config.resolution)))
+        self.data = mujoco.MjData(self.model)
+        self._renderer = None
+        m = self.model
+        self._jnt = {n: m.joint(n).qposadr[0] for n in ("x", "y", "z", "yaw", "finger_0", "finger_1")}
+        self._act = {n: m.actuator(n).id for n in ("x", "y", "z", "yaw", "finger_0", "finger_1")}
+        self._block_q = m.joint("block").qposadr[0]
+        self._pad_bodies = [m.body(f"pad_{c}").id for c in _COLORS]
+        self._tcp = m.site("tcp").id
+        self._block_geom = m.geom("block").id
+        self._finger_geoms = {m.geom("finger_0").id, m.geom("finger_1").id}
+        self.layout = Layout(np.zeros((3, 2)), 0, 0)
+        self.last_gripper = -1.0
+
+    # -- episode layout ---------------------------------------------------------------------------------------------
+    def _reset_sim(self, seed, options):
+        mujoco.mj_resetData(self.model, self.data)
+        if "state" in options:
+            self.set_state(options["state"])
+            return
+        rng = np.random.default_rng(seed)
+        points = _separated_points(rng, 4)
+        self.layout = Layout(points[1:], int(rng.integers(3)), int(rng.integers(len(PHRASES))))
+        self._apply_layout()
+        q = self.data.qpos
+        q[self._block_q : self._block_q + 3] = [*points[0], BLOCK_HALF]
+        yaw = rng.uniform(-np.pi / 4, np.pi / 4)
+        q[self._block_q + 3 : self._block_q + 7] = [np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)]
+        self._hold_position()
+        mujoco.mj_forward(self.model, self.data)
+
+    def _apply_layout(self):
+        for body, xy in zip(self._pad_bodies, self.layout.pads, strict=True):
+            self.model.body_pos[body, :2] = xy
+        self.instruction = PHRASES[self.layout.phrase].format(_COLORS[self.layout.target])
+
+    def get_state(self) -> np.ndarray:
+        """Everything a replay needs: layout, then qpos and qvel."""
+        lay = self.layout
+        return np.concatenate([[lay.target, lay.phrase], lay.pads.ravel(), self.data.qpos, self.data.qvel])
+
+    def set_state(self, state) -> None:
+        s = np.asarray(state, dtype=np.float64)
+        nq, nv = self.model.nq, self.model.nv
+        if s.shape != (8 + nq + nv,):
+            raise ValueError(f"built-in state must have {8 + nq + nv} values, got {s.shape}")
+        self.layout = Layout(s[2:8].reshape(3, 2).copy(), int(s[0]), int(s[1]))
+        self._apply_layout()
+        self.data.qpos[:] = s[8 : 8 + nq]
+        self.data.qvel[:] = s[8 + nq :]
+        self._hold_position()
+        mujoco.mj_forward(self.model, self.data)
+
+    def _hold_position(self):
+        for n in ("x", "y", "z", "yaw", "finger_0", "finger_1"):
+            self.data.ctrl[self._act[n]] = self.data.qpos[self._jnt[n]]
+
+    # -- control ----------------------------------------------------------------------------------------------------
+    def _physics_step(self, action):
+        q, ctrl = self.data.qpos, self.data.ctrl
+        for i, n in enumerate(("x", "y", "z")):
+            ctrl[self._act[n]] = q[self._jnt[n]] + POS_SCALE * action[i]
+        ctrl[self._act["yaw"]] = q[self._jnt["yaw"]] + YAW_SCALE * action[5]
+        close = (action[6] + 1.0) / 2.0 * FINGER_CLOSED
+        ctrl[self._act["finger_0"]] = ctrl[self._act["finger_1"]] = close
+        self.last_gripper = float(action[6])
+        mujoco.mj_step(self.model, self.data, nstep=SUBSTEPS)
+
+    def _observe(self):
+        if self._renderer is None:
+            try:
+                self._renderer = mujoco.Renderer(self.model, self.config.resolution, self.config.resolution)
+            except Exception as e:  # every GL failure surfaces here first
+                raise gl_error(e) from e
+        obs = {}
+        for view in VIEWS:
+            self._renderer.update_scene(self.data, camera=view)
+            obs[view] = self._renderer.render()
+        obs["state"] = self.proprio()
+        obs["instruction"] = self.instruction
+        return obs
+
+    def proprio(self) -> np.ndarray:
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, self.data.site_xmat[self._tcp])
+        half_gap = 0.046 - self.data.qpos[[self._jnt["finger_0"], self._jnt["finger_1"]]]
+        return make_state(self.data.site_xpos[self._tcp], [*quat[1:], quat[0]], [half_gap[0], -half_gap[1]])
+
+    def _success(self) -> bool:
+        block = self.block_pos()
+        target = self.layout.pads[self.layout.target]
+        on_pad = np.all(np.abs(block[:2] - target) < PAD_HALF - 0.01) and block[2] < BLOCK_HALF + 0.005
+        return bool(on_pad and not self._fingers_touch_block())
+
+    def _fingers_touch_block(self) -> bool:
+        for c in self.data.contact[: self.data.ncon]:
+            pair = {c.geom1, c.geom2}
+            if self._block_geom in pair and pair & self._finger_geoms:
+                return True
+        return False
+
+    # -- what the scripted expert and the perturbations read --------------------------------------------------------
+    def block_pos(self) -> np.ndarray:
+        return self.data.qpos[self._block_q : self._block_q + 3].copy()
+
+    def block_yaw(self) -> float:
+        w, _, _, z = self.data.qpos[self._block_q + 3 : self._block_q + 7]
+        return float(2 * np.arctan2(z, w))
+
+    def tcp_pos(self) -> np.ndarray:
+        return self.data.site_xpos[self._tcp].copy()
+
+    def hand_yaw(self) -> float:
+        return float(self.data.qpos[self._jnt["yaw"]])
+
+    def target_xy(self) -> np.ndarray:
+        return self.layout.pads[self.layout.target].copy()
+
+    def mj_model_data(self):
+        return self.model, self.data
+
+    def robot_joint_qpos_indices(self) -> np.ndarray:
+        return np.array([self._jnt[n] for n in ("x", "y", "z")])
+
+    def after_state_edit(self):
+        self._hold_position()
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+def _separated_points(rng, n: int) -> np.ndarray:
+    while True:  # rejection sampling; four points at 11 cm in a 40 cm square succeed within a few draws
+        p = rng.uniform(-WORKSPACE, WORKSPACE, size=(n, 2))
+        d = np.linalg.norm(p[:, None] - p[None], axis=-1) + np.eye(n)
+        if d.min() >= MIN_SEPARATION:
+            return p

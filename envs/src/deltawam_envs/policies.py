@@ -1,0 +1,53 @@
+"""Policies for evaluation: anything with ``reset(instruction)`` and ``act(observation) -> (7,) action or (H, 7)
+chunk`` (a chunk is executed open-loop before the next query). ``bind(env)``, if present, is called once per episode
+with the environment, in the process that runs it."""
+
+from typing import Protocol
+
+import numpy as np
+
+from .convention import ACTION_DIM, GRIPPER_OPEN
+from .expert import PickPlaceExpert
+
+__all__ = ["Policy", "RandomPolicy", "ReplayPolicy", "PickPlaceExpert"]
+
+
+class Policy(Protocol):
+    def reset(self, instruction: str) -> None: ...
+
+    def act(self, observation: dict) -> np.ndarray: ...
+
+
+class RandomPolicy:
+    """Uniform arm actions in [-1, 1], gripper open or closed at random; a floor for success rates."""
+
+    def __init__(self, seed: int = 0):
+        self.seed = seed
+        self._rng = np.random.default_rng(seed)
+
+    def reset(self, instruction: str) -> None:
+        pass
+
+    def act(self, observation) -> np.ndarray:
+        a = self._rng.uniform(-1, 1, ACTION_DIM)
+        a[-1] = np.sign(a[-1]) or 1.0
+        return a
+
+
+class ReplayPolicy:
+    """Plays back recorded actions (one chunk per query of ``chunk`` steps), then holds still with the gripper open."""
+
+    def __init__(self, actions, chunk: int = 1):
+        self.actions = np.asarray(actions, dtype=np.float64).reshape(-1, ACTION_DIM)
+        self.chunk = chunk
+        self._t = 0
+
+    def reset(self, instruction: str) -> None:
+        self._t = 0
+
+    def act(self, observation) -> np.ndarray:
+        if self._t >= len(self.actions):
+            return np.array([0, 0, 0, 0, 0, 0, GRIPPER_OPEN], dtype=np.float64)
+        out = self.actions[self._t : self._t + self.chunk]
+        self._t += len(out)
+        return out if self.chunk > 1 else out[0]

@@ -1,0 +1,136 @@
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from deltawam_envs.base import EnvConfig
+from deltawam_envs.convention import ActionError
+from deltawam_envs.expert import PickPlaceExpert
+from deltawam_envs.perturb import Perturbation
+from deltawam_envs.pickplace import PickPlaceEnv
+from deltawam_envs.pickplace_scene import BLOCK_HALF, PAD_COLORS
+from deltawam_envs.policies import RandomPolicy
+from deltawam_envs.registry import resolve_tasks
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = PickPlaceEnv(EnvConfig(resolution=64))
+    yield e
+    e.close()
+
+
+def test_expert_succeeds_in_at_least_95_percent_of_50_episodes(env):
+    expert, successes, lengths = PickPlaceExpert(), 0, []
+    expert.bind(env)
+    for seed in range(50):
+        obs, _ = env.reset(seed=1000 + seed)
+        expert.reset(obs["instruction"])
+        terminated = truncated = False
+        while not (terminated or truncated):
+            obs, reward, terminated, truncated, info = env.step(expert.act(obs))
+        successes += info["success"]
+        lengths.append(env.steps)
+    assert successes >= 48, f"expert succeeded in {successes}/50"
+    assert np.mean(lengths) < 0.6 * env.max_steps  # it finishes well inside the episode limit
+
+
+def test_observation_convention_and_per_episode_layout(env):
+    obs, info = env.reset(seed=3)
+    assert env.observation_space.contains(obs)
+    assert obs["agentview"].shape == obs["eye_in_hand"].shape == (64, 64, 3)
+    assert obs["agentview"].dtype == np.uint8 and obs["state"].shape == (9,)
+    target = list(PAD_COLORS)[env.layout.target]
+    assert target in obs["instruction"] and "block" in obs["instruction"]
+    np.testing.assert_allclose(obs["state"][:3], env.tcp_pos(), atol=1e-6)
+    assert obs["state"][8] == pytest.approx(obs["state"][6] - obs["state"][7])
+    layout, block = env.layout.pads.copy(), env.block_pos()
+    env.reset(seed=3)
+    np.testing.assert_array_equal(env.layout.pads, layout)  # same seed, same episode
+    np.testing.assert_allclose(env.block_pos(), block, atol=1e-9)
+    env.reset(seed=4)
+    assert not np.allclose(env.layout.pads, layout)
+    assert not np.allclose(env.block_pos(), block)
+
+
+def test_gripper_sign_and_success_predicate(env):
+    obs, _ = env.reset(seed=5)
+    for _ in range(4):
+        obs, *_ = env.step([0, 0, 0, 0, 0, 0, 1.0])  # +1 closes
+    closed = obs["state"][8]
+    for _ in range(4):
+        obs, *_ = env.step([0, 0, 0, 0, 0, 0, -1.0])  # -1 opens
+    assert obs["state"][8] > closed + 0.05
+    wrong = (env.layout.target + 1) % 3
+    for pad, expected in ((wrong, False), (env.layout.target, True)):
+        q = env.data.qpos
+        q[env._block_q : env._block_q + 3] = [*env.layout.pads[pad], BLOCK_HALF]
+        env.data.qvel[:] = 0
+        _, reward, terminated, _, info = env.step([0, 0, 1, 0, 0, 0, -1])
+        assert info["success"] is expected and terminated is expected and reward == float(expected)
+
+
+def test_random_policy_does_not_succeed(env):
+    policy = RandomPolicy(seed=0)
+    for seed in range(3):
+        obs, _ = env.reset(seed=seed)
+        for _ in range(40):
+            obs, _, terminated, truncated, info = env.step(policy.act(obs))
+            assert not info["success"]
+
+
+def test_bad_actions_fail_clearly_and_large_ones_are_clipped(env):
+    env.reset(seed=0)
+    with pytest.raises(ActionError, match=r"shape \(7,\)"):
+        env.step(np.zeros(6))
+    with pytest.raises(ActionError, match="NaN"):
+        env.step([0, 0, np.nan, 0, 0, 0, 1])
+    z0 = env.tcp_pos()[2]
+    env.step([0, 0, 50.0, 0, 0, 0, -1])
+    assert 0.005 < env.tcp_pos()[2] - z0 <= 0.0301  # at most one full step (3 cm), not 50 of them
+
+
+def test_episode_truncates_at_the_limit():
+    e = PickPlaceEnv(EnvConfig(resolution=32, max_steps=5))
+    e.reset(seed=0)
+    flags = [e.step([0, 0, 0, 0, 0, 0, -1])[2:4] for _ in range(5)]
+    assert flags[-1] == (False, True) and all(f == (False, False) for f in flags[:-1])
+    e.close()
+
+
+@pytest.mark.parametrize("family", ["camera", "lighting", "robot_init"])
+def test_perturbation_families_scale_with_severity(family):
+    def first(severity):
+        e = PickPlaceEnv(EnvConfig(resolution=64, perturbation=Perturbation(family, severity)))
+        obs, _ = e.reset(seed=11)
+        out = obs["agentview"].astype(float), obs["eye_in_hand"].astype(float), e.tcp_pos()
+        e.close()
+        return out
+
+    clean, mild, strong, again = first(0.0), first(0.3), first(1.0), first(1.0)
+    np.testing.assert_array_equal(strong[0], again[0])  # reproducible per seed
+    if family == "robot_init":
+        d_mild, d_strong = (np.linalg.norm(x[2] - clean[2]) for x in (mild, strong))
+    else:
+        d_mild, d_strong = (np.abs(x[0] - clean[0]).mean() for x in (mild, strong))
+    assert 0 < d_mild < d_strong
+    if family == "camera":
+        np.testing.assert_array_equal(strong[1], clean[1])  # only the agentview camera moves
+    with pytest.raises(ValueError, match="valid: camera, lighting, robot_init"):
+        Perturbation("fog")
+
+
+def test_unknown_names_list_the_valid_ones():
+    with pytest.raises(ValueError, match="libero_spatial.*libero_object"):
+        resolve_tasks("libero_spatil")
+    with pytest.raises(ValueError, match="valid: pick_place"):
+        resolve_tasks("builtin:stack")
+    assert [t.key for t in resolve_tasks(["builtin"])] == ["builtin:pick_place"]
+
+
+def test_missing_gl_backend_names_the_backends_to_try():
+    code = "from deltawam_envs.pickplace import PickPlaceEnv; PickPlaceEnv().reset(seed=0)"
+    env = {"MUJOCO_GL": "glfw", "PATH": "/usr/bin:/bin"}
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode != 0
+    assert "GLBackendError" in r.stderr and "MUJOCO_GL=egl" in r.stderr and "osmesa" in r.stderr
