@@ -54,7 +54,7 @@ class DeltaWorldConfig(JsonConfig):
 
     @classmethod
     def tiny(cls) -> Self:
-        """Width 128, 2 heads of 64 (60 + 4 RoPE dims as at full size), 2 blocks, over tokens of `DeltaTokConfig.tiny()`."""
+        """Width 128, 2 heads of 64 (60 + 4 RoPE dims as at full size), 2 blocks, over DeltaTokConfig.tiny() tokens."""
         return cls(token_dim=64, hidden_size=128, num_layers=2, num_heads=2, text_dim=32)
 
 

@@ -101,11 +101,16 @@ class DeltaWorld(nn.Module, PretrainedMixin):
         text: tuple[torch.Tensor, torch.Tensor] | None = None,
     ) -> torch.Tensor:
         """Teacher-forced prediction of frames 1..T-1 from tokens of frames 0..T-2, in parallel: (B, T-1, V, D)."""
+        return self.teacher_forced(tokens_btvd, times_bt, noise_blh, self.modulation(text))
+
+    def teacher_forced(
+        self, tokens_btvd: torch.Tensor, times_bt: torch.Tensor, noise_blh: torch.Tensor, modulation
+    ) -> torch.Tensor:
         b, t, v, _ = tokens_btvd.shape
         assert noise_blh.shape[:2] == (b, t - 1), f"noise {tuple(noise_blh.shape)} for {t - 1} predicted frames"
         history = self.history(tokens_btvd[:, :-1], times_bt[:, :-1])
         frames = torch.arange(1, t, device=tokens_btvd.device)
-        return self.predict(history, noise_blh, times_bt[:, 1:], frames, v, self.modulation(text))
+        return self.predict(history, noise_blh, times_bt[:, 1:], frames, v, modulation)
 
 
 def load_official(name_or_path: str | Path, config: DeltaWorldConfig | None = None) -> DeltaWorld:

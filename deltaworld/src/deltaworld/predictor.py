@@ -91,7 +91,7 @@ class PredictorBlock(nn.Module):
 
 
 class Predictor(nn.Module):
-    """Queries (B, Lq, hidden) at times (B, Lq) attend to a History of delta tokens; returns tokens (B, Lq, token_dim)."""
+    """Queries (B, Lq, hidden) at times (B, Lq) attend to a History of delta tokens -> tokens (B, Lq, token_dim)."""
 
     def __init__(self, config: DeltaWorldConfig):
         super().__init__()
