@@ -1,0 +1,1 @@
+"""The AgileX PiPER arm over CAN."""

@@ -1,0 +1,176 @@
+"""`robot-piper status|enable|disable|move-to|record`, against a real arm (`--robot piper --interface socketcan
+--channel can0`) or the simulated one (`--robot piper-sim`, the default: a fresh simulated arm in this process)."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+import math
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from tqdm import tqdm
+
+from .cameras import CameraConfig, CameraRig, make_camera
+from .driver import BusConfig
+from .kinematics import PiperKinematics
+from .limits import JOINT_NAMES, N_JOINTS
+from .recorder import McapRecorder
+from .recording import SessionRecording
+from .safety import SafetyConfig, SafetyError
+from .session import ROBOTS, ArmConfig, ArmSession
+
+
+@dataclass(frozen=True)
+class CliConfig:
+    robot: str = "piper-sim"
+    interface: str = "socketcan"
+    channel: str = "can0"
+    speed_pct: int = 50
+    max_speed_rad_s: float = 1.0
+    joints: tuple[float, ...] = ()  # move-to / record: joint targets
+    degrees: bool = False  # joints are given in degrees
+    gripper_m: float | None = None
+    timeout_s: float = 20.0
+    park: bool = True  # disable: move to the rest pose first
+    yes: bool = False  # disable without parking: confirm that a raised arm will fall
+    output: str = "piper.mcap"
+    duration_s: float = 5.0
+    state_hz: float = 50.0
+    cameras: tuple[str, ...] = ()  # name=source, e.g. front=0 wrist=/dev/video2 front=synthetic
+    camera_rate_hz: float = 15.0
+
+    def arm_config(self) -> ArmConfig:
+        safety = SafetyConfig(speed_pct=self.speed_pct, max_speed_rad_s=self.max_speed_rad_s)
+        return ArmConfig(robot=self.robot, bus=BusConfig(self.interface, self.channel), safety=safety)
+
+    def joint_targets_rad(self) -> np.ndarray:
+        if len(self.joints) != N_JOINTS:
+            raise SystemExit(f"--joints needs {N_JOINTS} values, got {len(self.joints)}")
+        q = np.asarray(self.joints, dtype=float)
+        return np.radians(q) if self.degrees else q
+
+    def camera_configs(self) -> list[CameraConfig]:
+        out = []
+        for spec in self.cameras:
+            name, _, source = spec.partition("=")
+            out.append(CameraConfig(name=name, source=source or "0", width=320, height=240))
+        return out
+
+
+PRESETS = {
+    "sim": CliConfig(),
+    "can0": CliConfig(robot="piper", interface="socketcan", channel="can0"),
+}
+
+
+def _print_status(session: ArmSession) -> None:
+    s = session.driver.snapshot()
+    print(f"firmware      {session.firmware or 'unknown'}")
+    print(f"bus           {session.driver.bus.channel_info}")
+    if s.status is not None:
+        print(f"arm status    {s.status.status_name} (ctrl_mode {s.status.ctrl_mode}, mode {s.status.mode_feed})")
+    print(f"{'joint':<8}{'q (deg)':>10}{'enabled':>9}{'limits (deg)':>22}{'temp C':>8}")
+    for j in range(N_JOINTS):
+        q = math.degrees(s.q_rad[j]) if s.q_rad is not None else float("nan")
+        lim = session.limit_replies.get(j + 1)
+        lim_s = f"{math.degrees(lim.min_angle_rad):.1f} .. {math.degrees(lim.max_angle_rad):.1f}" if lim else "?"
+        low = s.low_speed[j]
+        print(
+            f"{JOINT_NAMES[j]:<8}{q:>10.2f}{str(s.enabled_joints[j]):>9}{lim_s:>22}{low.motor_temp_c if low else '?':>8}"
+        )
+    if s.gripper is not None:
+        print(f"gripper       {s.gripper.opening_m * 1000:.1f} mm, enabled {s.gripper.enabled}")
+    c = session.driver.state.counters
+    print(f"frames        {c.frames} ({c.undecodable} undecodable, {c.unknown_id} unknown id, {c.error_frames} error)")
+
+
+def _move(session: ArmSession, cfg: CliConfig) -> None:
+    arm = session.arm
+    arm.enable()
+    if cfg.gripper_m is not None:
+        arm.gripper(cfg.gripper_m)
+    q = arm.move_to(cfg.joint_targets_rad(), timeout_s=cfg.timeout_s)
+    print("reached (deg):", np.round(np.degrees(q), 2).tolist())
+
+
+def run(command: str, cfg: CliConfig) -> int:
+    with ArmSession(cfg.arm_config()) as session:
+        arm = session.arm
+        if command == "status":
+            _print_status(session)
+        elif command == "enable":
+            q = arm.enable()
+            print("enabled, holding (deg):", np.round(np.degrees(q), 2).tolist())
+        elif command == "disable":
+            print("WARNING: disabling cuts power to the joints; a raised arm FALLS.", file=sys.stderr)
+            if cfg.park:
+                arm.enable()
+                arm.park_and_disable()
+            elif cfg.yes:
+                arm.disable()
+            else:
+                print("refused: pass --yes to disable without parking first", file=sys.stderr)
+                return 2
+            print("disabled")
+        elif command == "move-to":
+            _move(session, cfg)
+        elif command == "record":
+            kin = PiperKinematics()
+            rig = CameraRig([make_camera(c) for c in cfg.camera_configs()], cfg.camera_rate_hz)
+            with McapRecorder(cfg.output) as rec, rig, SessionRecording(session, rec, kin, rig, cfg.state_hz):
+                if cfg.joints:
+                    _move(session, cfg)
+                t_end = time.monotonic() + cfg.duration_s
+                with tqdm(total=cfg.duration_s, desc="recording", unit="s") as bar:
+                    while (left := t_end - time.monotonic()) > 0:
+                        time.sleep(min(0.1, left))
+                        bar.n = round(cfg.duration_s - max(left, 0.0), 1)
+                        bar.refresh()
+            print(f"wrote {cfg.output}: " + ", ".join(f"{t} {n}" for t, n in sorted(rec.written.items())))
+    return 0
+
+
+def parse_args(argv: list[str] | None = None) -> tuple[str, CliConfig]:
+    d = CliConfig()
+    p = argparse.ArgumentParser(prog="robot-piper", description=__doc__)
+    p.add_argument("command", choices=["status", "enable", "disable", "move-to", "record"])
+    p.add_argument("--preset", choices=sorted(PRESETS), default=None, help="start from a preset, then apply options")
+    p.add_argument("--robot", choices=ROBOTS)
+    p.add_argument("--interface", help=f"python-can interface (default {d.interface}; piper-sim uses virtual)")
+    p.add_argument("--channel")
+    p.add_argument("--speed-pct", type=int, dest="speed_pct")
+    p.add_argument("--max-speed-rad-s", type=float, dest="max_speed_rad_s")
+    p.add_argument("--joints", type=float, nargs=N_JOINTS, help="six joint targets (rad, or deg with --degrees)")
+    p.add_argument("--degrees", action="store_true", default=None)
+    p.add_argument("--gripper-m", type=float, dest="gripper_m", help="gripper opening, metres")
+    p.add_argument("--timeout-s", type=float, dest="timeout_s")
+    p.add_argument("--no-park", action="store_false", dest="park", default=None, help="disable where the arm is")
+    p.add_argument("--yes", action="store_true", default=None, help="confirm disabling without parking")
+    p.add_argument("--output", help="record: MCAP file")
+    p.add_argument("--duration-s", type=float, dest="duration_s")
+    p.add_argument("--state-hz", type=float, dest="state_hz")
+    p.add_argument("--camera", action="append", dest="cameras", help="name=source (OpenCV index/path or synthetic)")
+    p.add_argument("--camera-rate-hz", type=float, dest="camera_rate_hz")
+    args = vars(p.parse_args(argv))
+    command, preset = args.pop("command"), args.pop("preset")
+    base = PRESETS[preset] if preset else d
+    overrides = {k: (tuple(v) if isinstance(v, list) else v) for k, v in args.items() if v is not None}
+    return command, dataclasses.replace(base, **overrides)
+
+
+def main(argv: list[str] | None = None) -> int:
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    command, cfg = parse_args(argv)
+    try:
+        return run(command, cfg)
+    except (SafetyError, ConnectionError) as e:
+        print(f"robot-piper {command}: {e}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,173 @@
+import math
+import time
+
+import numpy as np
+import pytest
+from robot_piper import codec
+from robot_piper.safety import ArmMode, JointFilter, SafetyConfig, SafetyError
+from robot_piper.session import ArmSession
+from robot_piper.sim import Fault
+
+
+def test_filter_clamps_limits_and_steps_and_reports_raw_and_safe():
+    f = JointFilter(SafetyConfig(max_step_rad=0.05, max_speed_rad_s=1.0))
+    prev = np.zeros(6)
+    cmd = f([5.0, 0.01, 0.0, 0.0, 0.0, 0.0], prev, dt_s=0.005)
+    # J1 beyond its limit: first clamped to the limit, then to a 1 rad/s * 5 ms = 5 mrad step
+    assert cmd.safe_rad[0] == pytest.approx(0.005)
+    kinds = {(c.kind, c.joint) for c in cmd.clamps}
+    assert ("limit", "joint1") in kinds and ("step", "joint1") in kinds and ("step", "joint2") in kinds
+    limit = next(c for c in cmd.clamps if c.kind == "limit")
+    assert limit.raw == 5.0 and limit.safe == pytest.approx(2.6179 - math.radians(1.0))
+    # a long pause still caps the step at max_step_rad
+    assert f([1.0] + [0.0] * 5, prev, dt_s=10.0).safe_rad[0] == pytest.approx(0.05)
+    assert f(np.zeros(6), prev, 0.005).clamps == ()
+
+
+@pytest.mark.parametrize("bad", [[np.nan, 0, 0, 0, 0, 0], [0, np.inf, 0, 0, 0, 0], [0.0] * 5])
+def test_filter_rejects_non_finite_and_wrong_shape(bad):
+    with pytest.raises(SafetyError):
+        JointFilter(SafetyConfig())(bad, np.zeros(6), 0.005)
+
+
+def test_enable_pins_the_measured_position_no_startup_lunge(arm_config):
+    # a previous run left a far-away target in the controller; enabling must not jump to it
+    with ArmSession(arm_config) as s:
+        s.driver.send_joint_targets([1.5, 1.5, -1.5, 1.0, 1.0, 1.5])
+        time.sleep(0.05)
+        q0 = s.arm.enable()
+        time.sleep(0.5)
+        assert np.max(np.abs(s.sim.q_rad() - q0)) < 0.01
+        assert s.arm.mode == ArmMode.ENABLED
+        assert s.driver.snapshot().status.mode_feed == codec.MoveMode.J
+
+
+def test_move_to_reaches_goal_through_the_slew_limit(session):
+    arm = session.arm
+    arm.enable()
+    events = []
+    arm.event_hooks.append(lambda level, msg: events.append(msg))
+    goal = np.array([0.3, 0.6, -0.5, 0.2, -0.2, 0.4])
+    q = arm.move_to(goal, timeout_s=10.0)
+    assert np.max(np.abs(q - goal)) < math.radians(0.2)
+    assert any("clamp step" in e and "raw" in e and "safe" in e for e in events)
+
+
+def test_targets_beyond_limits_are_clamped_and_logged(session):
+    arm = session.arm
+    arm.enable()
+    events = []
+    arm.event_hooks.append(lambda level, msg: events.append(msg))
+    cmd = arm.move_joints([0.0, -1.0, 0.5, 0.0, 0.0, 0.0])  # J2 below 0, J3 above 0
+    assert cmd.safe_rad[1] >= 0.0 and cmd.safe_rad[2] <= 0.0
+    assert any("clamp limit joint2: raw -1.00000" in e for e in events)
+
+
+def test_enable_refused_while_joint_state_unknown(arm_config):
+    with ArmSession(arm_config) as s:
+        s.sim.inject(Fault.SILENCE)
+        time.sleep(0.4)
+        with pytest.raises(SafetyError, match="stale"):
+            s.arm.enable()
+        assert not s.driver.snapshot().all_enabled
+
+
+def test_error_status_refuses_motion_with_the_reason(session):
+    arm = session.arm
+    arm.enable()
+    session.sim.inject(Fault.ERROR_STATUS, 7)
+    time.sleep(0.2)
+    with pytest.raises(SafetyError, match="collision"):
+        arm.move_joints(arm.last_target_rad + 0.01)
+    assert arm.mode == ArmMode.FAULT and "collision" in arm.reason
+    session.sim.clear(Fault.ERROR_STATUS)
+    time.sleep(0.1)
+    arm.clear_fault()
+    assert arm.mode == ArmMode.ENABLED
+    arm.move_joints(arm.last_target_rad)
+
+
+def test_watchdog_holds_when_commands_stop(session):
+    arm = session.arm
+    arm.enable()
+    goal = np.array([1.0, 1.0, -1.0, 0.0, 0.0, 0.0])
+    for _ in range(20):
+        arm.move_joints(goal)
+        time.sleep(0.005)
+    assert arm.mode == ArmMode.STREAMING
+    deadline = time.monotonic() + 3.0
+    while arm.mode != ArmMode.HELD and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert arm.mode == ArmMode.HELD and "no command" in arm.reason
+    q_held = session.sim.q_rad()
+    time.sleep(0.4)
+    assert np.max(np.abs(session.sim.q_rad() - q_held)) < 0.01  # not drifting on toward the goal
+    arm.move_joints(arm.last_target_rad)  # a new command resumes streaming from the held target
+    assert arm.mode == ArmMode.STREAMING
+
+
+def test_watchdog_holds_then_quick_stops_when_feedback_goes_silent(session):
+    arm = session.arm
+    arm.enable()
+    arm.move_to([0.2, 0.8, -0.6, 0.0, 0.0, 0.0], timeout_s=10.0)
+    seen = []
+    arm.event_hooks.append(lambda level, msg: seen.append(msg))
+    session.sim.inject(Fault.SILENCE)
+    deadline = time.monotonic() + 5.0
+    while arm.mode != ArmMode.STOPPED and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert arm.mode == ArmMode.STOPPED and "silent" in arm.reason
+    assert any("feedback stale" in m for m in seen)  # it held before it stopped
+    assert session.sim.arm.quick_stopped  # the damped quick stop, not a disable: the arm does not fall
+    assert session.sim.arm.enabled.all()
+    with pytest.raises(SafetyError, match="stopped"):
+        arm.move_joints(arm.last_target_rad)
+
+
+def test_joint_that_will_not_enable_leaves_a_fault_and_a_message(arm_config):
+    with ArmSession(arm_config) as s:
+        s.sim.inject(Fault.JOINT_WILL_NOT_ENABLE, 1)
+        cfg_timeout = s.arm.config.enable_timeout_s
+        t = time.monotonic()
+        with pytest.raises(SafetyError, match=r"joints \[2\] did not report enabled"):
+            s.arm.enable()
+        assert time.monotonic() - t >= cfg_timeout * 0.9
+        assert s.arm.mode == ArmMode.FAULT
+        with pytest.raises(SafetyError):
+            s.arm.move_joints(np.zeros(6))
+
+
+def test_malformed_frames_do_not_disturb_control(session):
+    arm = session.arm
+    arm.enable()
+    session.sim.inject(Fault.MALFORMED_FRAMES)
+    q = arm.move_to([0.1, 0.3, -0.3, 0.0, 0.0, 0.0], timeout_s=10.0)
+    assert np.max(np.abs(q - [0.1, 0.3, -0.3, 0.0, 0.0, 0.0])) < math.radians(0.2)
+    assert session.driver.state.counters.undecodable > 0
+
+
+def test_workspace_and_gripper_checks(session):
+    arm = session.arm
+    arm.enable()
+    with pytest.raises(SafetyError, match="outside the workspace"):
+        arm.check_cartesian([0.0, 0.0, -0.2])
+    with pytest.raises(SafetyError, match="finite"):
+        arm.check_cartesian([np.nan, 0.0, 0.2])
+    arm.check_cartesian([0.3, 0.0, 0.3])
+    assert arm.gripper(0.5, 9.0) == (0.07, arm.config.max_gripper_effort_nm)
+    with pytest.raises(SafetyError):
+        arm.gripper(float("nan"))
+
+
+def test_motion_refused_before_enable(session):
+    with pytest.raises(SafetyError, match="connected"):
+        session.arm.move_joints(np.zeros(6))
+
+
+def test_park_and_disable_lands_before_power_off(session):
+    arm = session.arm
+    arm.enable()
+    arm.move_to([0.0, 1.2, -1.0, 0.0, 0.0, 0.0], timeout_s=10.0)
+    arm.park_and_disable()
+    assert arm.mode == ArmMode.DISABLED
+    assert np.max(np.abs(session.sim.q_rad())) < math.radians(0.2)
