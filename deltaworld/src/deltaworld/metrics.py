@@ -1,0 +1,99 @@
+"""Forecast quality per horizon against copy-last (reference doc §2.4): DINO-feature cosine and MSE of the best-of-K
+sample (lowest MSE at the last step, as the official evaluation picks it), of the mean of the K samples, and of
+repeating the last context frame."""
+
+import json
+from pathlib import Path
+
+import torch
+
+METHODS = ("copy_last", "best_of_k", "mean_of_k", "per_sample")
+
+
+def cosine(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Mean over patches of the cosine between feature vectors: (..., N, D) -> (...)."""
+    return torch.nn.functional.cosine_similarity(a.float(), b.float(), dim=-1).mean(-1)
+
+
+def mse(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    return (a.float() - b.float()).pow(2).mean(dim=(-2, -1))
+
+
+class ForecastMetrics:
+    """Accumulates sums over clips; `summary()` gives per-horizon means (averaged over views)."""
+
+    def __init__(self):
+        self.sums: dict[str, dict[str, torch.Tensor]] = {}
+        self.count = 0
+        self.num_samples = 0
+
+    def update(self, pred_bklvnd: torch.Tensor, target_blvnd: torch.Tensor, last_bvnd: torch.Tensor) -> None:
+        b, k, length = pred_bklvnd.shape[:3]
+        assert target_blvnd.shape == (b, *pred_bklvnd.shape[2:]), (
+            f"target {tuple(target_blvnd.shape)} vs prediction {tuple(pred_bklvnd.shape)}"
+        )
+        target = target_blvnd.float()
+        err = mse(pred_bklvnd, target[:, None])  # (B, K, L, V)
+        best = err[:, :, -1].mean(-1).argmin(dim=1)  # (B,) lowest error at the last step, over views
+        pick = pred_bklvnd[torch.arange(b), best]
+        mean = pred_bklvnd.float().mean(dim=1)
+        copy = last_bvnd[:, None].float().expand_as(target)
+        values = {
+            "mse": {"copy_last": mse(copy, target), "best_of_k": mse(pick, target), "mean_of_k": mse(mean, target),
+                    "per_sample": err.mean(1)},
+            "cosine": {"copy_last": cosine(copy, target), "best_of_k": cosine(pick, target),
+                       "mean_of_k": cosine(mean, target), "per_sample": cosine(pred_bklvnd, target[:, None]).mean(1)},
+        }  # fmt: skip
+        for metric, per_method in values.items():
+            for method, v_blv in per_method.items():
+                s = v_blv.mean(-1).sum(0).cpu()  # (L,)
+                slot = self.sums.setdefault(metric, {})
+                slot[method] = slot.get(method, torch.zeros(length)) + s
+        self.count += b
+        self.num_samples = k
+
+    def summary(self) -> dict:
+        if not self.count:
+            raise ValueError("no clips were evaluated")
+        length = len(next(iter(self.sums["mse"].values())))
+        out: dict = {"horizon": list(range(1, length + 1)), "num_clips": self.count, "num_samples": self.num_samples}
+        for metric, per_method in self.sums.items():
+            out[metric] = {m: (per_method[m] / self.count).tolist() for m in METHODS}
+        out["beats_copy_last"] = {
+            "mse_best_of_k": all(a < c for a, c in zip(out["mse"]["best_of_k"], out["mse"]["copy_last"], strict=True)),
+            "mse_mean_of_k": all(a < c for a, c in zip(out["mse"]["mean_of_k"], out["mse"]["copy_last"], strict=True)),
+        }
+        return out
+
+
+def write_metrics(summary: dict, out_dir: str | Path, name: str = "metrics") -> tuple[Path, Path]:
+    """`name.json` and `name.png` (MSE and cosine against the horizon, one line per method)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    json_path = out_dir / f"{name}.json"
+    json_path.write_text(json.dumps(summary, indent=2) + "\n")
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
+    styles = {"copy_last": "k--", "best_of_k": "C0-o", "mean_of_k": "C1-s", "per_sample": "C2:"}
+    labels = {"copy_last": "copy last", "best_of_k": f"best of {summary['num_samples']}",
+              "mean_of_k": f"mean of {summary['num_samples']}", "per_sample": "single sample (avg)"}  # fmt: skip
+    for ax, metric, ylabel in zip(
+        axes, ("mse", "cosine"), ("feature MSE (lower is better)", "feature cosine"), strict=True
+    ):
+        for method in METHODS:
+            ax.plot(summary["horizon"], summary[metric][method], styles[method], label=labels[method])
+        ax.set_xlabel("horizon (future frame)")
+        ax.set_ylabel(ylabel)
+        ax.set_xticks(summary["horizon"])
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"DeltaWorld forecast vs copy-last ({summary['num_clips']} clips)", fontsize=10)
+    fig.tight_layout()
+    png_path = out_dir / f"{name}.png"
+    fig.savefig(png_path, dpi=110)
+    plt.close(fig)
+    return json_path, png_path

@@ -1,0 +1,98 @@
+"""Rollouts: incremental keys/values equal a from-scratch forward, history computed once, metrics vs copy-last."""
+
+import json
+
+import pytest
+import torch
+from conftest import randomise
+from deltaworld.configuration import DeltaWorldConfig
+from deltaworld.metrics import ForecastMetrics, write_metrics
+from deltaworld.modeling_deltaworld import DeltaWorld
+from deltaworld.predictor import Predictor
+from deltaworld.rollout import decode_rollout, rollout
+
+from deltatok import DeltaTok, DeltaTokConfig
+
+B, T, V, K, L = 2, 3, 2, 4, 3
+
+
+def inputs(config, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    tokens = torch.randn(B, T, V, config.token_dim, generator=g)
+    times = torch.arange(T + L).float().expand(B, -1) * 0.1 + torch.rand(B, 1, generator=g)
+    noise = torch.randn(B, L, K, config.hidden_size, generator=g) * 0.02
+    return tokens, times[:, :T], times[:, T:], noise
+
+
+def test_rollout_equals_recomputing_the_whole_history_each_step():
+    model = randomise(DeltaWorld(DeltaWorldConfig.tiny()))
+    tokens, times, future, noise = inputs(model.config)
+    out = rollout(model, tokens, times, future, K, noise_blkh=noise)
+    assert out.shape == (B, K, L, V, model.config.token_dim)
+    with torch.no_grad():
+        for k in range(K):  # sample k alone: keys = context + its own predictions so far, recomputed every step
+            seq, seq_times = tokens, times
+            for i in range(L):
+                history = model.history(seq, seq_times)
+                step = model.predict(history, noise[:, i, k][:, None], future[:, i : i + 1], torch.tensor([T + i]), V)
+                torch.testing.assert_close(out[:, k, i], step[:, 0], atol=1e-5, rtol=1e-5)
+                seq = torch.cat([seq, step], dim=1)
+                seq_times = torch.cat([seq_times, future[:, i : i + 1]], dim=1)
+    assert (out[:, 0] - out[:, 1]).abs().max() > 1e-4  # different noise, different futures
+
+
+def test_history_keys_values_computed_once(monkeypatch):
+    model = randomise(DeltaWorld(DeltaWorldConfig.tiny()))
+    tokens, times, future, _ = inputs(model.config)
+    calls = []
+    original = Predictor.history
+
+    def counting(self, kv, t, frames):
+        calls.append(kv.shape[:2])
+        return original(self, kv, t, frames)
+
+    monkeypatch.setattr(Predictor, "history", counting)
+    rollout(model, tokens, times, future, K)
+    # Context once on the B clips (not per sample, not per step), then only the V new tokens of each step.
+    assert calls == [torch.Size([B, T * V])] + [torch.Size([B * K, V])] * L
+
+
+def test_bad_timestamps_fail_with_a_message():
+    model = DeltaWorld(DeltaWorldConfig.tiny())
+    tokens, times, future, _ = inputs(model.config)
+    with pytest.raises(ValueError, match="must increase strictly"):
+        rollout(model, tokens, times.flip(1), future, K)
+    with pytest.raises(ValueError, match="must increase strictly"):
+        rollout(model, tokens, times, future - 10, K)
+
+
+def test_decoded_rollout_and_metrics_against_copy_last(tmp_path):
+    torch.manual_seed(0)
+    tok = DeltaTok(DeltaTokConfig.tiny()).eval()
+    model = randomise(DeltaWorld(DeltaWorldConfig.tiny()))
+    tokens, times, future, _ = inputs(model.config)
+    start = torch.randn(B, V, 16, 64)
+    with torch.no_grad():
+        pred = rollout(model, tokens, times, future, K)
+        maps = decode_rollout(tok, pred, start)
+        one = tok.detokenize(pred[:, 1], start)  # sample 1 decoded on its own
+    assert maps.shape == (B, K, L, V, 16, 64)
+    torch.testing.assert_close(maps[:, 1], one)
+
+    # Metrics on known features: sample 2 is the truth, so best-of-K is perfect and beats copy-last.
+    target = torch.randn(B, L, V, 16, 64)
+    fake = torch.randn(B, K, L, V, 16, 64)
+    fake[:, 2] = target
+    metrics = ForecastMetrics()
+    metrics.update(fake, target, torch.randn(B, V, 16, 64))
+    summary = metrics.summary()
+    assert summary["mse"]["best_of_k"] == [0.0] * L
+    assert all(c > 0.99 for c in summary["cosine"]["best_of_k"])
+    assert summary["beats_copy_last"]["mse_best_of_k"]
+    mean = fake.mean(1)
+    torch.testing.assert_close(
+        torch.tensor(summary["mse"]["mean_of_k"]), (mean - target).pow(2).mean(dim=(0, 2, 3, 4)), atol=1e-5, rtol=1e-5
+    )
+    json_path, png_path = write_metrics(summary, tmp_path)
+    assert json.loads(json_path.read_text())["horizon"] == [1, 2, 3]
+    assert png_path.stat().st_size > 10_000
