@@ -4,6 +4,7 @@ import time
 import numpy as np
 import pytest
 from robot_piper import codec
+from robot_piper.dh import pose_matrix
 from robot_piper.safety import ArmMode, JointFilter, SafetyConfig, SafetyError
 from robot_piper.session import ArmSession
 from robot_piper.sim import Fault
@@ -171,3 +172,27 @@ def test_park_and_disable_lands_before_power_off(session):
     arm.park_and_disable()
     assert arm.mode == ArmMode.DISABLED
     assert np.max(np.abs(session.sim.q_rad())) < math.radians(0.2)
+
+
+def test_enable_refused_when_firmware_limits_look_corrupted(session):
+    session.sim.inject(Fault.CORRUPT_LIMITS)
+    session.driver.query_limits()
+    with pytest.raises(SafetyError, match="corrupted"):
+        session.arm.enable()
+    assert not session.driver.snapshot().all_enabled
+
+
+def test_move_pose_goes_through_ik_and_the_joint_filter(session):
+    arm = session.arm
+    arm.enable()
+    q_goal = np.array([0.3, 1.0, -0.9, 0.2, 0.4, -0.2])
+    T = arm.kinematics.fk(q_goal)
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline:
+        arm.move_pose(T)
+        if np.linalg.norm(arm.kinematics.fk(session.driver.snapshot().q_rad)[:3, 3] - T[:3, 3]) < 1e-3:
+            break
+        time.sleep(0.005)
+    assert np.linalg.norm(arm.kinematics.fk(session.driver.snapshot().q_rad)[:3, 3] - T[:3, 3]) < 1e-3
+    with pytest.raises(SafetyError, match="workspace"):
+        arm.move_pose(pose_matrix((0.3, 0.0, -0.1), (0.0, 0.0, 0.0)))  # below the table

@@ -78,10 +78,8 @@ def _print_status(session: ArmSession) -> None:
         q = math.degrees(s.q_rad[j]) if s.q_rad is not None else float("nan")
         lim = session.limit_replies.get(j + 1)
         lim_s = f"{math.degrees(lim.min_angle_rad):.1f} .. {math.degrees(lim.max_angle_rad):.1f}" if lim else "?"
-        low = s.low_speed[j]
-        print(
-            f"{JOINT_NAMES[j]:<8}{q:>10.2f}{str(s.enabled_joints[j]):>9}{lim_s:>22}{low.motor_temp_c if low else '?':>8}"
-        )
+        temp = s.low_speed[j].motor_temp_c if s.low_speed[j] else "?"
+        print(f"{JOINT_NAMES[j]:<8}{q:>10.2f}{str(s.enabled_joints[j]):>9}{lim_s:>22}{temp:>8}")
     if s.gripper is not None:
         print(f"gripper       {s.gripper.opening_m * 1000:.1f} mm, enabled {s.gripper.enabled}")
     c = session.driver.state.counters

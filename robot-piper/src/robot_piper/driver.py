@@ -180,6 +180,7 @@ class PiperDriver:
         return self.snapshot().firmware
 
     def query_limits(self, timeout_s: float = 0.5) -> dict[int, codec.LimitReply]:
+        self.state.reset_limits()
         for motor in range(1, N_JOINTS + 1):
             self.send(codec.LimitQuery(motor, 0x01))
         self.state.wait_for(lambda s: len(s.limit_replies) >= N_JOINTS, timeout_s)

@@ -51,3 +51,17 @@ class Workspace:
 
 
 DEFAULT_WORKSPACE = Workspace()
+
+
+def firmware_limit_problems(replies: dict) -> list[str]:
+    """What is wrong with the 0x473 limits read from the controller (empty when they look sane). Corrupted flash
+    (pyAgxArm #55: all limits -0.1 degree on ex-leader/follower S-V1.8-2 arms) must stop an enable."""
+    problems = []
+    for motor, r in sorted(replies.items()):
+        if not r.min_angle_rad < r.max_angle_rad:
+            problems.append(f"joint{motor} min {r.min_angle_rad:.3f} >= max {r.max_angle_rad:.3f} rad")
+        elif r.max_angle_rad - r.min_angle_rad < 0.5:
+            problems.append(f"joint{motor} range only {r.max_angle_rad - r.min_angle_rad:.3f} rad")
+        if not 0.0 < r.max_speed_rad_s <= 10.0:
+            problems.append(f"joint{motor} max speed {r.max_speed_rad_s:.3f} rad/s")
+    return problems

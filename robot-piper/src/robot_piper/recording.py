@@ -33,6 +33,7 @@ class SessionRecording:
             (session.driver.tx_hooks, lambda msg: recorder.can_frame(msg, "tx")),
             (session.arm.event_hooks, recorder.log),
             (session.arm.command_hooks, recorder.command),
+            (session.arm.ik_hooks, recorder.ik),
         ]
         if cameras is not None:
             self._hooks.append((cameras.on_frame, self._on_frame))

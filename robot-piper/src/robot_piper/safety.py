@@ -22,7 +22,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .driver import PiperDriver
-from .limits import DEFAULT_WORKSPACE, JOINT_NAMES, N_JOINTS, SDK_LIMITS, JointLimits, Workspace
+from .limits import (
+    DEFAULT_WORKSPACE,
+    JOINT_NAMES,
+    N_JOINTS,
+    SDK_LIMITS,
+    JointLimits,
+    Workspace,
+    firmware_limit_problems,
+)
 from .state import Snapshot
 
 log = logging.getLogger(__name__)
@@ -103,14 +111,16 @@ Event = Callable[[str, str], None]  # (level, message)
 class SafeArm:
     """The one way to move the arm. Commands never block on feedback; the watchdog runs in its own thread."""
 
-    def __init__(self, driver: PiperDriver, config: SafetyConfig | None = None):
+    def __init__(self, driver: PiperDriver, config: SafetyConfig | None = None, kinematics=None):
         self.driver = driver
         self.config = config or SafetyConfig()
+        self.kinematics = kinematics  # a PiperKinematics for move_pose; None: Cartesian targets are refused
         self.filter = JointFilter(self.config)
         self.mode = ArmMode.CONNECTED
         self.reason = ""
         self.event_hooks: list[Event] = []
         self.command_hooks: list[Callable[[SafeCommand], None]] = []
+        self.ik_hooks: list[Callable[[np.ndarray, object], None]] = []  # (T_target, IKResult)
         self.last_target_rad: np.ndarray | None = None
         self._last_command_t = -math.inf
         self._last_send_t = -math.inf
@@ -153,6 +163,10 @@ class SafeArm:
         """Enable with the measured position as the first target; returns that position."""
         with self._lock:
             s = self._fresh_state()
+            problems = firmware_limit_problems(s.limit_replies)
+            if problems:
+                self._enter(ArmMode.FAULT, "firmware limits look corrupted: " + "; ".join(problems), "error")
+                raise SafetyError(self.reason)
             self.driver.set_mode(1)  # creep speed while the stale target of a previous run may still be active
             self.driver.send_joint_targets(s.q_rad)
             try:
@@ -204,7 +218,11 @@ class SafeArm:
         with self._lock:
             self._require_motion_allowed()
             now = time.monotonic()
-            cmd = self.filter(q_rad, self.last_target_rad, now - self._last_send_t)
+            try:
+                cmd = self.filter(q_rad, self.last_target_rad, now - self._last_send_t)
+            except SafetyError as e:
+                self.hold(f"command refused: {e}")
+                raise
             for c in cmd.clamps:
                 self._event("info", f"clamp {c.kind} {c.joint}: raw {c.raw:.5f} -> safe {c.safe:.5f} rad")
             self.driver.send_joint_targets(cmd.safe_rad)
@@ -251,6 +269,22 @@ class SafeArm:
             raise SafetyError(f"Cartesian target is not a finite 3-vector: {p.tolist()}")
         if not self.config.workspace.contains(p):
             raise SafetyError(f"Cartesian target {np.round(p, 3).tolist()} m is outside the workspace box")
+
+    def move_pose(self, T_target_tcp: np.ndarray) -> SafeCommand:
+        """One Cartesian TCP target (4x4, base frame): workspace box, IK from the last target, then `move_joints`."""
+        if self.kinematics is None:
+            raise SafetyError("no kinematics configured: Cartesian targets are refused")
+        T = np.asarray(T_target_tcp, dtype=float)
+        self.check_cartesian(T[:3, 3] if T.shape == (4, 4) else [np.nan] * 3)
+        with self._lock:
+            seed = self.last_target_rad if self.last_target_rad is not None else self._fresh_state().q_rad
+            result = self.kinematics.ik(T, seed)
+        for hook in self.ik_hooks:
+            hook(T, result)
+        if not result.reachable:
+            self.hold(f"IK: {result.message}")
+            raise SafetyError(f"Cartesian target refused (held): {result.message}")
+        return self.move_joints(result.q_rad)
 
     def move_to(
         self, q_goal_rad, rate_hz: float = 200.0, tolerance_rad: float = math.radians(0.1), timeout_s: float = 20.0

@@ -7,6 +7,7 @@ import os
 from dataclasses import dataclass, field
 
 from .driver import BusConfig, PiperDriver
+from .kinematics import KinematicsConfig, PiperKinematics
 from .safety import SafeArm, SafetyConfig
 from .sim import SimConfig, SimulatedPiper
 
@@ -20,6 +21,7 @@ class ArmConfig:
     bus: BusConfig = field(default_factory=BusConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     sim: SimConfig = field(default_factory=SimConfig)
+    kinematics: KinematicsConfig = field(default_factory=KinematicsConfig)
     feedback_timeout_s: float = 2.0  # how long connect waits for the first complete feedback
 
 
@@ -53,7 +55,7 @@ class ArmSession:
                 )
             self.firmware = self.driver.query_firmware()
             self.limit_replies = self.driver.query_limits()
-            self.arm = SafeArm(self.driver, cfg.safety)
+            self.arm = SafeArm(self.driver, cfg.safety, PiperKinematics(cfg.kinematics))
         except BaseException:
             self.close()
             raise

@@ -8,6 +8,7 @@ quick stop descends slowly, and targets beyond the firmware limits raise arm_sta
 from __future__ import annotations
 
 import enum
+import math
 import threading
 import time
 from dataclasses import dataclass, field
@@ -27,6 +28,7 @@ class Fault(enum.Enum):
     SILENCE = "silence"  # no feedback at all
     JOINT_WILL_NOT_ENABLE = "joint_will_not_enable"  # one joint never sets its enabled bit
     MALFORMED_FRAMES = "malformed_frames"  # every tick also sends truncated/garbled frames on feedback IDs
+    CORRUPT_LIMITS = "corrupt_limits"  # 0x473 replies -0.1 degree for both limits (pyAgxArm #55)
 
 
 @dataclass(frozen=True)
@@ -195,11 +197,10 @@ class SimulatedPiper:
                     a.ctrl_mode = 0
                 case codec.LimitQuery(motor=motor, kind=0x01) if 1 <= motor <= N_JOINTS:
                     lim = self.config.limits
-                    replies.append(
-                        codec.LimitReply(
-                            motor, lim.upper_rad[motor - 1], lim.lower_rad[motor - 1], self.config.max_speed_rad_s
-                        )
-                    )
+                    hi, lo = lim.upper_rad[motor - 1], lim.lower_rad[motor - 1]
+                    if self._faults.get(Fault.CORRUPT_LIMITS):
+                        hi = lo = -0.1 * math.pi / 180
+                    replies.append(codec.LimitReply(motor, hi, lo, self.config.max_speed_rad_s))
                 case codec.FirmwareChunk(data=data) if data[:1] == b"\x01":
                     burst = bytearray(88)
                     burst[0:8] = self.config.hardware.encode()[:8].ljust(8, b"\x00")

@@ -113,6 +113,10 @@ class StateCache:
                     self._firmware = codec.parse_firmware(bytes(self._firmware_burst)) or self._firmware
             self.changed.notify_all()
 
+    def reset_limits(self) -> None:
+        with self._lock:
+            self._limits.clear()
+
     def reset_firmware(self) -> None:
         with self._lock:
             self._firmware_burst.clear()

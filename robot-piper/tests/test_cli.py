@@ -1,0 +1,81 @@
+import json
+
+from mcap.reader import make_reader
+from robot_piper.cli import PRESETS, main, parse_args
+
+
+def test_every_option_maps_to_a_config_field():
+    command, cfg = parse_args(
+        [
+            "move-to",
+            "--preset",
+            "can0",
+            "--joints",
+            "1",
+            "2",
+            "3",
+            "4",
+            "5",
+            "6",
+            "--degrees",
+            "--speed-pct",
+            "20",
+            "--camera",
+            "front=0",
+            "--camera",
+            "wrist=synthetic",
+        ]
+    )
+    assert command == "move-to" and cfg.robot == "piper" and cfg.channel == "can0"
+    assert cfg.joints == (1.0, 2.0, 3.0, 4.0, 5.0, 6.0) and cfg.degrees and cfg.speed_pct == 20
+    assert cfg.cameras == ("front=0", "wrist=synthetic")
+    assert parse_args(["status"])[1] == PRESETS["sim"]
+
+
+def test_status_and_move_to_against_the_simulated_arm(capsys):
+    assert main(["status", "--robot", "piper-sim"]) == 0
+    out = capsys.readouterr().out
+    assert "S-V1.8-8" in out and "joint6" in out
+    assert main(["move-to", "--joints", "20", "30", "-30", "0", "10", "0", "--degrees"]) == 0
+    reached = json.loads(capsys.readouterr().out.split("reached (deg):")[1])
+    assert abs(reached[0] - 20) < 0.3 and abs(reached[4] - 10) < 0.3
+
+
+def test_disable_warns_and_needs_confirmation_without_parking(capsys):
+    assert main(["disable", "--no-park"]) == 2
+    err = capsys.readouterr().err
+    assert "FALLS" in err and "--yes" in err
+    assert main(["disable"]) == 0
+
+
+def test_record_writes_an_mcap(tmp_path):
+    out = tmp_path / "rec.mcap"
+    assert (
+        main(
+            [
+                "record",
+                "--output",
+                str(out),
+                "--duration-s",
+                "0.5",
+                "--camera",
+                "front=synthetic",
+                "--joints",
+                "0.1",
+                "0.3",
+                "-0.3",
+                "0",
+                "0",
+                "0",
+            ]
+        )
+        == 0
+    )
+    with out.open("rb") as f:
+        topics = {c.topic for c in make_reader(f).get_summary().channels.values()}
+    assert {"/piper/joint_state", "/tf", "/camera/front/compressed", "/piper/can/rx"} <= topics
+
+
+def test_connection_failure_is_reported_not_raised(capsys):
+    assert main(["status", "--robot", "piper", "--interface", "virtual", "--channel", "nobody-here"]) == 1
+    assert "no complete feedback" in capsys.readouterr().err
