@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import os
 import platform
 import time
 from dataclasses import dataclass
@@ -97,7 +98,7 @@ def main(argv: list[str] | None = None) -> None:
     results = {**control_loop(cfg), **ik_timing(cfg)}
     print(
         f"\nmachine: {platform.processor() or platform.machine()}, {platform.python_implementation()} "
-        f"{platform.python_version()}; protocol: {cfg}"
+        f"{platform.python_version()}, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}; protocol: {cfg}"
     )
     print(f"| {'metric':<24} | {'value':>10} |\n|{'-' * 26}|{'-' * 12}|")
     for k, v in results.items():
