@@ -35,3 +35,21 @@ def randomise(model: torch.nn.Module, seed: int = 0) -> torch.nn.Module:
 def tiny_world() -> DeltaWorld:
     torch.manual_seed(0)
     return DeltaWorld(DeltaWorldConfig.tiny()).eval()
+
+
+@pytest.fixture(scope="session")
+def assets(tmp_path_factory, text_encoder_dir):
+    """Tiny random backbone + tokenizer folders, a folder of generated videos and a 2-camera LeRobot dataset."""
+    from deltatok.synthetic import make_video_folder
+    from deltaworld.synthetic import make_lerobot_dataset, make_tiny_backbone, make_tiny_tokenizer
+
+    root = tmp_path_factory.mktemp("assets")
+    return {
+        "backbone": make_tiny_backbone(root / "backbone"),
+        "tokenizer": str(make_tiny_tokenizer(root / "tokenizer")),
+        "text": str(text_encoder_dir),
+        "videos": str(
+            make_video_folder(root / "videos", num_classes=2, per_class=1, num_frames=30, height=64, width=96)
+        ),
+        "lerobot": str(make_lerobot_dataset(root / "robot", num_episodes=3, length=24)),
+    }

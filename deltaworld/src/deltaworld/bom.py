@@ -68,17 +68,20 @@ def bom_loss(
     chunk: int = 64,
     beta: float = 0.1,
     noise_blkh: torch.Tensor | None = None,
+    net: torch.nn.Module | None = None,
 ) -> BomOutput:
-    """Best-of-Many Smooth-L1 on a clip of delta tokens (B, T, V, D) at times (B, T) in seconds."""
+    """Best-of-Many Smooth-L1 on a clip of delta tokens (B, T, V, D) at times (B, T) in seconds. `net` (default: the
+    model) runs the winners' forward with gradients: pass the DDP-wrapped model so gradients are all-reduced."""
     b, t, _, _ = tokens_btvd.shape
     if noise_blkh is None:
         noise_blkh = model.sample_noise(b, t - 1, num_candidates, device=tokens_btvd.device)
     assert noise_blkh.shape[:2] == (b, t - 1), f"noise {tuple(noise_blkh.shape)} for {t - 1} predicted frames"
-    modulation = model.modulation(text)
+    with torch.no_grad():
+        modulation = model.modulation(text)
     scores = score_candidates(model, tokens_btvd, times_bt, noise_blkh, modulation, beta, chunk)
     winners = scores.argmin(dim=2)  # (B, T-1)
     index = winners[:, :, None, None].expand(-1, -1, 1, noise_blkh.shape[-1])
     best_noise = noise_blkh.gather(2, index).squeeze(2)  # (B, T-1, H)
-    pred = model.teacher_forced(tokens_btvd, times_bt, best_noise, modulation)
+    pred = (net or model)(tokens_btvd, times_bt, best_noise, text)
     loss = smooth_l1(pred, tokens_btvd[:, 1:], beta).mean()
     return BomOutput(loss, winners, scores)

@@ -1,0 +1,225 @@
+"""`deltaworld train pretrain | finetune`: Best-of-Many training of DeltaWorld on frozen delta tokens.
+
+pretrain: folders of videos (Kinetics-style), 8-frame clips at random gaps, no language (reference doc §2.2-2.3).
+finetune: LeRobot datasets, several views, the task string as instruction, suite-balanced, from official weights
+(DeltaWAM §4.3). Both: bf16 autocast, JSONL metrics, atomic checkpoints with the whole training state, `--resume`.
+"""
+
+import dataclasses
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Self
+
+import torch
+import torch.distributed as dist
+from deltatok.engine import (
+    Checkpointer,
+    JsonlLogger,
+    adamw,
+    distribute,
+    init_processes,
+    seed_everything,
+    warmup_constant,
+)
+from deltatok.hub import atomic_write
+from deltatok.train import ResumableSampler
+from torch.utils.data import DataLoader
+from tqdm import tqdm
+
+from deltatok import BackboneConfig
+from deltaworld.bom import bom_loss
+from deltaworld.cache import CachedClipDataset, TokenCache, build_cache, fingerprint
+from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
+from deltaworld.data import ClipConfig, ClipDataset, index_sources
+from deltaworld.pipeline import (
+    DELTATOK_KINETICS,
+    DELTAWORLD_KINETICS,
+    frozen_backbone,
+    frozen_tokenizer,
+    init_world,
+    text_encoder,
+    write_pipeline,
+)
+
+
+@dataclass
+class TrainConfig:
+    data: ClipConfig = field(default_factory=ClipConfig)
+    backbone: BackboneConfig = field(default_factory=BackboneConfig)
+    tokenizer: str = DELTATOK_KINETICS  # frozen DeltaTok: save_pretrained folder, official .bin, or hub id
+    model: DeltaWorldConfig = field(default_factory=DeltaWorldConfig.kinetics)
+    # Frozen T5 for instructions (hub id or folder); model "" = unconditioned (video pretraining).
+    text: TextEncoderConfig = field(default_factory=lambda: TextEncoderConfig(model=""))
+    init: str | None = None  # None: from scratch; a DeltaWorld folder; or official weights (.bin / hub id)
+    cache: str | None = None  # token-cache folder: built there on first use, then training reads tokens, never frames
+    out: str = "runs/deltaworld"
+    steps: int = 300_000
+    batch_size: int = 32  # clips per process
+    lr: float = 1e-4
+    weight_decay: float = 0.4
+    warmup_steps: int = 5000
+    grad_clip: float = 0.0  # 0: no clipping
+    num_candidates: int = 256  # Best-of-Many K
+    candidate_chunk: int = 64  # candidates per no-grad scoring forward (memory bound)
+    loss_beta: float = 0.1
+    bf16: bool = True
+    num_workers: int = 4
+    log_every: int = 10
+    save_every: int = 1000
+    resume: bool = False  # continue from out/checkpoints/latest: weights, optimiser, schedule, RNG, data position
+    device: str = "auto"
+    seed: int = 0
+
+
+@dataclass
+class PretrainConfig(TrainConfig):
+    @classmethod
+    def paper(cls) -> Self:
+        """The official Kinetics recipe: 8 frames at 512, gaps U(1/25, 1/3) s, crop (0.6, 1) + flip, AdamW 1e-4,
+        wd 0.4, 5k warm-up, K = 256 (32 GPUs x 32 clips)."""
+        return cls()
+
+    @classmethod
+    def tiny(cls) -> Self:
+        """Random tiny backbone, tiny model: minutes on a CPU with generated videos (tokenizer: pass a folder)."""
+        return cls(
+            data=ClipConfig(num_frames=6, resolution=64, crop_scale=(0.8, 1.0)),
+            backbone=BackboneConfig.tiny(),
+            tokenizer="",
+            model=dataclasses.replace(DeltaWorldConfig.tiny(), text_dim=0),
+            steps=200, batch_size=8, warmup_steps=20, num_candidates=32, candidate_chunk=32, num_workers=0,
+            save_every=100, log_every=10, bf16=False,
+        )  # fmt: skip
+
+
+@dataclass
+class FinetuneConfig(TrainConfig):
+    @classmethod
+    def paper(cls) -> Self:
+        """DeltaWAM's LIBERO adaptation: official Kinetics weights, 2 views, 10 frames at 512, gaps (1/20, 1/3) s,
+        crop (0.8, 1), no flip, T5-base instructions, lr 1e-4, 1k warm-up, clip 0.5, 50k steps."""
+        return cls(
+            data=ClipConfig(num_frames=10, gap_s=(1 / 20, 1 / 3), crop_scale=(0.8, 1.0), flip=False),
+            model=DeltaWorldConfig.paper(),
+            text=TextEncoderConfig.paper(),
+            init=DELTAWORLD_KINETICS,
+            steps=50_000, batch_size=2, warmup_steps=1000, grad_clip=0.5,
+        )  # fmt: skip
+
+    @classmethod
+    def tiny(cls) -> Self:
+        return cls(
+            data=ClipConfig(num_frames=6, resolution=64, gap_s=(1 / 20, 1 / 10), augment=False, flip=False),
+            backbone=BackboneConfig.tiny(),
+            tokenizer="",
+            model=DeltaWorldConfig.tiny(),
+            text=TextEncoderConfig(model=""),
+            steps=200, batch_size=8, warmup_steps=20, grad_clip=0.5, num_candidates=32, candidate_chunk=32,
+            num_workers=0, save_every=100, log_every=10, bf16=False,
+        )  # fmt: skip
+
+
+def make_dataset(config: TrainConfig, backbone, tokenizer, procs, length: int):
+    """On-the-fly clips, or the same clips from the token cache (built by the main process on first use)."""
+    if config.cache is None:
+        return ClipDataset(config.data, length)
+    if config.data.augment:
+        raise ValueError("a token cache holds un-augmented clips: set --data.no-augment with --cache")
+    folder = Path(config.cache)
+    sources, _, _ = index_sources(config.data)
+    expected = fingerprint(config.data, sources[0].views, config.tokenizer, config.backbone.model)
+    if procs.is_main and not (folder / "index.json").is_file():
+        build_cache(config.data, folder, backbone, tokenizer, config.tokenizer, config.backbone.model)
+    if procs.world_size > 1:
+        dist.barrier()
+    cache = TokenCache(folder)
+    cache.check(config.data, expected)
+    return CachedClipDataset(config.data, cache, length)
+
+
+def batch_tokens(batch: dict, backbone, tokenizer, device) -> torch.Tensor:
+    """(B, T, V, D) delta tokens of a batch: read from the cache, or encoded from its frames (frozen, no grad)."""
+    if "tokens" in batch:
+        return batch["tokens"].to(device)
+    frames = batch["frames"].to(device)  # (B, T, V, 3, R, R)
+    with torch.no_grad():
+        features = backbone(frames)
+        return tokenizer.tokenize(features, backbone.black(*frames.shape[-2:]))
+
+
+def train(config: TrainConfig) -> Path:
+    """Returns the folder of the final model (save_pretrained layout + pipeline.json)."""
+    procs = init_processes(config.device)
+    seed_everything(config.seed + procs.rank)
+    out = Path(config.out)
+    if procs.is_main:
+        atomic_write(
+            out / "config.json", lambda p: Path(p).write_text(json.dumps(dataclasses.asdict(config), indent=2))
+        )
+
+    tokenizer = frozen_tokenizer(config.tokenizer, procs.device)
+    if tokenizer.config.hidden_size != config.model.token_dim:
+        raise ValueError(
+            f"tokenizer width {tokenizer.config.hidden_size} != --model.token-dim {config.model.token_dim}: "
+            "make them equal"
+        )
+    backbone = frozen_backbone(config.backbone, procs.device)
+    texts = text_encoder(config.text, procs.device)
+    if texts is not None and texts.dim != config.model.text_dim:
+        raise ValueError(f"text encoder width {texts.dim} != --model.text-dim {config.model.text_dim}: they must match")
+    model = init_world(config.init, config.model).to(procs.device).train()
+    optimizer = adamw(model, config.lr, config.weight_decay)
+    scheduler = warmup_constant(optimizer, config.warmup_steps)
+    checkpoints = Checkpointer(out)
+    start = checkpoints.load(model, optimizer, scheduler)["step"] if config.resume else 0
+    net = distribute(model, procs)
+
+    data = make_dataset(config, backbone, tokenizer, procs, config.steps * config.batch_size * procs.world_size)
+    sampler = ResumableSampler(start, config.steps, config.batch_size, procs.rank, procs.world_size)
+    loader = DataLoader(data, config.batch_size, sampler=sampler, num_workers=config.num_workers, drop_last=True)
+    metrics = JsonlLogger(out / "metrics.jsonl", procs.is_main)
+    autocast = torch.autocast(procs.device.type, torch.bfloat16, enabled=config.bf16)
+
+    bar = tqdm(
+        zip(range(start, config.steps), loader, strict=False),
+        total=config.steps,
+        initial=start,
+        disable=not procs.is_main,
+    )
+    tick = time.perf_counter()
+    for step, batch in bar:
+        tokens = batch_tokens(batch, backbone, tokenizer, procs.device)
+        times = batch["times"].to(procs.device)
+        text = None
+        if texts is not None:
+            text = tuple(x.to(procs.device) for x in texts(list(batch["instruction"])))
+        with autocast:
+            result = bom_loss(model, tokens, times, text, config.num_candidates, config.candidate_chunk,
+                              config.loss_beta, net=net)  # fmt: skip
+        result.loss.backward()
+        clip = config.grad_clip if config.grad_clip > 0 else float("inf")
+        grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), clip)
+        optimizer.step()
+        scheduler.step()
+        optimizer.zero_grad(set_to_none=True)
+
+        done = step + 1
+        if done % config.log_every == 0 or done == config.steps:
+            rate = config.log_every * config.batch_size * procs.world_size / (time.perf_counter() - tick)
+            scores = result.scores_blk
+            metrics.log(step=done, loss=result.loss.item(), mean_candidate_loss=scores.mean().item(),
+                        grad_norm=grad_norm.item(), lr=scheduler.get_last_lr()[0], clips_per_s=rate,
+                        distinct_winners=result.winners_bl.unique().numel(), skipped=len(data.skipped))  # fmt: skip
+            bar.set_postfix(loss=f"{result.loss.item():.4f}")
+            tick = time.perf_counter()
+        if procs.is_main and (done % config.save_every == 0 or done == config.steps):
+            extra = {"train": dataclasses.asdict(config)}
+            checkpoints.save(done, model, model.config.to_dict(), optimizer, scheduler, extra)
+
+    final = out / "model"
+    if procs.is_main:
+        model.save_pretrained(final)
+        write_pipeline(final, config.backbone, config.tokenizer, config.text, config.data.resolution)
+    return final
