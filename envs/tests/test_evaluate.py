@@ -1,0 +1,106 @@
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import av
+import pytest
+from deltawam_envs.episode import EpisodeSpec, reset_args
+from deltawam_envs.evaluate import evaluate
+from deltawam_envs.pickplace import PickPlaceEnv
+from deltawam_envs.policies import PickPlaceExpert, RandomPolicy
+from deltawam_envs.results import read_records
+
+sys.path.insert(0, os.path.dirname(__file__))
+from helpers import FaultyExpert  # noqa: E402
+
+
+def _lines(path):
+    return [json.loads(x) for x in path.read_text().splitlines()]
+
+
+def test_parallel_evaluation_writes_records_summary_and_videos(tmp_path):
+    summary = evaluate(
+        PickPlaceExpert(), "builtin", trials=3, seeds=(0, 1), workers=2, resolution=64, out_dir=str(tmp_path)
+    )
+    records = _lines(tmp_path / "episodes.jsonl")
+    assert len(records) == 6 and len({r["key"] for r in records}) == 6
+    assert all(r["status"] == "ok" for r in records)
+    row = summary["tasks"]["builtin:pick_place"]
+    assert row["success_rate"] == pytest.approx(sum(r["success"] for r in records) / 6) and row["success_rate"] > 0.8
+    assert set(row["per_seed"]) == {"0", "1"}
+    saved = json.loads((tmp_path / "summary.json").read_text())
+    assert saved["suites"]["builtin"]["episodes"] == 6
+    config = json.loads((tmp_path / "config.json").read_text())
+    assert config["versions"]["mujoco"] == "3.3.0" and config["config"]["trials"] == 3
+    assert "| builtin:pick_place |" in (tmp_path / "summary.md").read_text()
+    videos = [r for r in records if r["video_path"]]
+    assert len(videos) == 1 and videos[0]["seed"] == 0 and videos[0]["trial"] == 0  # first k=1 per task
+    with av.open(videos[0]["video_path"]) as c:
+        frames = list(c.decode(video=0))
+    assert len(frames) == videos[0]["steps"] + 1 and (frames[0].width, frames[0].height) == (128, 64)
+
+
+def test_hung_and_crashed_episodes_are_errors_and_the_run_goes_on(tmp_path):
+    env = PickPlaceEnv()
+    env.reset(**reset_args(EpisodeSpec("builtin", "pick_place", 0, 1)))
+    trigger = env.block_pos()[:2]
+    env.close()
+    for mode, message in (("hang", "timeout"), ("crash", "worker died (exit code 3)")):
+        out = tmp_path / mode
+        evaluate(
+            FaultyExpert(trigger, mode), "builtin", trials=3, seeds=(0,), workers=1, resolution=32,
+            timeout_s=8, videos_per_task=0, out_dir=str(out),
+        )  # fmt: skip
+        by_trial = {r["trial"]: r for r in _lines(out / "episodes.jsonl")}
+        assert by_trial[1]["status"] == "error" and message in by_trial[1]["error"]
+        assert by_trial[0]["status"] == by_trial[2]["status"] == "ok" and by_trial[2]["success"]
+
+
+def test_resume_after_kill_skips_finished_episodes(tmp_path):
+    code = (
+        "from deltawam_envs.evaluate import evaluate; from deltawam_envs.policies import PickPlaceExpert; "
+        f"evaluate(PickPlaceExpert(), 'builtin', trials=12, seeds=(0,), workers=1, resolution=32, "
+        f"videos_per_task=0, out_dir={str(tmp_path)!r})"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], start_new_session=True)
+    log = tmp_path / "episodes.jsonl"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and (not log.is_file() or len(log.read_text().splitlines()) < 3):
+        time.sleep(0.1)
+    os.killpg(proc.pid, signal.SIGKILL)  # the run and its worker, mid-episode
+    proc.wait()
+    before = read_records(log)
+    assert 3 <= len(before) < 12
+    evaluate(
+        PickPlaceExpert(), "builtin", trials=12, seeds=(0,), workers=0, resolution=32, videos_per_task=0,
+        out_dir=str(tmp_path),
+    )  # fmt: skip
+    after = read_records(log)
+    assert after[: len(before)] == before
+    assert len(after) == 12 and len({r["key"] for r in after}) == 12  # nothing redone, nothing missing
+
+
+def test_random_policy_and_chunks(tmp_path):
+    class Chunked(PickPlaceExpert):  # the expert's action repeated as a 2-step chunk
+        def act(self, observation):
+            a = super().act(observation)
+            return [a, a]
+
+    s = evaluate(Chunked(), "builtin", trials=2, seeds=(3,), workers=0, resolution=32, out_dir=str(tmp_path / "c"))
+    assert s["tasks"]["builtin:pick_place"]["episodes"] == 2
+    s = evaluate(
+        RandomPolicy(), "builtin", trials=2, seeds=(3,), workers=0, resolution=32, max_steps=30,
+        out_dir=str(tmp_path / "r"),
+    )  # fmt: skip
+    assert s["tasks"]["builtin:pick_place"]["success_rate"] == 0.0
+    assert all(r["steps"] == 30 for r in read_records(tmp_path / "r" / "episodes.jsonl"))
+    with pytest.raises(TypeError, match="unknown evaluation option 'trails'"):
+        evaluate(RandomPolicy(), "builtin", trails=3)
+
+
+def test_libero_plus_is_skipped_with_a_message_when_absent(tmp_path, capsys):
+    s = evaluate(RandomPolicy(), ["libero_plus:camera"], trials=1, workers=0, out_dir=str(tmp_path))
+    assert s["tasks"] == {} and "LIBERO-Plus is not installed" in capsys.readouterr().out
