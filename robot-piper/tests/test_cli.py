@@ -36,6 +36,8 @@ def test_status_and_move_to_against_the_simulated_arm(capsys):
     assert main(["status", "--robot", "piper-sim"]) == 0
     out = capsys.readouterr().out
     assert "S-V1.8-8" in out and "joint6" in out
+    gap_mm = float(out.split("end-pose feedback")[1].split("mm")[0])
+    assert gap_mm < 0.5
     assert main(["move-to", "--joints", "20", "30", "-30", "0", "10", "0", "--degrees"]) == 0
     reached = json.loads(capsys.readouterr().out.split("reached (deg):")[1])
     assert abs(reached[0] - 20) < 0.3 and abs(reached[4] - 10) < 0.3

@@ -99,3 +99,14 @@ def test_send_uses_standard_ids_and_dlc_8():
     finally:
         bus.shutdown()
         spy.shutdown()
+
+
+@pytest.mark.parametrize(("firmware", "variant"), [("S-V1.8-8", "current"), ("S-V1.6-2", "legacy")])
+def test_session_picks_the_kinematics_of_the_firmware(firmware, variant):
+    from robot_piper.session import ArmConfig, ArmSession
+
+    with ArmSession(ArmConfig(sim=SimConfig(firmware=firmware, q0_rad=(0.3, 0.9, -0.8, 0.2, 0.3, 0.1)))) as s:
+        assert s.firmware == firmware and s.arm.kinematics.config.variant == variant
+        snap = s.driver.snapshot()
+        fk = s.arm.kinematics.fk(snap.q_rad, "link6")[:3, 3]
+        assert np.linalg.norm(fk - snap.end_pose_xyz_rpy[:3]) < 5e-4  # URDF FK = the arm's reported flange pose

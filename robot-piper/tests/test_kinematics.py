@@ -93,3 +93,10 @@ def test_rotation_helpers_round_trip():
     x, y, z, w = quat_from_matrix(R)
     assert math.isclose(x * x + y * y + z * z + w * w, 1.0)
     assert dh_variant("S-V1.6-2") == "legacy" and dh_variant("S-V1.8-8") == "current" and dh_variant(None) == "current"
+
+
+def test_legacy_urdf_matches_legacy_dh():
+    legacy = PiperKinematics(KinematicsConfig(variant="legacy"))
+    rng = np.random.default_rng(5)
+    for q in rng.uniform(legacy.config.limits.lower(), legacy.config.limits.upper(), (10, 6)):
+        assert np.linalg.norm(legacy.fk(q, "link6")[:3, 3] - dh_fk(q, "legacy")[:3, 3]) < 2.5e-4

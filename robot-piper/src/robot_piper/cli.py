@@ -82,6 +82,10 @@ def _print_status(session: ArmSession) -> None:
         print(f"{JOINT_NAMES[j]:<8}{q:>10.2f}{str(s.enabled_joints[j]):>9}{lim_s:>22}{temp:>8}")
     if s.gripper is not None:
         print(f"gripper       {s.gripper.opening_m * 1000:.1f} mm, enabled {s.gripper.enabled}")
+    if s.q_rad is not None and s.end_pose_xyz_rpy is not None:  # the URDF checked against the arm's own FK
+        kin = session.arm.kinematics
+        gap_mm = np.linalg.norm(kin.fk(s.q_rad, "link6")[:3, 3] - s.end_pose_xyz_rpy[:3]) * 1000
+        print(f"kinematics    {kin.config.variant} URDF; FK vs end-pose feedback {gap_mm:.2f} mm")
     c = session.driver.state.counters
     print(f"frames        {c.frames} ({c.undecodable} undecodable, {c.unknown_id} unknown id, {c.error_frames} error)")
 

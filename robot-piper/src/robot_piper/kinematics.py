@@ -17,13 +17,17 @@ FINGER_JOINTS = ("joint7", "joint8")
 FLANGE_FRAME = "link6"
 
 
-def packaged_urdf() -> Path:
-    return Path(str(resources.files("robot_piper") / "urdf" / "piper.urdf"))
+URDF_FILES = {"current": "piper.urdf", "legacy": "piper_pre_s_v163.urdf"}  # see dh.THETA_OFFSET_RAD
+
+
+def packaged_urdf(variant: str = "current") -> Path:
+    return Path(str(resources.files("robot_piper") / "urdf" / URDF_FILES[variant]))
 
 
 @dataclass(frozen=True)
 class KinematicsConfig:
-    urdf_path: str = ""  # empty: the URDF shipped in the package (firmware >= S-V1.6-3 kinematics)
+    variant: str = "auto"  # "current" (fw >= S-V1.6-3), "legacy", or "auto": from the firmware read at connect
+    urdf_path: str = ""  # empty: the URDF shipped in the package for the variant
     tcp_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.145)  # TCP in the link6 frame; (0, 0, 0) = flange
     limits: JointLimits = field(default_factory=lambda: SDK_LIMITS)
     seed_margin_rad: float = 1e-4  # seeds sit this far inside the limits: PlaCo's bounds are hard (placo #6)
@@ -53,7 +57,8 @@ class PiperKinematics:
 
     def __init__(self, config: KinematicsConfig | None = None):
         self.config = config or KinematicsConfig()
-        self.urdf_path = Path(self.config.urdf_path) if self.config.urdf_path else packaged_urdf()
+        variant = "current" if self.config.variant == "auto" else self.config.variant
+        self.urdf_path = Path(self.config.urdf_path) if self.config.urdf_path else packaged_urdf(variant)
         self.robot = placo.RobotWrapper(str(self.urdf_path), placo.Flags.ignore_collisions)
         lo, hi = self.config.limits.lower(), self.config.limits.upper()
         for name, a, b in zip(JOINT_NAMES, lo, hi, strict=True):

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import os
 from dataclasses import dataclass, field
 
+from .dh import dh_variant
 from .driver import BusConfig, PiperDriver
 from .kinematics import KinematicsConfig, PiperKinematics
 from .safety import SafeArm, SafetyConfig
@@ -44,7 +46,7 @@ class ArmSession:
         if cfg.robot == "piper-sim":
             # a private virtual channel per session so that parallel sessions in one process never cross-talk
             channel = f"{cfg.sim.channel}-{os.getpid()}-{next(_sim_channels)}"
-            self.sim = SimulatedPiper(SimConfig(**{**cfg.sim.__dict__, "channel": channel})).start()
+            self.sim = SimulatedPiper(dataclasses.replace(cfg.sim, channel=channel)).start()
             bus_cfg = BusConfig("virtual", channel, cfg.bus.bitrate)
         try:
             self.driver = PiperDriver(bus_cfg.open(), owns_bus=True).start()
@@ -55,7 +57,10 @@ class ArmSession:
                 )
             self.firmware = self.driver.query_firmware()
             self.limit_replies = self.driver.query_limits()
-            self.arm = SafeArm(self.driver, cfg.safety, PiperKinematics(cfg.kinematics))
+            kin_cfg = cfg.kinematics
+            if kin_cfg.variant == "auto":  # the J2/J3 DH offsets changed with S-V1.6-3
+                kin_cfg = dataclasses.replace(kin_cfg, variant=dh_variant(self.firmware))
+            self.arm = SafeArm(self.driver, cfg.safety, PiperKinematics(kin_cfg))
         except BaseException:
             self.close()
             raise

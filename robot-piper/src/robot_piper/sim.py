@@ -17,7 +17,7 @@ import can
 import numpy as np
 
 from . import codec
-from .dh import dh_fk, rpy_from_matrix
+from .dh import dh_fk, dh_variant, rpy_from_matrix
 from .limits import N_JOINTS, SDK_LIMITS, JointLimits
 
 FALLING_JOINTS = (1, 2)  # J2 and J3 carry the arm's weight; unpowered they drop to their rest at 0
@@ -235,7 +235,7 @@ class SimulatedPiper:
         arm_status = int(status) if status not in (None, False) else a.arm_status
         q_meas = a.q + self._rng.normal(0.0, 2e-5, N_JOINTS)  # encoder noise: a few millidegrees
         moving = bool(np.any(np.abs(a.target - a.q) > 1e-4))
-        T = dh_fk(a.q)
+        T = dh_fk(a.q, dh_variant(self.config.firmware))
         pose = (*T[:3, 3], *rpy_from_matrix(T[:3, :3]))
         frames: list = [
             codec.ArmStatus(a.ctrl_mode, arm_status, a.move_mode, 0, int(moving), 0, 0),
