@@ -11,6 +11,7 @@ import dataclasses
 import math
 import os
 import platform
+import sys
 import time
 from dataclasses import dataclass
 
@@ -18,7 +19,7 @@ import numpy as np
 from tqdm import tqdm
 
 from .kinematics import PiperKinematics
-from .safety import SafetyConfig
+from .safety import SafetyConfig, SafetyError
 from .session import ArmConfig, ArmSession
 
 
@@ -37,6 +38,7 @@ def control_loop(cfg: BenchConfig) -> dict[str, float]:
     starts = np.empty(n)
     send_s = np.empty(n)
     errors = np.empty(n)
+    refused = 0
     with ArmSession(arm_cfg) as session:
         arm, driver = session.arm, session.driver
         q0 = arm.enable()
@@ -47,7 +49,10 @@ def control_loop(cfg: BenchConfig) -> dict[str, float]:
             snap = driver.snapshot()
             phase = 2 * math.pi * 0.2 * (starts[i] - t0)
             target = center + 0.3 * math.sin(phase) * np.array([1.0, 0.5, 0.5, 1.0, 1.0, 1.0])
-            arm.move_joints(target)
+            try:
+                arm.move_joints(target)
+            except SafetyError:  # stale feedback on an overloaded host: the arm is held, the loop goes on
+                refused += 1
             send_s[i] = time.perf_counter() - starts[i]
             errors[i] = float(np.max(np.abs(snap.q_rad - arm.last_target_rad)))
             next_t += period
@@ -57,6 +62,8 @@ def control_loop(cfg: BenchConfig) -> dict[str, float]:
     jitter_ms = np.abs(np.diff(starts) - period) * 1000
     return {
         "ticks": n,
+        "refused_ticks": refused,
+        "gil_switch_interval_ms": sys.getswitchinterval() * 1000,
         "period_mean_ms": float(np.mean(np.diff(starts)) * 1000),
         "jitter_p50_ms": float(np.percentile(jitter_ms, 50)),
         "jitter_p99_ms": float(np.percentile(jitter_ms, 99)),
