@@ -31,6 +31,7 @@ class CliConfig:
     channel: str = "can0"
     speed_pct: int = 50
     max_speed_rad_s: float = 1.0
+    feedback_timeout_s: float = 0.05  # feedback older than this holds the arm and refuses commands
     joints: tuple[float, ...] = ()  # move-to / record: joint targets
     degrees: bool = False  # joints are given in degrees
     gripper_m: float | None = None
@@ -44,7 +45,9 @@ class CliConfig:
     camera_rate_hz: float = 15.0
 
     def arm_config(self) -> ArmConfig:
-        safety = SafetyConfig(speed_pct=self.speed_pct, max_speed_rad_s=self.max_speed_rad_s)
+        safety = SafetyConfig(
+            speed_pct=self.speed_pct, max_speed_rad_s=self.max_speed_rad_s, feedback_timeout_s=self.feedback_timeout_s
+        )
         return ArmConfig(robot=self.robot, bus=BusConfig(self.interface, self.channel), safety=safety)
 
     def joint_targets_rad(self) -> np.ndarray:
@@ -146,6 +149,7 @@ def parse_args(argv: list[str] | None = None) -> tuple[str, CliConfig]:
     p.add_argument("--channel")
     p.add_argument("--speed-pct", type=int, dest="speed_pct")
     p.add_argument("--max-speed-rad-s", type=float, dest="max_speed_rad_s")
+    p.add_argument("--feedback-timeout-s", type=float, dest="feedback_timeout_s")
     p.add_argument("--joints", type=float, nargs=N_JOINTS, help="six joint targets (rad, or deg with --degrees)")
     p.add_argument("--degrees", action="store_true", default=None)
     p.add_argument("--gripper-m", type=float, dest="gripper_m", help="gripper opening, metres")
