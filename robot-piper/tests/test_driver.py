@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from robot_piper import codec
 from robot_piper.driver import BusConfig, EnableError, PiperDriver
+from robot_piper.limits import SDK_LIMITS
 from robot_piper.sim import Fault, SimConfig, SimulatedPiper
 
 
@@ -45,7 +46,7 @@ def test_feedback_rates_are_the_real_ones(sim_driver):
 def test_enable_verifies_every_joint(sim_driver):
     sim, d, channel = sim_driver
     d.set_mode(50)
-    d.send_joint_targets(d.snapshot().q_rad)
+    d.send_joint_targets(SDK_LIMITS.clip(d.snapshot().q_rad))  # measured q at a 0 bound reads past it
     d.enable()
     assert d.snapshot().all_enabled
     d.send_joint_targets([0.3, 0.4, -0.4, 0.0, 0.0, 0.0])
@@ -80,7 +81,7 @@ def test_context_manager_pins_target_to_measured_position():
         with PiperDriver(BusConfig("virtual", channel).open(), True) as d:
             assert d.wait_for_feedback(2.0)
             d.set_mode(100)
-            d.send_joint_targets(d.snapshot().q_rad)
+            d.send_joint_targets(SDK_LIMITS.clip(d.snapshot().q_rad))  # measured q at a 0 bound reads past it
             d.enable()
             d.send_joint_targets([1.0, 1.0, -1.0, 0.0, 0.0, 0.0])
             assert d.state.wait_for(lambda s: s.q_rad[0] > 0.2, 2.0)

@@ -4,6 +4,7 @@ import time
 
 import numpy as np
 from robot_piper.driver import BusConfig, PiperDriver
+from robot_piper.limits import SDK_LIMITS
 from robot_piper.sim import SimConfig, SimulatedPiper
 
 
@@ -31,7 +32,7 @@ def test_disable_drops_a_raised_arm_and_quick_stop_descends_slowly():
     sim, d = _pair("sim-fall")
     try:
         d.set_mode(100)
-        d.send_joint_targets(d.snapshot().q_rad)
+        d.send_joint_targets(SDK_LIMITS.clip(d.snapshot().q_rad))  # measured q at a 0 bound reads past it
         d.enable()
         d.quick_stop()
         time.sleep(0.3)

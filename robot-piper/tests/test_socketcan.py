@@ -4,6 +4,7 @@ import os
 
 import pytest
 from robot_piper.driver import BusConfig, PiperDriver
+from robot_piper.limits import SDK_LIMITS
 from robot_piper.sim import SimConfig, SimulatedPiper
 
 CHANNEL = os.environ.get("ROBOT_PIPER_VCAN", "vcan0")
@@ -18,6 +19,6 @@ def test_driver_and_sim_over_socketcan():
         assert d.wait_for_feedback(2.0)
         assert d.query_firmware() == "S-V1.8-8"
         d.set_mode(50)
-        d.send_joint_targets(d.snapshot().q_rad)
+        d.send_joint_targets(SDK_LIMITS.clip(d.snapshot().q_rad))  # measured q at a 0 bound reads past it
         d.enable()
         assert d.snapshot().all_enabled

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import can
 
 from . import codec
-from .limits import N_JOINTS
+from .limits import N_JOINTS, SDK_LIMITS
 from .state import Snapshot, StateCache
 
 log = logging.getLogger(__name__)
@@ -93,7 +93,7 @@ class PiperDriver:
     def __exit__(self, *exc) -> None:
         snap = self.snapshot()
         if snap.q_rad is not None and snap.all_enabled:  # pin the target to where the arm is: no motion after us
-            self.send_joint_targets(snap.q_rad)
+            self.send_joint_targets(SDK_LIMITS.clip(snap.q_rad))
         self.close()
 
     # --- receive ---------------------------------------------------------------------------------------------

@@ -153,6 +153,11 @@ class SafeArm:
             raise SafetyError(f"arm reports an error: {self.reason}")
         return s
 
+    def _pin(self, q_measured_rad: np.ndarray) -> np.ndarray:
+        """A measured position as a target: clipped into the SDK limits, since encoder noise at a rest bound (J2, J3
+        at 0) reads slightly beyond it and the firmware answers such a target with arm_status 4."""
+        return self.config.limits.clip(q_measured_rad)
+
     def _require_motion_allowed(self) -> Snapshot:
         if self.mode in (ArmMode.FAULT, ArmMode.STOPPED, ArmMode.DISABLED, ArmMode.CONNECTED):
             raise SafetyError(f"arm is {self.mode.value}{': ' + self.reason if self.reason else ''}")
@@ -168,13 +173,13 @@ class SafeArm:
                 self._enter(ArmMode.FAULT, "firmware limits look corrupted: " + "; ".join(problems), "error")
                 raise SafetyError(self.reason)
             self.driver.set_mode(1)  # creep speed while the stale target of a previous run may still be active
-            self.driver.send_joint_targets(s.q_rad)
+            self.driver.send_joint_targets(self._pin(s.q_rad))
             try:
                 self.driver.enable(self.config.enable_timeout_s)
             except Exception as e:
                 self._enter(ArmMode.FAULT, f"enable failed: {e}", "error")
                 raise SafetyError(self.reason) from e
-            q = self._fresh_state().q_rad
+            q = self._pin(self._fresh_state().q_rad)
             self.driver.send_joint_targets(q)
             self.driver.set_mode(self.config.speed_pct)
             self.last_target_rad = q.copy()
@@ -198,8 +203,8 @@ class SafeArm:
         """Keep the arm where it is: the target is the last safe target (the measured position if none)."""
         with self._lock:
             q = self.last_target_rad
-            if q is None:
-                q = self.driver.snapshot().q_rad
+            if q is None and self.driver.snapshot().q_rad is not None:
+                q = self._pin(self.driver.snapshot().q_rad)
             if q is not None:
                 self.driver.send_joint_targets(q)
                 self.last_target_rad = np.array(q)
@@ -241,7 +246,7 @@ class SafeArm:
                 return
             self.mode = ArmMode.ENABLED  # _fresh_state re-enters FAULT if the error persists
             try:
-                q = self._fresh_state().q_rad
+                q = self._pin(self._fresh_state().q_rad)
             except SafetyError:
                 self.mode = ArmMode.FAULT
                 raise

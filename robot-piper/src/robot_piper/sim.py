@@ -181,7 +181,8 @@ class SimulatedPiper:
                     # the controller keeps the latest target whatever the state: the startup lunge
                     for k, v in enumerate(values):
                         j = 2 * p + k
-                        if not SDK_LIMITS.lower_rad[j] - 1e-3 <= v <= SDK_LIMITS.upper_rad[j] + 1e-3:
+                        lo, hi = self.config.limits.lower_rad[j], self.config.limits.upper_rad[j]
+                        if not lo - 2e-5 <= v <= hi + 2e-5:  # strict but for the 1 mdeg wire step
                             a.arm_status = 4
                         else:
                             a.target[j] = v
