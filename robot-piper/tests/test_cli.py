@@ -1,4 +1,7 @@
 import json
+import os
+import subprocess
+import sys
 
 from mcap.reader import make_reader
 from robot_piper.cli import PRESETS, main, parse_args
@@ -82,3 +85,35 @@ def test_record_writes_an_mcap(tmp_path):
 def test_connection_failure_is_reported_not_raised(capsys):
     assert main(["status", "--robot", "piper", "--interface", "virtual", "--channel", "nobody-here"]) == 1
     assert "no complete feedback" in capsys.readouterr().err
+
+
+def test_a_served_simulated_arm_outlives_commands(capsys):
+    # `robot-piper sim` in another process on udp_multicast; enable in one command, status in the next
+    group = f"239.74.{os.getpid() % 250}.{(os.getpid() // 250) % 250 + 1}"
+    server = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "robot_piper.cli",
+            "sim",
+            "--interface",
+            "udp_multicast",
+            "--channel",
+            group,
+            "--sim-duration-s",
+            "30",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert "simulated PiPER" in server.stdout.readline()
+        real = ["--robot", "piper", "--interface", "udp_multicast", "--channel", group, "--feedback-timeout-s", "0.25"]
+        assert main(["enable", *real]) == 0
+        capsys.readouterr()
+        assert main(["status", *real]) == 0
+        out = capsys.readouterr().out
+        assert out.count("True") >= 6  # still enabled: the state lives in the served arm, not in the command
+    finally:
+        server.terminate()
+        server.wait(10)

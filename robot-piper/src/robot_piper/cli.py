@@ -1,5 +1,7 @@
-"""`robot-piper status|enable|disable|move-to|record`, against a real arm (`--robot piper --interface socketcan
---channel can0`) or the simulated one (`--robot piper-sim`, the default: a fresh simulated arm in this process)."""
+"""`robot-piper status|enable|disable|move-to|record|sim`, against a real arm (`--robot piper --interface socketcan
+--channel can0`) or the simulated one: `--robot piper-sim` (the default) starts a fresh simulated arm inside the
+command; `robot-piper sim --interface udp_multicast --channel 239.74.163.2` (or socketcan vcan0) serves one that
+outlives commands, which then talk to it with `--robot piper` and the same interface and channel."""
 
 from __future__ import annotations
 
@@ -22,6 +24,7 @@ from .recorder import McapRecorder
 from .recording import SessionRecording
 from .safety import SafetyConfig, SafetyError
 from .session import ROBOTS, ArmConfig, ArmSession
+from .sim import SimConfig, SimulatedPiper
 
 
 @dataclass(frozen=True)
@@ -43,6 +46,7 @@ class CliConfig:
     state_hz: float = 50.0
     cameras: tuple[str, ...] = ()  # name=source, e.g. front=0 wrist=/dev/video2 front=synthetic
     camera_rate_hz: float = 15.0
+    sim_duration_s: float = 0.0  # sim: serve this long; 0 = until interrupted
 
     def arm_config(self) -> ArmConfig:
         safety = SafetyConfig(
@@ -102,7 +106,22 @@ def _move(session: ArmSession, cfg: CliConfig) -> None:
     print("reached (deg):", np.round(np.degrees(q), 2).tolist())
 
 
+def serve_sim(cfg: CliConfig) -> int:
+    sim_cfg = SimConfig(interface=cfg.interface, channel=cfg.channel)
+    print(f"simulated PiPER on {cfg.interface}:{cfg.channel} (Ctrl-C stops)", flush=True)
+    with SimulatedPiper(sim_cfg):
+        t_end = time.monotonic() + cfg.sim_duration_s if cfg.sim_duration_s > 0 else math.inf
+        try:
+            while time.monotonic() < t_end:
+                time.sleep(min(0.2, max(0.0, t_end - time.monotonic())))
+        except KeyboardInterrupt:
+            pass
+    return 0
+
+
 def run(command: str, cfg: CliConfig) -> int:
+    if command == "sim":
+        return serve_sim(cfg)
     with ArmSession(cfg.arm_config()) as session:
         arm = session.arm
         if command == "status":
@@ -142,7 +161,7 @@ def run(command: str, cfg: CliConfig) -> int:
 def parse_args(argv: list[str] | None = None) -> tuple[str, CliConfig]:
     d = CliConfig()
     p = argparse.ArgumentParser(prog="robot-piper", description=__doc__)
-    p.add_argument("command", choices=["status", "enable", "disable", "move-to", "record"])
+    p.add_argument("command", choices=["status", "enable", "disable", "move-to", "record", "sim"])
     p.add_argument("--preset", choices=sorted(PRESETS), default=None, help="start from a preset, then apply options")
     p.add_argument("--robot", choices=ROBOTS)
     p.add_argument("--interface", help=f"python-can interface (default {d.interface}; piper-sim uses virtual)")
@@ -161,6 +180,7 @@ def parse_args(argv: list[str] | None = None) -> tuple[str, CliConfig]:
     p.add_argument("--state-hz", type=float, dest="state_hz")
     p.add_argument("--camera", action="append", dest="cameras", help="name=source (OpenCV index/path or synthetic)")
     p.add_argument("--camera-rate-hz", type=float, dest="camera_rate_hz")
+    p.add_argument("--sim-duration-s", type=float, dest="sim_duration_s", help="sim: seconds to serve (0: forever)")
     args = vars(p.parse_args(argv))
     command, preset = args.pop("command"), args.pop("preset")
     base = PRESETS[preset] if preset else d
