@@ -83,7 +83,18 @@ def test_record_writes_an_mcap(tmp_path):
 
 
 def test_connection_failure_is_reported_not_raised(capsys):
-    assert main(["status", "--robot", "piper", "--interface", "virtual", "--channel", "nobody-here"]) == 1
+    argv = [
+        "status",
+        "--robot",
+        "piper",
+        "--interface",
+        "virtual",
+        "--channel",
+        "nobody-here",
+        "--connect-timeout-s",
+        "0.3",
+    ]
+    assert main(argv) == 1
     assert "no complete feedback" in capsys.readouterr().err
 
 

@@ -40,6 +40,10 @@ def test_known_bytes_of_feedback_captures():
     assert (m.joint, m.voltage_v, m.driver_temp_c, m.motor_temp_c, m.enabled) == (0, 48.0, 25, 25, True)
     j = codec.decode_frame(0x2A6, bytes.fromhex("00015f90ffff5038"))
     assert j.pair == 1 and j.values == pytest.approx((math.pi / 2, -math.pi / 4))
+    # zero-pose flange of the SDK's DH: X 56.128 mm = 56128 um; pair 1 = Z 213.266 mm, RX 0; pair 2 = RY 85 deg, RZ 0
+    x = codec.decode_frame(0x2A2, (56128).to_bytes(4, "big") + bytes(4))
+    assert x.pair == 0 and x.values == pytest.approx((0.056128, 0.0))
+    assert codec.EndPoseFeedback(2, (math.radians(85.0), 0.0)).encode() == bytes.fromhex("00014c0800000000")
     g = codec.decode_frame(0x2A8, bytes.fromhex("0000c35003e84000"))
     assert g.opening_m == pytest.approx(0.05) and g.effort_nm == pytest.approx(1.0) and g.enabled
     h = codec.decode_frame(0x253, bytes.fromhex("03e8fc1800000bb8"))

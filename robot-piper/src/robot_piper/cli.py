@@ -35,6 +35,7 @@ class CliConfig:
     speed_pct: int = 50
     max_speed_rad_s: float = 1.0
     feedback_timeout_s: float = 0.05  # feedback older than this holds the arm and refuses commands
+    connect_timeout_s: float = 2.0  # how long to wait for the first complete feedback
     joints: tuple[float, ...] = ()  # move-to / record: joint targets
     degrees: bool = False  # joints are given in degrees
     gripper_m: float | None = None
@@ -52,7 +53,8 @@ class CliConfig:
         safety = SafetyConfig(
             speed_pct=self.speed_pct, max_speed_rad_s=self.max_speed_rad_s, feedback_timeout_s=self.feedback_timeout_s
         )
-        return ArmConfig(robot=self.robot, bus=BusConfig(self.interface, self.channel), safety=safety)
+        bus = BusConfig(self.interface, self.channel)
+        return ArmConfig(robot=self.robot, bus=bus, safety=safety, feedback_timeout_s=self.connect_timeout_s)
 
     def joint_targets_rad(self) -> np.ndarray:
         if len(self.joints) != N_JOINTS:
@@ -169,6 +171,7 @@ def parse_args(argv: list[str] | None = None) -> tuple[str, CliConfig]:
     p.add_argument("--speed-pct", type=int, dest="speed_pct")
     p.add_argument("--max-speed-rad-s", type=float, dest="max_speed_rad_s")
     p.add_argument("--feedback-timeout-s", type=float, dest="feedback_timeout_s")
+    p.add_argument("--connect-timeout-s", type=float, dest="connect_timeout_s")
     p.add_argument("--joints", type=float, nargs=N_JOINTS, help="six joint targets (rad, or deg with --degrees)")
     p.add_argument("--degrees", action="store_true", default=None)
     p.add_argument("--gripper-m", type=float, dest="gripper_m", help="gripper opening, metres")
