@@ -50,6 +50,8 @@ def test_enable_verifies_every_joint(sim_driver):
     d.enable()
     assert d.snapshot().all_enabled
     d.send_joint_targets([0.3, 0.4, -0.4, 0.0, 0.0, 0.0])
+    # while moving, the high-speed frames report the joint speed (50 % of 3 rad/s)
+    assert d.state.wait_for(lambda s: s.high_speed[0] is not None and s.high_speed[0].speed_rad_s > 1.0, 1.0)
     assert d.state.wait_for(lambda s: abs(s.q_rad[0] - 0.3) < 1e-3, 3.0)
 
 

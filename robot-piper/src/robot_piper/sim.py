@@ -53,6 +53,7 @@ class _ArmModel:
     q: np.ndarray
     target: np.ndarray
     enabled: np.ndarray = field(default_factory=lambda: np.zeros(N_JOINTS, bool))
+    qd: np.ndarray = field(default_factory=lambda: np.zeros(N_JOINTS))
     ctrl_mode: int = 0
     move_mode: int = codec.MoveMode.P
     speed_pct: int = 0
@@ -215,6 +216,7 @@ class SimulatedPiper:
         a, cfg = self.arm, self.config
         following = a.ctrl_mode == codec.CtrlMode.CAN and a.move_mode == codec.MoveMode.J and a.arm_status == 0
         max_step = cfg.max_speed_rad_s * max(a.speed_pct, 1) / 100.0 * dt
+        q_before = a.q.copy()
         for j in range(N_JOINTS):
             if not a.enabled[j]:
                 if j in FALLING_JOINTS:
@@ -224,6 +226,7 @@ class SimulatedPiper:
                     a.q[j] += np.clip(-a.q[j], -cfg.quick_stop_speed_rad_s * dt, cfg.quick_stop_speed_rad_s * dt)
             elif following:
                 a.q[j] += np.clip(a.target[j] - a.q[j], -max_step, max_step)
+        a.qd = (a.q - q_before) / dt
         if a.gripper_enabled:
             step = cfg.gripper_speed_m_s * dt
             a.gripper_m += float(np.clip(a.gripper_target_m - a.gripper_m, -step, step))
@@ -245,7 +248,7 @@ class SimulatedPiper:
             codec.GripperFeedback(
                 a.gripper_m, a.gripper_effort_nm if a.gripper_enabled else 0.0, 0x40 if a.gripper_enabled else 0x00
             ),
-            *(codec.MotorHighSpeed(j, 0.0, 0.1 if a.enabled[j] else 0.0, a.q[j]) for j in range(N_JOINTS)),
+            *(codec.MotorHighSpeed(j, a.qd[j], 0.1 if a.enabled[j] else 0.0, a.q[j]) for j in range(N_JOINTS)),
         ]
         if tick % self.config.low_speed_divider == 0:
             frames += [codec.MotorLowSpeed(j, 48.0, 25, 25, 0x40 if a.enabled[j] else 0x00) for j in range(N_JOINTS)]
