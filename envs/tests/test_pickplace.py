@@ -134,3 +134,14 @@ def test_missing_gl_backend_names_the_backends_to_try():
     r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
     assert r.returncode != 0
     assert "GLBackendError" in r.stderr and "MUJOCO_GL=egl" in r.stderr and "osmesa" in r.stderr
+
+
+def test_gymnasium_make_and_env_checker():
+    import gymnasium as gym
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make("deltawam_envs/PickPlace-v0", resolution=32)
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, _ = env.reset(seed=0)
+    assert obs["agentview"].shape == (32, 32, 3)
+    env.close()

@@ -69,5 +69,9 @@ class DeltaWAMEnv(gym.Env):
 
     agent_camera: str = "agentview"
 
+    def rerender(self) -> dict:
+        """Render both views of the current state again (what a step spends on rendering)."""
+        return self._observe()
+
     def after_state_edit(self):
         """Called after the simulator state or model was edited in place (perturbations)."""

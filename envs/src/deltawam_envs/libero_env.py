@@ -90,8 +90,11 @@ class LiberoEnv(DeltaWAMEnv):
 
     def after_state_edit(self):
         self._env.env.sim.forward()
-        self._env.env._update_observables(force=True)
-        self._raw = self._env.env._get_observations(force_update=True)
+        self.rerender()
+
+    def rerender(self) -> dict:
+        self._raw = self._env.env._get_observations(force_update=True)  # updates (renders) every observable once
+        return self._observe()
 
     def close(self):
         env, self._env = getattr(self, "_env", None), None

@@ -68,7 +68,7 @@ class PickPlaceEnv(DeltaWAMEnv):
         if "state" in options:
             self.set_state(options["state"])
             return
-        rng = np.random.default_rng(seed)
+        rng = self.np_random  # Gymnasium's generator: seeded by reset(seed=...), continued by reset()
         points = _separated_points(rng, 4)
         self.layout = Layout(points[1:], int(rng.integers(3)), int(rng.integers(len(PHRASES))))
         self._apply_layout()
