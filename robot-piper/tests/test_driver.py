@@ -113,3 +113,29 @@ def test_session_picks_the_kinematics_of_the_firmware(firmware, variant):
         snap = s.driver.snapshot()
         fk = s.arm.kinematics.fk(snap.q_rad, "link6")[:3, 3]
         assert np.linalg.norm(fk - snap.end_pose_xyz_rpy[:3]) < 5e-4  # URDF FK = the arm's reported flange pose
+
+
+class _FlakyBus(can.BusABC):
+    """Fails the first `failures` sends with ENOBUFS, as a full socketcan TX queue does (python-can #2004)."""
+
+    def __init__(self, failures):
+        super().__init__(channel="flaky")
+        self.failures, self.sent = failures, []
+
+    def send(self, msg, timeout=None):
+        if self.failures > 0:
+            self.failures -= 1
+            raise can.CanOperationError("No buffer space available", 105)
+        self.sent.append(msg)
+
+    def _recv_internal(self, timeout):
+        return None, False
+
+
+def test_send_retries_a_full_tx_queue_then_gives_up():
+    bus = _FlakyBus(failures=2)
+    d = PiperDriver(bus, send_retries=3)
+    d.send(codec.MotorEnable(7, True))
+    assert len(bus.sent) == 1 and d.send_failures == 2
+    with pytest.raises(can.CanOperationError):
+        PiperDriver(_FlakyBus(failures=10), send_retries=3).send(codec.MotorEnable(7, True))
