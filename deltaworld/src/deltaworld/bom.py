@@ -69,12 +69,13 @@ def bom_loss(
     beta: float = 0.1,
     noise_blkh: torch.Tensor | None = None,
     net: torch.nn.Module | None = None,
+    generator: torch.Generator | None = None,
 ) -> BomOutput:
     """Best-of-Many Smooth-L1 on a clip of delta tokens (B, T, V, D) at times (B, T) in seconds. `net` (default: the
     model) runs the winners' forward with gradients: pass the DDP-wrapped model so gradients are all-reduced."""
     b, t, _, _ = tokens_btvd.shape
     if noise_blkh is None:
-        noise_blkh = model.sample_noise(b, t - 1, num_candidates, device=tokens_btvd.device)
+        noise_blkh = model.sample_noise(b, t - 1, num_candidates, device=tokens_btvd.device, generator=generator)
     assert noise_blkh.shape[:2] == (b, t - 1), f"noise {tuple(noise_blkh.shape)} for {t - 1} predicted frames"
     with torch.no_grad():
         modulation = model.modulation(text)

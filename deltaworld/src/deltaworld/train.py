@@ -195,9 +195,11 @@ def train(config: TrainConfig) -> Path:
         text = None
         if texts is not None:
             text = tuple(x.to(procs.device) for x in texts(list(batch["instruction"])))
+        # Query noise is a function of (seed, step, rank) alone, so a resumed run draws exactly what it would have.
+        noise_rng = torch.Generator(procs.device).manual_seed(hash((config.seed, step, procs.rank)) % 2**62)
         with autocast:
             result = bom_loss(model, tokens, times, text, config.num_candidates, config.candidate_chunk,
-                              config.loss_beta, net=net)  # fmt: skip
+                              config.loss_beta, net=net, generator=noise_rng)  # fmt: skip
         result.loss.backward()
         clip = config.grad_clip if config.grad_clip > 0 else float("inf")
         grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), clip)

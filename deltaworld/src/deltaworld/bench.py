@@ -1,0 +1,118 @@
+"""`deltaworld bench`: the cost of a Best-of-Many training step (K = 1 vs K = 256) and of multi-sample rollouts, at
+the paper size, on the machine it runs on. Each case runs in a fresh process so its peak memory is its own."""
+
+import dataclasses
+import multiprocessing as mp
+import platform
+from dataclasses import dataclass, field
+
+import torch
+from deltatok.bench import describe, median_seconds
+from deltatok.engine import adamw
+
+from deltaworld.bom import bom_loss
+from deltaworld.configuration import DeltaWorldConfig
+from deltaworld.modeling_deltaworld import DeltaWorld
+from deltaworld.rollout import rollout
+
+
+@dataclass
+class BenchConfig:
+    model: DeltaWorldConfig = field(default_factory=DeltaWorldConfig.paper)
+    batch_size: int = 8  # clips per training step
+    num_frames: int = 8
+    num_views: int = 2
+    candidates: list[int] = field(default_factory=lambda: [1, 256])
+    candidate_chunk: int = 64
+    context: int = 4  # rollout: context frames per view
+    horizon: int = 6
+    rollout_samples: list[int] = field(default_factory=lambda: [1, 8])
+    text_tokens: int = 16  # instruction length fed to the language modulation
+    bf16: bool = False  # autocast; on CPUs without bf16 matrix units fp32 is faster
+    warmup: int = 1
+    repeats: int = 3
+    device: str = "auto"
+
+
+def peak_memory_mb(device: torch.device) -> float:
+    if device.type == "cuda":
+        return torch.cuda.max_memory_allocated(device) / 2**20
+    with open("/proc/self/status") as f:  # high-water mark of this process's resident memory
+        return next(int(line.split()[1]) for line in f if line.startswith("VmHWM")) / 1024
+
+
+def resident_mb() -> float:
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmRSS")) / 1024
+
+
+def run_case(config: BenchConfig, case: str, n: int, queue) -> None:
+    """One measurement in this (fresh) process: ms per call, peak memory and memory above the set-up."""
+    device = torch.device(config.device)
+    torch.manual_seed(0)
+    model = DeltaWorld(config.model).to(device)
+    c = config.model
+    b, v = config.batch_size, config.num_views
+    text = (torch.randn(b, config.text_tokens, c.text_dim, device=device),
+            torch.ones(b, config.text_tokens, dtype=torch.bool, device=device)) if c.text_dim else None  # fmt: skip
+    autocast = torch.autocast(device.type, torch.bfloat16, enabled=config.bf16)
+    if case == "bom":
+        tokens = torch.randn(b, config.num_frames, v, c.token_dim, device=device)
+        times = torch.arange(config.num_frames, device=device).float().expand(b, -1) * 0.1
+        optimizer = adamw(model, 1e-4, 0.4)
+
+        def call():
+            with autocast:
+                loss = bom_loss(model, tokens, times, text, n, config.candidate_chunk).loss
+            loss.backward()
+            optimizer.step()
+            optimizer.zero_grad(set_to_none=True)
+    else:
+        model.eval()
+        tokens = torch.randn(1, config.context, v, c.token_dim, device=device)
+        times = torch.arange(config.context + config.horizon, device=device).float()[None] * 0.1
+        one_text = None if text is None else (text[0][:1], text[1][:1])
+
+        def call():
+            with autocast, torch.inference_mode():
+                rollout(model, tokens, times[:, : config.context], times[:, config.context :], n, one_text)
+
+    if device.type == "cuda":
+        torch.cuda.reset_peak_memory_stats(device)
+    base = resident_mb() if device.type != "cuda" else torch.cuda.memory_allocated(device) / 2**20
+    seconds = median_seconds(call, config.warmup, config.repeats, device)
+    peak = peak_memory_mb(device)
+    queue.put({"case": case, "n": n, "ms": seconds * 1000, "peak_mb": peak, "above_setup_mb": peak - base})
+
+
+def run(config: BenchConfig) -> list[dict]:
+    if config.device == "auto":
+        config = dataclasses.replace(config, device="cuda" if torch.cuda.is_available() else "cpu")
+    device = torch.device(config.device)
+    ctx = mp.get_context("spawn")
+    rows = []
+    cases = [("bom", k) for k in config.candidates] + [("rollout", k) for k in config.rollout_samples]
+    for case, n in cases:
+        queue = ctx.Queue()
+        proc = ctx.Process(target=run_case, args=(config, case, n, queue))
+        proc.start()
+        rows.append(queue.get())
+        proc.join()
+    params = sum(p.numel() for p in DeltaWorld(config.model).parameters())
+    m = config.model
+    print(f"\ndeltaworld bench on {describe(device)} ({platform.machine()}, torch {torch.__version__}, "
+          f"{torch.get_num_threads()} threads), {'bf16' if config.bf16 else 'fp32'}, DeltaWorld {params / 1e6:.1f}M "
+          f"params (hidden {m.hidden_size}, {m.num_layers} blocks, text_dim {m.text_dim})")  # fmt: skip
+    print(f"BoM train step: B={config.batch_size} clips x {config.num_frames} frames x {config.num_views} views "
+          f"(scoring chunk {config.candidate_chunk}); rollout: {config.context} context frames, {config.horizon} steps,"
+          f" "
+          f"{config.num_views} views, tokens only")  # fmt: skip
+    print("\n| case | K / samples | ms | peak MB | MB above set-up |\n|---|---|---|---|---|")
+    for r in rows:
+        name = "BoM train step" if r["case"] == "bom" else "rollout"
+        print(f"| {name} | {r['n']} | {r['ms']:.0f} | {r['peak_mb']:.0f} | {r['above_setup_mb']:.0f} |")
+    bom = {r["n"]: r["ms"] for r in rows if r["case"] == "bom"}
+    if 1 in bom and len(bom) > 1:
+        k = max(bom)
+        print(f"\nK={k} costs {bom[k] / bom[1]:.1f}x K=1 (goal: at most 3x)")
+    return rows

@@ -1,0 +1,117 @@
+"""`deltaworld predict VIDEO`: sample futures of any clip and look at them.
+
+Writes into `--out`: `prediction.png` (rows: input frames, ground truth, each sampled future, as PCA of DINO features
+to RGB, fitted once on the clip), `prediction.mp4` (the same, one frame per time step), `metrics.json` + `metrics.png`
+(against copy-last, over the steps where the video continues) and `config.json`.
+"""
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import torch
+import tyro
+from deltatok.video import probe_video, read_frames, write_video
+from deltatok.visualize import FeaturePCA, image_grid, save_png
+
+from deltaworld.data import center_resize
+from deltaworld.metrics import ForecastMetrics, write_metrics
+from deltaworld.pipeline import DELTAWORLD_KINETICS
+from deltaworld.world import WorldModel
+
+
+@dataclass
+class PredictConfig:
+    video: Annotated[str, tyro.conf.Positional]  # any video file FFmpeg reads
+    context: int = 4  # frames given to the model
+    horizon: int = 6  # future frames to sample
+    samples: int = 8
+    stride: int = 2  # frames of the video between two used frames
+    start_s: float = 0.0  # where the context starts in the video, seconds
+    world: str = DELTAWORLD_KINETICS  # a trained DeltaWorld folder, or official weights
+    tokenizer: str = ""  # empty: the world folder's pipeline.json, else deltatok-kinetics
+    backbone: str = ""  # DINOv3 hub id or folder; empty: pipeline.json, else ViT-B/16
+    text: str = ""  # T5 hub id or folder; empty: pipeline.json
+    instruction: str = ""  # for language-conditioned models
+    resolution: int = 0  # 0: the world's training resolution (512 for the official model)
+    out: str = "predictions"
+    device: str = "cpu"
+    seed: int = 0
+
+
+def clip_indices(config: PredictConfig, fps: float, num_frames: int) -> list[int]:
+    first = round(config.start_s * fps)
+    wanted = [first + i * config.stride for i in range(config.context + config.horizon)]
+    have = [i for i in wanted if i < num_frames]
+    if len(have) < config.context:
+        raise ValueError(
+            f"{config.video} has {num_frames} frames ({num_frames / fps:.2f} s); {config.context} context frames at "
+            f"stride {config.stride} from {config.start_s} s need {wanted[config.context - 1] + 1}: lower --context or "
+            f"--stride, or start earlier (--start-s)"
+        )
+    return have
+
+
+def predict(config: PredictConfig) -> dict:
+    if config.context < 1 or config.horizon < 1 or config.samples < 1:
+        raise ValueError("--context, --horizon and --samples must be at least 1")
+    torch.manual_seed(config.seed)
+    info = probe_video(config.video)
+    wm = WorldModel.load(config.world, config.tokenizer, config.backbone, config.text, config.resolution, config.device)
+    indices = clip_indices(config, info.fps, info.num_frames)
+    frames = center_resize(read_frames(config.video, [i / info.fps for i in indices]), wm.resolution)  # (T, 3, R, R)
+    times = torch.tensor([(i - indices[0]) / info.fps for i in indices])
+    c, known = config.context, len(indices) - config.context  # ground truth exists for `known` future steps
+    step_s = config.stride / info.fps
+    future_times = times[c - 1] + step_s * torch.arange(1, config.horizon + 1)
+    features = wm.features(frames[None, :, None])  # (1, T, 1, N, D)
+    instructions = [config.instruction] if wm.text is not None else None
+    _, maps = wm.forecast(features[:, :c], times[None, :c], future_times[None], config.samples, instructions)
+
+    out = Path(config.out)
+    out.mkdir(parents=True, exist_ok=True)
+    grid_hw = wm.backbone.grid(wm.resolution, wm.resolution)
+    summary = {"video": config.video, "fps": info.fps, "times_s": times.tolist(),
+               "future_times_s": future_times.tolist(), "ground_truth_steps": known}  # fmt: skip
+    if known:
+        metrics = ForecastMetrics()
+        metrics.update(maps[:, :, :known], features[:, c:], features[:, c - 1])
+        summary |= metrics.summary()
+        write_metrics(summary, out)
+    else:
+        (out / "metrics.json").write_text(json.dumps(summary, indent=2) + "\n")
+    pictures = draw(frames, features[0, :, 0], maps[0, :, :, 0], c, grid_hw, out)
+    (out / "config.json").write_text(json.dumps(dataclasses.asdict(config), indent=2) + "\n")
+    print(f"wrote {pictures[0]}, {pictures[1]} and {out / 'metrics.json'}")
+    return summary
+
+
+def draw(frames_t3hw, gt_tnd, pred_klnd, context: int, grid_hw, out: Path) -> tuple[Path, Path]:
+    """The picture grid and the video: input RGB, ground-truth features, and each sample's predicted features."""
+    k, horizon = pred_klnd.shape[:2]
+    pca = FeaturePCA.fit(gt_tnd)
+    blank = np.full((grid_hw[0] * 8, grid_hw[1] * 8, 3), 255, np.uint8)
+    side = blank.shape[0]
+    rgb = [center_resize(f[None], side)[0].permute(1, 2, 0).numpy() for f in frames_t3hw]
+    known = len(rgb) - context
+    columns = context + horizon
+
+    def pad(row: list[np.ndarray]) -> list[np.ndarray]:
+        return row + [blank] * (columns - len(row))
+
+    gt = [pca.rgb(f, grid_hw) for f in gt_tnd]
+    ctx = gt[:context]
+    rows = [pad(rgb), pad(gt)] + [ctx + [pca.rgb(m, grid_hw) for m in pred_klnd[s]] for s in range(k)]
+    labels = ["input", "ground truth"] + [f"sample {s + 1}" for s in range(k)]
+    cols = [f"ctx {i + 1}" for i in range(context)] + [
+        f"+{i + 1}" + ("" if i < known else " (no gt)") for i in range(horizon)
+    ]
+    picture = save_png(image_grid(rows, labels, cols), out / "prediction.png")
+    # The video: one frame per time step, [input | ground truth | up to 4 samples] side by side.
+    shown = [r for r in rows[: 2 + min(k, 4)]]
+    video = np.stack([np.concatenate([row[t] for row in shown], axis=1) for t in range(columns)])
+    movie = write_video(out / "prediction.mp4", np.repeat(video, 5, axis=0), fps=10)
+    return picture, movie
