@@ -45,7 +45,10 @@ class DinoBackbone(nn.Module):
                 num_register_tokens=config.num_register_tokens,
                 patch_size=config.patch_size,
             )
-            return cls(DINOv3ViTModel(vit_config), config.bf16, config.max_batch)
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(config.init_seed)
+                vit = DINOv3ViTModel(vit_config)
+            return cls(vit, config.bf16, config.max_batch)
         return cls(load_vit(config.model), config.bf16, config.max_batch)
 
     def train(self, mode: bool = True) -> "DinoBackbone":
@@ -66,7 +69,7 @@ class DinoBackbone(nn.Module):
     @torch.no_grad()
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         assert images.dtype == torch.uint8, f"images must be uint8 RGB, got {images.dtype}"
-        assert images.dim() >= 4 and images.shape[-3] == 3, f"images must be (..., 3, H, W), got {tuple(images.shape)}"
+        assert images.dim() >= 3 and images.shape[-3] == 3, f"images must be (..., 3, H, W), got {tuple(images.shape)}"
         *lead, _, h, w = images.shape
         self.grid(h, w)
         flat = images.reshape(-1, 3, h, w)
@@ -94,4 +97,6 @@ def load_vit(model: str) -> DINOv3ViTModel:
     except OSError as err:
         if Path(model).is_dir():
             raise
-        raise OSError(f"could not load DINOv3 '{model}' ({err.__class__.__name__}). " + GATED_HELP.format(model=model)) from err
+        raise OSError(
+            f"could not load DINOv3 '{model}' ({err.__class__.__name__}). " + GATED_HELP.format(model=model)
+        ) from err

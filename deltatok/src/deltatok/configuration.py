@@ -38,6 +38,7 @@ class BackboneConfig(JsonConfig):
 
     model: str = DINOV3_VITB16
     random_init: bool = False
+    init_seed: int = 0  # random_init weights are drawn from this seed, so every run gets the same backbone
     hidden_size: int = 768
     num_layers: int = 12
     num_heads: int = 12

@@ -50,12 +50,18 @@ def check_state_dict(model: torch.nn.Module, state: dict[str, torch.Tensor], sou
     own = model.state_dict()
     missing = sorted(set(own) - set(state))
     unexpected = sorted(set(state) - set(own))
-    shapes = [f"{k}: {tuple(state[k].shape)} vs {tuple(v.shape)}" for k, v in own.items() if k in state and state[k].shape != v.shape]
+    shapes = [
+        f"{k}: {tuple(state[k].shape)} vs {tuple(v.shape)}"
+        for k, v in own.items()
+        if k in state and state[k].shape != v.shape
+    ]
     if missing or unexpected or shapes:
         lines = [f"{source} does not match {type(model).__name__}:"]
         for label, items in (("missing", missing), ("unexpected", unexpected), ("shape (file vs model)", shapes)):
             if items:
-                lines.append(f"  {label} ({len(items)}): " + ", ".join(items[:12]) + (" ..." if len(items) > 12 else ""))
+                lines.append(
+                    f"  {label} ({len(items)}): " + ", ".join(items[:12]) + (" ..." if len(items) > 12 else "")
+                )
         raise ValueError("\n".join(lines))
 
 

@@ -69,8 +69,10 @@ class DeltaTok(nn.Module, PretrainedMixin):
             x = blk(x, rope)
         return self.norm(x[:, 0]).reshape(*lead, d)
 
-    def decode(self, token_bd: torch.Tensor, prev_bnd: torch.Tensor, grid_hw: tuple[int, int] | None = None) -> torch.Tensor:
-        """h(token, prev): a delta token (..., D) applied to the previous map (..., N, D) -> the current map (..., N, D)."""
+    def decode(
+        self, token_bd: torch.Tensor, prev_bnd: torch.Tensor, grid_hw: tuple[int, int] | None = None
+    ) -> torch.Tensor:
+        """h(token, prev): a token (..., D) applied to the previous map (..., N, D) -> the current map (..., N, D)."""
         *lead, n, d = prev_bnd.shape
         assert tuple(token_bd.shape) == (*lead, d), f"token {tuple(token_bd.shape)} does not match map {(*lead, n, d)}"
         rope = self.rope(grid_of(n, grid_hw))
@@ -78,6 +80,12 @@ class DeltaTok(nn.Module, PretrainedMixin):
         for blk in self.decoder_blocks:
             x = blk(x, rope)
         return x[:, 1:].reshape(*lead, n, d)
+
+    def forward(
+        self, prev_bnd: torch.Tensor, cur_bnd: torch.Tensor, grid_hw: tuple[int, int] | None = None
+    ) -> torch.Tensor:
+        """Reconstruct `cur` through the one-token bottleneck: h(g(prev, cur), prev)."""
+        return self.decode(self.encode(prev_bnd, cur_bnd, grid_hw), prev_bnd, grid_hw)
 
     def tokenize(
         self, features_btnd: torch.Tensor, black_nd: torch.Tensor, grid_hw: tuple[int, int] | None = None

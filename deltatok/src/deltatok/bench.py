@@ -1,0 +1,146 @@
+"""`deltatok bench`: time per frame of the backbone, encoder and decoder, their FLOPs, and how close they come to the
+matrix-product rate of the same machine, measured in the same run."""
+
+import contextlib
+import platform
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+from tqdm import tqdm
+
+from deltatok.backbone import DinoBackbone
+from deltatok.configuration import BackboneConfig, DeltaTokConfig
+from deltatok.modeling_deltatok import DeltaTok
+
+
+@dataclass
+class BenchConfig:
+    resolutions: list[int] = field(default_factory=lambda: [224, 512])
+    batch_sizes: list[int] = field(default_factory=lambda: [1, 8])
+    dtypes: list[str] = field(default_factory=lambda: ["fp32", "bf16"])
+    parts: list[str] = field(default_factory=lambda: ["backbone", "encoder", "decoder"])
+    backbone: BackboneConfig = field(default_factory=lambda: BackboneConfig(random_init=True))  # paper size
+    model: DeltaTokConfig = field(default_factory=DeltaTokConfig)
+    warmup: int = 1
+    repeats: int = 3
+    matmul_size: int = 2048
+    device: str = "auto"
+
+    @classmethod
+    def paper(cls) -> "BenchConfig":
+        return cls()
+
+    @classmethod
+    def tiny(cls) -> "BenchConfig":
+        """Seconds, not minutes: checks that the benchmark runs, measures nothing worth reporting."""
+        backbone = BackboneConfig.tiny()
+        return cls([32], [2], backbone=backbone, model=DeltaTokConfig.tiny(), warmup=0, repeats=1, matmul_size=128)
+
+
+def median_seconds(fn: Callable[[], object], warmup: int, repeats: int, device: torch.device) -> float:
+    def timed() -> float:
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+        start = time.perf_counter()
+        fn()
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+        return time.perf_counter() - start
+
+    for _ in range(warmup):
+        timed()
+    return statistics.median(timed() for _ in range(repeats))
+
+
+def count_flops(fn: Callable[[], object]) -> int:
+    with FlopCounterMode(display=False) as counter:
+        fn()
+    return counter.get_total_flops()
+
+
+def autocast(dtype: str, device: torch.device) -> contextlib.AbstractContextManager:
+    return torch.autocast(device.type, torch.bfloat16) if dtype == "bf16" else contextlib.nullcontext()
+
+
+def matmul_rate(n: int, dtype: str, device: torch.device, warmup: int, repeats: int) -> float:
+    """FLOP/s of an n x n x n matrix product in this dtype on this device."""
+    torch_dtype = torch.bfloat16 if dtype == "bf16" else torch.float32
+    a, b = (torch.randn(n, n, device=device, dtype=torch_dtype) for _ in range(2))
+    return 2 * n**3 / median_seconds(lambda: a @ b, warmup, max(repeats, 5), device)
+
+
+@torch.inference_mode()
+def run(config: BenchConfig) -> list[dict]:
+    device = torch.device(
+        "cuda" if config.device == "auto" and torch.cuda.is_available() else config.device.replace("auto", "cpu")
+    )
+    backbone = DinoBackbone.from_config(config.backbone).to(device)
+    tokenizer = DeltaTok(config.model).to(device).eval()
+    rates = {dt: matmul_rate(config.matmul_size, dt, device, config.warmup, config.repeats) for dt in config.dtypes}
+    rows = []
+    cases = [
+        (r, b, dt, p)
+        for r in config.resolutions
+        for b in config.batch_sizes
+        for dt in config.dtypes
+        for p in config.parts
+    ]
+    for res, batch, dtype, part in tqdm(cases, desc="bench"):
+        backbone.bf16 = dtype == "bf16"
+        call = workload(part, dtype, res, batch, backbone, tokenizer, device)
+        seconds = median_seconds(call, config.warmup, config.repeats, device)
+        flops = count_flops(call)
+        achieved = flops / seconds
+        rows.append(
+            {
+                "part": part,
+                "px": res,
+                "batch": batch,
+                "dtype": dtype,
+                "ms_per_frame": 1e3 * seconds / batch,
+                "gflop_per_frame": flops / batch / 1e9,
+                "tflop_s": achieved / 1e12,
+                "of_matmul": achieved / rates[dtype],
+            }
+        )
+    print(f"\ndevice: {describe(device)}; torch {torch.__version__}, {torch.get_num_threads()} threads")
+    for dt, rate in rates.items():
+        print(f"matmul {config.matmul_size}^3 {dt}: {rate / 1e12:.3f} TFLOP/s")
+    print("\n| part | px | batch | dtype | ms / frame | GFLOP / frame | TFLOP/s | of matmul rate |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(
+            f"| {r['part']} | {r['px']} | {r['batch']} | {r['dtype']} | {r['ms_per_frame']:.1f} | "
+            f"{r['gflop_per_frame']:.1f} | {r['tflop_s']:.3f} | {r['of_matmul']:.0%} |"
+        )
+    return rows
+
+
+def workload(
+    part: str, dtype: str, res: int, batch: int, backbone: DinoBackbone, tokenizer: DeltaTok, device: torch.device
+) -> Callable[[], torch.Tensor]:
+    """One call of `part` on random inputs of this size."""
+    n, d = (res // backbone.patch_size) ** 2, tokenizer.config.hidden_size
+    images = torch.randint(0, 256, (batch, 3, res, res), dtype=torch.uint8, device=device)
+    prev, cur, token = (torch.randn(batch, *shape, device=device) for shape in ((n, d), (n, d), (d,)))
+    calls = {
+        "backbone": lambda: backbone(images),
+        "encoder": lambda: tokenizer.encode(prev, cur),
+        "decoder": lambda: tokenizer.decode(token, prev),
+    }
+
+    def call() -> torch.Tensor:
+        with autocast(dtype, device):
+            return calls[part]()
+
+    return call
+
+
+def describe(device: torch.device) -> str:
+    if device.type == "cuda":
+        return torch.cuda.get_device_name(device)
+    return f"CPU {platform.processor() or platform.machine()}"

@@ -1,0 +1,91 @@
+"""`deltatok train | eval | reconstruct | bench | demo`. Every option is a field of the command's config dataclass;
+`--preset NAME` starts from a preset in code (`paper`, `tiny`) instead of the defaults."""
+
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import tyro
+
+from deltatok.bench import BenchConfig
+from deltatok.bench import run as bench
+from deltatok.evaluate import EvalConfig, ReconstructConfig, evaluate, markdown_table, reconstruct
+from deltatok.synthetic import make_video_folder
+from deltatok.train import TrainConfig, train
+
+
+@dataclass
+class DemoConfig:
+    """The whole loop offline: generate videos, train a tiny DeltaTok on them, evaluate, and draw reconstructions."""
+
+    out: str = "runs/demo"
+    train: TrainConfig = field(default_factory=TrainConfig.tiny)
+    num_videos: int = 4
+
+
+def demo(config: DemoConfig) -> None:
+    out = Path(config.out)
+    videos = make_video_folder(out / "videos", num_classes=2, per_class=config.num_videos // 2, num_frames=75)
+    config.train.data.source, config.train.out = str(videos), str(out / "train")
+    model_dir = train(config.train)
+    held_out = make_video_folder(out / "held-out", num_classes=1, per_class=1, num_frames=75)
+    data = EvalConfig().data
+    data.source, data.resolution = str(held_out), config.train.data.resolution
+    metrics = evaluate(
+        EvalConfig(
+            tokenizer=str(model_dir), data=data, backbone=config.train.backbone, num_pairs=64, out=str(out / "eval")
+        )
+    )
+    video = next(held_out.rglob("*.mp4"))
+    recon = reconstruct(
+        ReconstructConfig(
+            video=str(video),
+            tokenizer=str(model_dir),
+            backbone=config.train.backbone,
+            resolution=config.train.data.resolution,
+            out=str(out / "reconstruct"),
+        )
+    )
+    print("\nheld-out pairs, reconstruction of the current frame's DINO features:\n" + markdown_table(metrics))
+    print(f"\npictures: {out / 'eval' / 'pairs.png'}, {recon['picture']}\nmodel: {model_dir}")
+
+
+COMMANDS = {
+    "train": (TrainConfig, train),
+    "eval": (EvalConfig, evaluate),
+    "reconstruct": (ReconstructConfig, reconstruct),
+    "bench": (BenchConfig, bench),
+    "demo": (DemoConfig, demo),
+}
+USAGE = "usage: deltatok {" + ",".join(COMMANDS) + "} [--preset NAME] [--FIELD VALUE ...]   (deltatok CMD --help)"
+
+
+def pop_preset(args: list[str]) -> tuple[str | None, list[str]]:
+    for i, arg in enumerate(args):
+        if arg == "--preset" and i + 1 < len(args):
+            return args[i + 1], args[:i] + args[i + 2 :]
+        if arg.startswith("--preset="):
+            return arg.split("=", 1)[1], args[:i] + args[i + 1 :]
+    return None, args
+
+
+def parse(argv: list[str]):
+    if not argv or argv[0] not in COMMANDS:
+        raise SystemExit(USAGE)
+    config_class, run = COMMANDS[argv[0]]
+    preset, rest = pop_preset(argv[1:])
+    if preset is not None and not callable(getattr(config_class, preset, None)):
+        presets = [n for n in ("paper", "tiny") if hasattr(config_class, n)]
+        raise SystemExit(f"deltatok {argv[0]}: unknown preset '{preset}'; presets: {presets or 'none'}")
+    default = getattr(config_class, preset)() if preset else config_class()
+    config = tyro.cli(config_class, default=default, args=rest, prog=f"deltatok {argv[0]}")
+    return config, run
+
+
+def main(argv: list[str] | None = None) -> None:
+    config, run = parse(sys.argv[1:] if argv is None else argv)
+    run(config)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,151 @@
+"""Reconstruction quality: `deltatok eval` on held-out pairs, `deltatok reconstruct` on one video."""
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+from tqdm import tqdm
+
+from deltatok.backbone import DinoBackbone
+from deltatok.configuration import BackboneConfig
+from deltatok.data import PairConfig, make_pairs
+from deltatok.hub import atomic_write
+from deltatok.modeling_deltatok import DeltaTok
+from deltatok.video import read_video
+from deltatok.visualize import FeaturePCA, image_grid, save_png
+
+
+def load_tokenizer(name_or_path: str) -> DeltaTok:
+    """A save_pretrained folder or hub id, or an official `pytorch_model.bin` (file or folder holding one)."""
+    path = Path(name_or_path)
+    if path.is_file() or (path.is_dir() and not (path / "model.safetensors").exists()):
+        from deltatok.official import load_official
+
+        return load_official(path)
+    return DeltaTok.from_pretrained(name_or_path).eval()
+
+
+def map_metrics(pred_nd: torch.Tensor, target_nd: torch.Tensor) -> dict[str, float]:
+    """Feature MSE and mean per-patch cosine similarity."""
+    return {
+        "mse": F.mse_loss(pred_nd.float(), target_nd.float()).item(),
+        "cosine": F.cosine_similarity(pred_nd.float(), target_nd.float(), dim=-1).mean().item(),
+    }
+
+
+def write_json(path: Path, data: dict) -> None:
+    atomic_write(path, lambda p: Path(p).write_text(json.dumps(data, indent=2) + "\n"))
+
+
+def markdown_table(rows: dict[str, dict[str, float]]) -> str:
+    cols = list(next(iter(rows.values())))
+    lines = ["| | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
+    lines += [f"| {name} | " + " | ".join(f"{v[c]:.4f}" for c in cols) + " |" for name, v in rows.items()]
+    return "\n".join(lines)
+
+
+@dataclass
+class EvalConfig:
+    tokenizer: str = ""  # a save_pretrained folder, an official .bin, or a hub id
+    data: PairConfig = field(default_factory=lambda: PairConfig(crop_scale=(1.0, 1.0), flip=False, seed=12345))
+    backbone: BackboneConfig = field(default_factory=BackboneConfig)
+    num_pairs: int = 256
+    batch_size: int = 16
+    num_pictures: int = 4
+    out: str = "runs/deltatok-eval"
+    device: str = "cpu"
+
+
+@torch.no_grad()
+def evaluate(config: EvalConfig, tokenizer: DeltaTok | None = None, backbone: DinoBackbone | None = None) -> dict:
+    """DeltaTok's reconstruction against copy-previous on the same held-out pairs; writes metrics and pairs.png."""
+    device = torch.device(config.device)
+    backbone = (backbone or DinoBackbone.from_config(config.backbone)).to(device)
+    tokenizer = (tokenizer or load_tokenizer(config.tokenizer)).to(device).eval()
+    pairs = make_pairs(config.data, config.num_pairs)
+    sums = {"deltatok": {"mse": 0.0, "cosine": 0.0}, "copy_previous": {"mse": 0.0, "cosine": 0.0}}
+    shown: list[tuple[torch.Tensor, ...]] = []
+    for first in tqdm(range(0, config.num_pairs, config.batch_size), desc="eval"):
+        frames = torch.stack(
+            [pairs[i]["frames"] for i in range(first, min(first + config.batch_size, config.num_pairs))]
+        )
+        features = backbone(frames.to(device))
+        prev, cur = features[:, 0], features[:, 1]
+        recon = tokenizer(prev, cur)
+        n = len(frames)
+        for name, pred in (("deltatok", recon), ("copy_previous", prev)):
+            for k, v in map_metrics(pred, cur).items():
+                sums[name][k] += v * n
+        shown += [(prev[i], cur[i], recon[i]) for i in range(min(n, config.num_pictures - len(shown)))]
+    metrics = {name: {k: v / config.num_pairs for k, v in m.items()} for name, m in sums.items()}
+    out = Path(config.out)
+    write_json(
+        out / "metrics.json",
+        {"metrics": metrics, "skipped_sources": pairs.skipped, "config": dataclasses.asdict(config)},
+    )
+    grid = backbone.grid(config.data.resolution, config.data.resolution)
+    pca = FeaturePCA.fit(torch.stack([c for _, c, _ in shown]))
+    rows = [[pca.rgb(m, grid) for m in triple] for triple in shown]
+    save_png(
+        image_grid(rows, [f"pair {i}" for i in range(len(rows))], ["previous", "current", "reconstructed"]),
+        out / "pairs.png",
+    )
+    (out / "metrics.md").write_text(markdown_table(metrics) + "\n")
+    return metrics
+
+
+@dataclass
+class ReconstructConfig:
+    video: str = ""
+    tokenizer: str = ""  # a save_pretrained folder, an official .bin, or a hub id
+    backbone: BackboneConfig = field(default_factory=BackboneConfig)
+    resolution: int = 256  # frames are resized to a square of this side (a multiple of 16)
+    num_frames: int = 8
+    stride: int = 3  # take every stride-th frame of the video
+    out: str = "runs/deltatok-reconstruct"
+    device: str = "cpu"
+
+
+@torch.no_grad()
+def reconstruct(config: ReconstructConfig, tokenizer: DeltaTok | None = None) -> dict:
+    """Tokenise a clip (token 0 from black, then one token per change), decode every token against the previous
+    ground-truth map (one step) and recurrently from black (the tokens alone), and draw all three as PCA pictures."""
+    device = torch.device(config.device)
+    backbone = DinoBackbone.from_config(config.backbone).to(device)
+    tokenizer = (tokenizer or load_tokenizer(config.tokenizer)).to(device).eval()
+    frames, times = read_video(config.video, max_frames=config.num_frames * config.stride)
+    frames, times = frames[:: config.stride][: config.num_frames], times[:: config.stride][: config.num_frames]
+    size = (config.resolution, config.resolution)
+    frames = F.interpolate(frames.float(), size=size, mode="bilinear", antialias=True).round().clamp(0, 255).byte()
+    features = backbone(frames.unsqueeze(0).to(device))  # (1, T, N, D)
+    black = backbone.black(*size)
+    tokens = tokenizer.tokenize(features, black)  # (1, T, D)
+    prev = torch.cat([black[None, None], features[:, :-1]], dim=1)
+    one_step = tokenizer.decode(tokens, prev)
+    recurrent = tokenizer.detokenize(tokens, black[None])
+    per_frame = [
+        {
+            "time_s": float(times[t]),
+            "one_step": map_metrics(one_step[0, t], features[0, t]),
+            "recurrent": map_metrics(recurrent[0, t], features[0, t]),
+            "copy_previous": map_metrics(prev[0, t], features[0, t]),
+        }
+        for t in range(len(frames))
+    ]
+    out = Path(config.out)
+    write_json(out / "metrics.json", {"frames": per_frame, "config": dataclasses.asdict(config)})
+    grid = backbone.grid(*size)
+    pca = FeaturePCA.fit(features[0])
+    scale = max(1, 96 // grid[0])
+    thumb_size = (grid[0] * scale, grid[1] * scale)
+    thumbs = F.interpolate(frames.float(), size=thumb_size, mode="bilinear", antialias=True).round().byte()
+    rgb = list(thumbs.permute(0, 2, 3, 1).numpy())
+    rows = [rgb] + [
+        [pca.rgb(m[0, t], grid, scale) for t in range(len(frames))] for m in (features, one_step, recurrent)
+    ]
+    labels = ["video", "DINO features", "one-step decode", "recurrent decode"]
+    save_png(image_grid(rows, labels, [f"t={float(s):.2f}s" for s in times]), out / "reconstruction.png")
+    return {"frames": per_frame, "picture": str(out / "reconstruction.png")}

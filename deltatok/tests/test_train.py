@@ -1,0 +1,166 @@
+import json
+import os
+import signal
+import subprocess
+import sys
+
+import pytest
+import torch
+from deltatok.data import PairConfig, VideoPairs, make_pairs, random_resized_crop
+from deltatok.engine import Checkpointer
+from deltatok.evaluate import EvalConfig, evaluate
+from deltatok.train import TrainConfig, log_cosh, train
+from safetensors.torch import load_file
+
+
+def tiny_run(source, out, steps, **overrides) -> TrainConfig:
+    config = TrainConfig.tiny()
+    config.data.source, config.out, config.steps = str(source), str(out), steps
+    config.log_every, config.batch_size = 5, 4
+    for key, value in overrides.items():
+        setattr(config, key, value)
+    return config
+
+
+def test_log_cosh_matches_definition():
+    d = torch.tensor([-30.0, -1.0, 0.0, 0.5, 3.0])
+    assert torch.allclose(log_cosh(d, torch.zeros(5)), torch.log(torch.cosh(d.double())).mean().float())
+
+
+def test_pairs_share_one_crop_and_flip():
+    frames = torch.arange(2 * 3 * 40 * 60, dtype=torch.int64).reshape(2, 3, 40, 60) % 256
+    frames[1] = frames[0]
+    import numpy as np
+
+    out = random_resized_crop(frames.to(torch.uint8), 32, (0.3, 1.0), (0.75, 1.33), True, np.random.default_rng(3))
+    assert out.shape == (2, 3, 32, 32) and out.dtype == torch.uint8
+    assert torch.equal(out[0], out[1])
+
+
+def test_gaps_are_drawn_in_seconds(video_folder):
+    data = VideoPairs(PairConfig(source=str(video_folder), resolution=32), length=200)
+    gaps = [data[i]["gap_s"] for i in range(40)]
+    assert min(gaps) >= 1 / 25 - 1e-6 and max(gaps) <= 1 / 3 + 1 / 25
+    assert len(set(gaps)) > 3
+    assert torch.equal(data[7]["frames"], data[7]["frames"])  # sample i is a pure function of (seed, i)
+
+
+def test_unreadable_and_truncated_videos_are_skipped_and_counted(video_folder, tmp_path):
+    import shutil
+
+    folder = tmp_path / "mixed"
+    shutil.copytree(video_folder, folder)
+    (folder / "class_0" / "broken.mp4").write_bytes(b"not a video at all")
+    good = next(folder.rglob("clip_0.mp4")).read_bytes()
+    (folder / "class_1" / "truncated.mp4").write_bytes(good[: len(good) // 3])
+    data = VideoPairs(PairConfig(source=str(folder), resolution=32), length=10)
+    assert len(data.skipped) == 2 and len(data.videos) == 2
+    assert data[0]["frames"].shape == (2, 3, 32, 32)
+
+
+def test_empty_or_missing_source_fails_naming_it(tmp_path):
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ValueError, match="empty"):
+        make_pairs(PairConfig(source=str(tmp_path / "empty")), 1)
+    with pytest.raises(FileNotFoundError, match="nowhere"):
+        make_pairs(PairConfig(source=str(tmp_path / "nowhere")), 1)
+
+
+def test_training_beats_copy_previous(video_folder, tmp_path):
+    eval_config = EvalConfig(num_pairs=32, batch_size=16, out=str(tmp_path / "eval"))
+    eval_config.data.source, eval_config.data.resolution = str(video_folder), 64
+    eval_config.backbone = TrainConfig.tiny().backbone
+    from deltatok import DeltaTok, DeltaTokConfig
+
+    before = evaluate(eval_config, tokenizer=DeltaTok(DeltaTokConfig.tiny()))
+    model_dir = train(tiny_run(video_folder, tmp_path / "run", steps=200, batch_size=8))
+    eval_config.tokenizer = str(model_dir)
+    after = evaluate(eval_config)
+    assert after["copy_previous"]["mse"] == pytest.approx(before["copy_previous"]["mse"])
+    assert after["deltatok"]["mse"] < 0.85 * before["deltatok"]["mse"]
+    assert after["deltatok"]["mse"] < 0.95 * after["copy_previous"]["mse"]
+    assert (tmp_path / "eval" / "pairs.png").stat().st_size > 1000
+    lines = [json.loads(x) for x in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    assert [x["step"] for x in lines][-1] == 200 and all(x["lr"] > 0 for x in lines)
+
+
+def test_resume_continues_exactly(video_folder, tmp_path):
+    straight = tmp_path / "straight"
+    train(tiny_run(video_folder, straight, steps=6, save_every=3))
+    split = tmp_path / "split"
+    train(tiny_run(video_folder, split, steps=3, save_every=3))
+    train(tiny_run(video_folder, split, steps=6, save_every=3, resume=True))
+    a = load_file(straight / "model" / "model.safetensors")
+    b = load_file(split / "model" / "model.safetensors")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    sa = torch.load(straight / "checkpoints" / "step-0000006" / "training_state.pt", weights_only=True)
+    sb = torch.load(split / "checkpoints" / "step-0000006" / "training_state.pt", weights_only=True)
+    assert sa["step"] == sb["step"] == 6
+    assert sa["scheduler"] == sb["scheduler"]
+    exp_a = sa["optimizer"]["state"][0]["exp_avg_sq"]
+    assert torch.equal(exp_a, sb["optimizer"]["state"][0]["exp_avg_sq"])
+
+
+def test_resume_without_checkpoint_says_so(video_folder, tmp_path):
+    with pytest.raises(FileNotFoundError, match="no checkpoint"):
+        train(tiny_run(video_folder, tmp_path / "fresh", steps=2, resume=True))
+
+
+def test_crash_while_saving_keeps_the_previous_latest(video_folder, tmp_path, monkeypatch):
+    out = tmp_path / "crash"
+    train(tiny_run(video_folder, out, steps=2, save_every=2))
+    ckpt = Checkpointer(out)
+    assert ckpt.latest().name == "step-0000002"
+
+    def boom(*args, **kwargs):
+        raise KeyboardInterrupt("killed mid-write")
+
+    monkeypatch.setattr(torch, "save", boom)
+    with pytest.raises(KeyboardInterrupt):
+        train(tiny_run(video_folder, out, steps=4, save_every=2, resume=True))
+    assert ckpt.latest().name == "step-0000002"
+    assert (ckpt.latest() / "training_state.pt").is_file()
+
+
+@pytest.mark.slow
+def test_killed_process_resumes(video_folder, tmp_path):
+    """A real SIGKILL in the middle of a run, then --resume from the command line."""
+    out = tmp_path / "killed"
+    args = [
+        sys.executable,
+        "-m",
+        "deltatok.cli",
+        "train",
+        "--preset",
+        "tiny",
+        "--data.source",
+        str(video_folder),
+        "--out",
+        str(out),
+        "--steps",
+        "400",
+        "--save-every",
+        "5",
+        "--batch-size",
+        "2",
+    ]
+    proc = subprocess.Popen(args, stderr=subprocess.DEVNULL, stdout=subprocess.DEVNULL)
+    ckpt = Checkpointer(out)
+    import time
+
+    deadline = time.time() + 120
+    while (ckpt.latest() is None or ckpt.latest().name < "step-0000010") and time.time() < deadline:
+        time.sleep(0.2)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    killed_at = int(ckpt.latest().name.split("-")[1])
+    assert 10 <= killed_at < 400
+    resumed = subprocess.run(
+        args[:-6] + ["--steps", str(killed_at + 5), "--save-every", "5", "--batch-size", "2", "--resume"],
+        capture_output=True,
+        text=True,
+    )
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    steps = [json.loads(x)["step"] for x in (out / "metrics.jsonl").read_text().splitlines()]
+    assert steps[-1] == killed_at + 5
+    assert not list((out / "checkpoints").glob(".*tmp"))
