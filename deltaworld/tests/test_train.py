@@ -47,7 +47,7 @@ def test_finetune_from_pretraining_with_language_and_token_cache(assets, tmp_pat
                                  resolution=32)  # fmt: skip
     c = dataclasses.replace(c, backbone=assets["backbone"], tokenizer=assets["tokenizer"], init=str(pretrained),
                             text=TextEncoderConfig(model=assets["text"]), cache=str(tmp_path / "cache"),
-                            out=str(tmp_path / "fine"), steps=3, batch_size=2, num_candidates=8, log_every=1)  # fmt: skip
+                            out=str(tmp_path / "fine"), steps=3, batch_size=2, num_candidates=8)  # fmt: skip
     final = train(c)
     model = DeltaWorld.from_pretrained(final)
     pre = DeltaWorld.from_pretrained(pretrained)
