@@ -1,5 +1,7 @@
 """LIBERO on CPU is slow (seconds to create and reset, ~0.2 s per two-camera step): a few short tests only."""
 
+from pathlib import Path
+
 import mujoco
 import numpy as np
 import pytest
@@ -116,3 +118,13 @@ def test_libero_pro_task_perturbation_loads():
         assert not info["success"] and isinstance(env.check_success(), bool)
     finally:
         env.close()
+
+
+def test_libero_demo_files_map_to_their_task():
+    from deltawam_envs.demos import _task_of
+
+    name = "libero_goal/put_the_bowl_on_the_plate.bddl"
+    ref = _task_of({"bddl_file_name": f"chiliocosm/bddl_files/{name}", "problem_info": "{}"})
+    assert ref.suite == "libero_goal" and get_task("libero_goal", int(ref.task)).bddl.name == Path(name).name
+    with pytest.raises(ValueError, match="no LIBERO task"):
+        _task_of({"bddl_file_name": "bddl_files/libero_goal/fly_to_the_moon.bddl", "problem_info": "{}"})
