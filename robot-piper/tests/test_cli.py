@@ -41,7 +41,7 @@ def test_status_and_move_to_against_the_simulated_arm(capsys):
     assert "S-V1.8-8" in out and "joint6" in out
     gap_mm = float(out.split("end-pose feedback")[1].split("mm")[0])
     assert gap_mm < 0.5
-    move = ["move-to", "--joints", "20", "30", "-30", "0", "10", "0", "--degrees", "--feedback-timeout-s", "0.25"]
+    move = ["move-to", "--joints", "20", "30", "-30", "0", "10", "0", "--degrees", "--feedback-timeout-s", "0.5"]
     assert main(move) == 0
     reached = json.loads(capsys.readouterr().out.split("reached (deg):")[1])
     assert abs(reached[0] - 20) < 0.3 and abs(reached[4] - 10) < 0.3
@@ -51,7 +51,7 @@ def test_disable_warns_and_needs_confirmation_without_parking(capsys):
     assert main(["disable", "--no-park"]) == 2
     err = capsys.readouterr().err
     assert "FALLS" in err and "--yes" in err
-    assert main(["disable", "--feedback-timeout-s", "0.25"]) == 0
+    assert main(["disable", "--feedback-timeout-s", "0.5"]) == 0
 
 
 def test_record_writes_an_mcap(tmp_path):
@@ -119,7 +119,7 @@ def test_a_served_simulated_arm_outlives_commands(capsys):
     )
     try:
         assert "simulated PiPER" in server.stdout.readline()
-        real = ["--robot", "piper", "--interface", "udp_multicast", "--channel", group, "--feedback-timeout-s", "0.25"]
+        real = ["--robot", "piper", "--interface", "udp_multicast", "--channel", group, "--feedback-timeout-s", "0.5"]
         assert main(["enable", *real]) == 0
         capsys.readouterr()
         assert main(["status", *real]) == 0

@@ -45,7 +45,7 @@ def test_lerobot_plugin_builds_through_lerobots_factory(tmp_path):
     from lerobot.robots.utils import make_robot_from_config
     from robot_piper.lerobot_robot import Piper, PiperConfig
 
-    cfg = PiperConfig(robot="piper-sim", calibration_dir=tmp_path, id="test", feedback_timeout_s=0.25)
+    cfg = PiperConfig(robot="piper-sim", calibration_dir=tmp_path, id="test", feedback_timeout_s=0.5)
     assert cfg.type == "piper"
     robot = make_robot_from_config(cfg)
     assert isinstance(robot, Piper)

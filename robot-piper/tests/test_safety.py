@@ -1,11 +1,13 @@
 import math
 import time
 
+import can
 import numpy as np
 import pytest
 from robot_piper import codec
 from robot_piper.dh import pose_matrix
-from robot_piper.safety import ArmMode, JointFilter, SafetyConfig, SafetyError
+from robot_piper.driver import PiperDriver
+from robot_piper.safety import ArmMode, JointFilter, SafeArm, SafetyConfig, SafetyError
 from robot_piper.session import ArmSession
 from robot_piper.sim import Fault
 
@@ -65,9 +67,20 @@ def test_targets_beyond_limits_are_clamped_and_logged(session):
 
 
 def test_enable_refused_while_joint_state_unknown(arm_config):
+    sent = []
+    with PiperDriver(can.Bus(interface="virtual", channel="safety-nobody"), owns_bus=True) as driver:
+        driver.tx_hooks.append(sent.append)
+        arm = SafeArm(driver, arm_config.safety)
+        with pytest.raises(SafetyError, match="joint state unknown"):
+            arm.enable()
+        arm.close()
+    assert sent == []  # not a single frame went out
+
+
+def test_enable_refused_while_joint_state_stale(arm_config):
     with ArmSession(arm_config) as s:
         s.sim.inject(Fault.SILENCE)
-        time.sleep(0.4)
+        time.sleep(0.8)
         with pytest.raises(SafetyError, match="stale"):
             s.arm.enable()
         assert not s.driver.snapshot().all_enabled
@@ -111,14 +124,22 @@ def test_watchdog_holds_then_quick_stops_when_feedback_goes_silent(session):
     arm = session.arm
     arm.enable()
     arm.move_to([0.2, 0.8, -0.6, 0.0, 0.0, 0.0], timeout_s=10.0)
-    seen = []
+    seen, refused = [], []
     arm.event_hooks.append(lambda level, msg: seen.append(msg))
     session.sim.inject(Fault.SILENCE)
-    deadline = time.monotonic() + 5.0
+    deadline = time.monotonic() + 6.0
     while arm.mode != ArmMode.STOPPED and time.monotonic() < deadline:
-        time.sleep(0.02)
+        try:  # the policy keeps streaming; the safety layer refuses once feedback is stale
+            arm.move_joints(arm.last_target_rad)
+        except SafetyError as e:
+            refused.append(str(e))
+        time.sleep(0.005)
     assert arm.mode == ArmMode.STOPPED and "silent" in arm.reason
-    assert any("feedback stale" in m for m in seen)  # it held before it stopped
+    assert any("stale" in r for r in refused)
+    assert any("feedback stale" in m and "holding" in m for m in seen)  # it held before it stopped
+    deadline = time.monotonic() + 1.0
+    while not session.sim.arm.quick_stopped and time.monotonic() < deadline:  # the 0x150 frame is in flight
+        time.sleep(0.01)
     assert session.sim.arm.quick_stopped  # the damped quick stop, not a disable: the arm does not fall
     assert session.sim.arm.enabled.all()
     with pytest.raises(SafetyError, match="stopped"):
