@@ -1,0 +1,69 @@
+"""The command line: `deltaworld predict` on a generated mp4, `eval`, presets, and errors that say what to change."""
+
+import dataclasses
+import json
+from pathlib import Path
+
+import pytest
+import torch
+from conftest import randomise
+from deltatok.synthetic import make_moving_shapes_video
+from deltaworld.cli import main, parse
+from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
+from deltaworld.modeling_deltaworld import DeltaWorld
+from deltaworld.pipeline import write_pipeline
+from deltaworld.train import FinetuneConfig, PretrainConfig
+
+
+@pytest.fixture(scope="module")
+def world_dir(assets, tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("world")
+    model = randomise(DeltaWorld(dataclasses.replace(DeltaWorldConfig.tiny(), text_dim=0)))
+    with torch.no_grad():
+        model.predictor.blocks[0].layer_scale1.lambda1.fill_(0.5)
+    model.save_pretrained(folder)
+    write_pipeline(folder, assets["backbone"], assets["tokenizer"], TextEncoderConfig(model=""), 32)
+    return folder
+
+
+def test_predict_on_a_generated_mp4(world_dir, tmp_path):
+    video = make_moving_shapes_video(tmp_path / "clip.mp4", num_frames=16, height=48, width=64)
+    out = tmp_path / "pred"
+    main(["predict", str(video), "--context", "4", "--horizon", "6", "--samples", "3", "--world", str(world_dir),
+          "--out", str(out)])  # fmt: skip
+    metrics = json.loads((out / "metrics.json").read_text())
+    # 16 frames at stride 2: 4 context + 4 future frames exist, the last 2 predicted steps have no ground truth.
+    assert metrics["ground_truth_steps"] == 4 and metrics["horizon"] == [1, 2, 3, 4]
+    assert metrics["num_samples"] == 3 and set(metrics["mse"]) == {"copy_last", "best_of_k", "mean_of_k", "per_sample"}
+    assert len(metrics["future_times_s"]) == 6
+    for name in ("prediction.png", "prediction.mp4", "metrics.png", "config.json"):
+        assert (out / name).stat().st_size > 0, name
+    from PIL import Image
+
+    assert Image.open(out / "prediction.png").size[1] >= 5 * 16  # input, ground truth and 3 sample rows of 2x2 patches
+
+
+def test_predict_bad_input_says_what_to_change(world_dir, tmp_path):
+    short = make_moving_shapes_video(tmp_path / "short.mp4", num_frames=5, height=32, width=32)
+    with pytest.raises(ValueError, match="lower --context or --stride"):
+        main(["predict", str(short), "--world", str(world_dir), "--out", str(tmp_path / "o")])
+    broken = tmp_path / "broken.mp4"
+    broken.write_bytes(b"\x00" * 100)
+    from deltatok.video import VideoError
+
+    with pytest.raises(VideoError):
+        main(["predict", str(broken), "--world", str(world_dir), "--out", str(tmp_path / "o")])
+
+
+def test_commands_presets_and_fields():
+    config, _ = parse(["train", "pretrain"])
+    assert config == PretrainConfig.paper() and config.num_candidates == 256 and config.weight_decay == 0.4
+    config, _ = parse(["train", "finetune", "--preset", "tiny", "--data.sources", "a", "b", "--num-candidates", "16"])
+    assert isinstance(config, FinetuneConfig) and config.data.sources == ["a", "b"] and config.num_candidates == 16
+    assert FinetuneConfig.paper().init == "Amazon-FAR/deltaworld-kinetics" and FinetuneConfig.paper().text.model
+    config, _ = parse(["predict", "clip.mp4", "--horizon", "3"])
+    assert config.video == "clip.mp4" and config.horizon == 3 and config.context == 4
+    with pytest.raises(SystemExit):
+        parse(["train", "nothing"])
+    with pytest.raises(SystemExit):
+        parse(["bench", "--preset", "huge"])
