@@ -90,12 +90,12 @@ def test_error_status_refuses_motion_with_the_reason(session):
     arm = session.arm
     arm.enable()
     session.sim.inject(Fault.ERROR_STATUS, 7)
-    time.sleep(0.2)
+    assert session.driver.state.wait_for(lambda s: s.status.arm_status == 7, 2.0)
     with pytest.raises(SafetyError, match="collision"):
         arm.move_joints(arm.last_target_rad + 0.01)
     assert arm.mode == ArmMode.FAULT and "collision" in arm.reason
     session.sim.clear(Fault.ERROR_STATUS)
-    time.sleep(0.1)
+    assert session.driver.state.wait_for(lambda s: s.status.arm_status == 0, 2.0)
     arm.clear_fault()
     assert arm.mode == ArmMode.ENABLED
     arm.move_joints(arm.last_target_rad)

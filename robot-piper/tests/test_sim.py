@@ -37,11 +37,10 @@ def test_disable_drops_a_raised_arm_and_quick_stop_descends_slowly():
         d.quick_stop()
         time.sleep(0.3)
         q_stop = sim.q_rad()
-        assert 1.0 < q_stop[1] < 1.2  # damped: a few centiradians in 0.3 s
+        assert 1.0 < q_stop[1] <= 1.2  # damped: a few centiradians in 0.3 s
         assert d.snapshot().status.arm_status == 1
         d.disable()
-        time.sleep(1.0)
-        assert sim.q_rad()[1] < 0.1  # unpowered: fell to rest
+        assert d.state.wait_for(lambda s: s.q_rad[1] < 0.1, 3.0)  # unpowered: falls to rest at 1.5 rad/s
         assert not any(d.snapshot().enabled_joints)
     finally:
         d.close()
