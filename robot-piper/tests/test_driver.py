@@ -96,9 +96,15 @@ def test_send_uses_standard_ids_and_dlc_8():
     bus = can.Bus(interface="virtual", channel="drv-std")
     spy = can.Bus(interface="virtual", channel="drv-std")
     try:
-        PiperDriver(bus).send(codec.MotorEnable(7, True))
+        d = PiperDriver(bus)
+        d.send(codec.MotorEnable(7, True))
         msg = spy.recv(1.0)
         assert msg.arbitration_id == 0x471 and not msg.is_extended_id and msg.dlc == 8
+        d.send_cartesian_target((0.2, 0.0, 0.3), (0.0, math.pi / 2, 0.0))
+        frames = [spy.recv(1.0) for _ in range(3)]
+        assert [f.arbitration_id for f in frames] == [0x152, 0x153, 0x154]
+        z, rx = codec.decode_frame(0x153, frames[1].data).values
+        assert z == pytest.approx(0.3) and rx == pytest.approx(0.0)
     finally:
         bus.shutdown()
         spy.shutdown()

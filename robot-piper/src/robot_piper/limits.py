@@ -46,9 +46,6 @@ class Workspace:
         p = np.asarray(xyz_m, dtype=float)
         return bool(np.all(p >= self.lower_m) and np.all(p <= self.upper_m))
 
-    def clip(self, xyz_m) -> np.ndarray:
-        return np.clip(np.asarray(xyz_m, dtype=float), self.lower_m, self.upper_m)
-
 
 DEFAULT_WORKSPACE = Workspace()
 
