@@ -1,0 +1,405 @@
+"""``action-dit bench`` / ``python -m action_dit.bench``: the cost of one action chunk at the paper size.
+
+Protocol: a randomly initialised model of the chosen preset (default ``paper``), batch 1, a memory of 2 x 1024 patches +
+2 x 6 summary tokens + the state + 8 executed actions (2069 tokens), one chunk = ``steps`` (10) Euler steps. Timed:
+device tensors in, chunk out, synchronised before and after every call (CUDA), ``time.perf_counter``; ``warmup`` untimed
+calls, then ``iters`` timed calls; median, p90, mean and std in ms. Input checks are off (they cost a host sync per
+call); everything else is ``ActionDiT``'s own code path (``precompute``, then the forward inside
+``flow_matching.euler_sample``).
+
+- cached: ``precompute(memory)`` once, then every step reuses the keys and values (what ``ActionDiT.sample`` does);
+- uncached: every step re-encodes the memory and recomputes every block's keys and values;
+- fp32 / bf16: the weights themselves are cast (bf16-resident weights; the Euler state stays fp32);
+- eager / compile (``torch.compile`` of the forward, default mode; the first call's time is reported as compile time) /
+  cuda_graph (CUDA only: the whole query, precompute and all steps, captured once into one CUDA graph and replayed).
+- FLOPs per chunk: ``torch.utils.flop_counter.FlopCounterMode`` over one eager call (matmuls and attention; the CPU
+  attention kernel is registered with the same formula as the CUDA ones).
+- peak memory: on CUDA ``torch.cuda.max_memory_allocated`` over one call (and above what was allocated before it); on
+  CPU the growth of the process's peak resident set over one call (Linux ``VmHWM`` after resetting it through
+  ``/proc/self/clear_refs``), i.e. the call's working memory on top of the resident weights.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+from torch.utils import flop_counter
+
+from . import __version__
+from . import flow_matching as fm
+from .configuration_action_dit import preset
+from .memory import MemoryPart
+from .modeling_action_dit import ActionDiT
+
+DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16}
+MODES = ("eager", "compile", "cuda_graph")
+
+
+@dataclass
+class BenchConfig:
+    preset: str = "paper"
+    overrides: list[str] = field(default_factory=list)
+    device: str = "auto"
+    batch: int = 1
+    steps: int = 10
+    cameras: int = 2
+    patches: int = 1024
+    summary: int = 6
+    history: int = 8
+    dtypes: list[str] = field(default_factory=lambda: ["fp32", "bf16"])
+    modes: list[str] = field(default_factory=lambda: list(MODES))
+    uncached: bool = True
+    warmup: int | None = None
+    """Untimed calls before timing; default 5 on CUDA, 1 on CPU."""
+    iters: int | None = None
+    """Timed calls; default 20 on CUDA, 3 on CPU."""
+    threads: int | None = None
+    out: str | None = None
+    """A JSONL file to append one record per measurement to."""
+    seed: int = 0
+
+
+# -- the thing measured ------------------------------------------------------------------------------------------------
+def build_memory(model: ActionDiT, bc: BenchConfig, device, dtype) -> dict:
+    cfg = model.config
+    g = torch.Generator().manual_seed(bc.seed)
+    names = {p.name for p in cfg.memory}
+
+    def rand(*shape):
+        return torch.randn(*shape, generator=g).to(device, dtype)
+
+    mem = {"patches": rand(bc.batch, bc.cameras, bc.patches, cfg.part("patches").dim)}
+    if "summary" in names and bc.summary:
+        t = torch.arange(1, bc.summary + 1, dtype=torch.float32, device=device) * 0.1
+        mem["summary"] = MemoryPart(rand(bc.batch, bc.cameras, bc.summary, cfg.part("summary").dim), time=t)
+    if "state" in names:
+        mem["state"] = rand(bc.batch, 1, cfg.part("state").dim)
+    if "actions" in names and bc.history:
+        t = torch.arange(-bc.history, 0, dtype=torch.float32, device=device) * 0.05
+        mem["actions"] = MemoryPart(rand(bc.batch, bc.history, cfg.part("actions").dim), time=t)
+    return mem
+
+
+def chunk_fn(model: ActionDiT, forward: Callable, memory: dict, noise: torch.Tensor, grid: torch.Tensor, cached: bool):
+    """One chunk query, exactly as ``ActionDiT.sample`` runs it."""
+
+    def run() -> torch.Tensor:
+        if cached:
+            cache = model.precompute(memory)
+            return fm.euler_sample(lambda a, s: forward(a, s, cache=cache), noise, grid)
+        return fm.euler_sample(lambda a, s: forward(a, s, memory), noise, grid)
+
+    return run
+
+
+def count_flops(run: Callable[[], torch.Tensor]) -> int:
+    with torch.no_grad(), flop_counter.FlopCounterMode(display=False) as counter:
+        run()
+    return int(counter.get_total_flops())
+
+
+def _register_cpu_attention_flops() -> None:
+    op = getattr(torch.ops.aten, "_scaled_dot_product_flash_attention_for_cpu", None)
+    if op is None or op in flop_counter.flop_registry:
+        return
+
+    @flop_counter.register_flop_formula(op)
+    def _cpu_sdpa(query_shape, key_shape, value_shape, *args, out_shape=None, **kwargs):
+        return flop_counter.sdpa_flop_count(query_shape, key_shape, value_shape)
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def time_calls(run: Callable[[], torch.Tensor], device: torch.device, warmup: int, iters: int) -> dict:
+    """The first call is timed on its own (it includes compilation or graph capture), then ``warmup - 1`` more untimed
+    calls, then ``iters`` timed ones."""
+    _sync(device)
+    t0 = time.perf_counter()
+    output = run()
+    _sync(device)
+    first = time.perf_counter() - t0
+    for _ in range(max(warmup - 1, 0)):
+        run()
+    _sync(device)
+    times = []
+    for _ in range(iters):
+        _sync(device)
+        t = time.perf_counter()
+        run()
+        _sync(device)
+        times.append((time.perf_counter() - t) * 1e3)
+    times.sort()
+    return {
+        "first_ms": first * 1e3,
+        "median_ms": statistics.median(times),
+        "p90_ms": times[min(len(times) - 1, int(round(0.9 * (len(times) - 1))))],
+        "mean_ms": statistics.fmean(times),
+        "std_ms": statistics.stdev(times) if len(times) > 1 else 0.0,
+        "iters": iters,
+        "output": output,
+    }
+
+
+def _rss_bytes(field_name: str) -> int | None:
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith(field_name + ":"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        return None
+    return None
+
+
+def _fix_malloc_threshold() -> None:
+    """glibc only: a fixed mmap threshold makes every large buffer its own mapping, returned to the system when freed,
+    so that the resident set follows the live tensors (otherwise freed heap memory stays resident and is reused)."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(-3, 64 * 1024)  # M_MMAP_THRESHOLD
+        libc.malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
+
+
+def peak_memory(run: Callable[[], torch.Tensor], device: torch.device) -> dict:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+        torch.cuda.reset_peak_memory_stats(device)
+        before = torch.cuda.memory_allocated(device)
+        run()
+        torch.cuda.synchronize(device)
+        peak = torch.cuda.max_memory_allocated(device)
+        return {
+            "peak_mb": peak / 2**20,
+            "peak_above_start_mb": (peak - before) / 2**20,
+            "memory_measure": "torch.cuda.max_memory_allocated",
+        }
+    _fix_malloc_threshold()
+    try:
+        Path("/proc/self/clear_refs").write_text("5")  # resets VmHWM to the current RSS
+    except OSError:
+        return {"peak_above_start_mb": None, "memory_measure": "unavailable (no /proc/self/clear_refs)"}
+    before = _rss_bytes("VmRSS")
+    run()
+    peak = _rss_bytes("VmHWM")
+    if before is None or peak is None:
+        return {"peak_above_start_mb": None, "memory_measure": "unavailable"}
+    return {
+        "peak_rss_mb": peak / 2**20,
+        "peak_above_start_mb": (peak - before) / 2**20,
+        "memory_measure": "peak RSS growth over one call (VmHWM after clear_refs)",
+    }
+
+
+def cuda_graph_fn(model: ActionDiT, memory: dict, noise: torch.Tensor, grid: torch.Tensor, cached: bool):
+    """Captures one whole query into a CUDA graph over static input buffers; replaying copies the inputs in first."""
+    static_mem = {
+        k: (MemoryPart(v.tokens.clone(), time=v.time) if isinstance(v, MemoryPart) else v.clone())
+        for k, v in memory.items()
+    }
+    static_noise = noise.clone()
+    run = chunk_fn(model, model, static_mem, static_noise, grid, cached)
+    side = torch.cuda.Stream()
+    side.wait_stream(torch.cuda.current_stream())
+    with torch.cuda.stream(side):
+        for _ in range(3):
+            run()
+    torch.cuda.current_stream().wait_stream(side)
+    graph = torch.cuda.CUDAGraph()
+    with torch.cuda.graph(graph):
+        static_out = run()
+
+    def replay() -> torch.Tensor:
+        for k, v in memory.items():
+            dst = static_mem[k].tokens if isinstance(v, MemoryPart) else static_mem[k]
+            dst.copy_(v.tokens if isinstance(v, MemoryPart) else v)
+        static_noise.copy_(noise)
+        graph.replay()
+        return static_out
+
+    return replay
+
+
+# -- the driver --------------------------------------------------------------------------------------------------------
+def machine_info(device: torch.device) -> dict:
+    info = {
+        "torch": torch.__version__,
+        "action_dit": __version__,
+        "python": platform.python_version(),
+        "threads": torch.get_num_threads(),
+        "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d"),
+    }
+    if device.type == "cuda":
+        info["device_name"] = torch.cuda.get_device_name(device)
+    else:
+        name = platform.processor() or platform.machine()
+        try:
+            for line in Path("/proc/cpuinfo").read_text().splitlines():
+                if line.startswith("model name"):
+                    name = line.split(":", 1)[1].strip()
+                    break
+        except OSError:
+            pass
+        info["device_name"] = f"{name} ({os.cpu_count()} logical CPUs visible, {torch.get_num_threads()} torch threads)"
+    return info
+
+
+def run_bench(bc: BenchConfig, log: Callable[[str], None] = print) -> list[dict]:
+    if bc.threads:
+        torch.set_num_threads(bc.threads)
+    device = torch.device(("cuda" if torch.cuda.is_available() else "cpu") if bc.device == "auto" else bc.device)
+    warmup = bc.warmup if bc.warmup is not None else (5 if device.type == "cuda" else 1)
+    iters = bc.iters if bc.iters is not None else (20 if device.type == "cuda" else 3)
+    for name in bc.dtypes:
+        if name not in DTYPES:
+            raise ValueError(f"unknown dtype {name!r}; choose from {sorted(DTYPES)}")
+    for mode in bc.modes:
+        if mode not in MODES:
+            raise ValueError(f"unknown mode {mode!r}; choose from {MODES}")
+    _register_cpu_attention_flops()
+    cfg = preset(bc.preset, [*bc.overrides, "check_values=false"])
+    torch.manual_seed(bc.seed)
+    base = ActionDiT(cfg).eval()
+    counts = base.num_parameters_by_part()
+    info = machine_info(device)
+    log(f"# action-dit bench: preset {bc.preset}, {counts['total'] / 1e6:.1f}M parameters, {info['device_name']}")
+    records = []
+    for dname in bc.dtypes:
+        dtype = DTYPES[dname]
+        model = ActionDiT(cfg).eval()
+        model.load_state_dict(base.state_dict())
+        model = model.to(device=device, dtype=dtype)
+        memory = build_memory(model, bc, device, dtype)
+        noise = torch.randn(bc.batch, cfg.horizon, cfg.action_dim, generator=torch.Generator().manual_seed(bc.seed))
+        noise = noise.to(device)
+        grid = fm.sampling_grid(bc.steps, cfg.flow.sample_shift, device=device)
+        n_tokens = model.precompute(memory).num_tokens
+        for cached in [True, False] if bc.uncached else [True]:
+            eager_run = chunk_fn(model, model, memory, noise, grid, cached)
+            with torch.no_grad():
+                flops = count_flops(eager_run)
+                mem_stats = peak_memory(eager_run, device)
+            for mode in bc.modes:
+                if mode == "cuda_graph" and device.type != "cuda":
+                    continue
+                with torch.no_grad():
+                    if mode == "eager":
+                        run = eager_run
+                    elif mode == "compile":
+                        run = chunk_fn(model, torch.compile(model), memory, noise, grid, cached)
+                    else:
+                        run = cuda_graph_fn(model, memory, noise, grid, cached)
+                    timing = time_calls(run, device, warmup, iters)
+                if not torch.isfinite(timing.pop("output")).all():
+                    raise RuntimeError(f"{dname} {mode} produced a non-finite chunk")
+                rec = {
+                    "preset": bc.preset,
+                    "dtype": dname,
+                    "mode": mode,
+                    "cache": cached,
+                    "batch": bc.batch,
+                    "steps": bc.steps,
+                    "memory_tokens": n_tokens,
+                    "params": counts["total"],
+                    "flops_per_chunk": flops,
+                    **timing,
+                    **mem_stats,
+                    **info,
+                    "warmup": warmup,
+                }
+                records.append(rec)
+                log(
+                    f"{dname:>4} {mode:<10} {'cached' if cached else 'uncached':<8}"
+                    f" median {timing['median_ms']:9.2f} ms"
+                    f"  p90 {timing['p90_ms']:9.2f}  mean {timing['mean_ms']:9.2f} +- {timing['std_ms']:7.2f}"
+                    f"  first {timing['first_ms']:9.1f}  {flops / 1e9:7.1f} GFLOP"
+                )
+                if mode == "compile":
+                    torch._dynamo.reset()
+        del model
+    if bc.out:
+        with open(bc.out, "a") as f:
+            for rec in records:
+                f.write(json.dumps(rec) + "\n")
+    log("")
+    log(markdown_table(records))
+    return records
+
+
+def markdown_table(records: list[dict]) -> str:
+    """One row per (dtype, mode): cached and uncached time, the speed-up, FLOPs and peak memory."""
+    rows = {}
+    for r in records:
+        rows.setdefault((r["dtype"], r["mode"]), {})["cached" if r["cache"] else "uncached"] = r
+    lines = [
+        "| dtype | mode | cached median (p90) ms | uncached median (p90) ms | cache speed-up | GFLOP cached / uncached "
+        "| peak memory MB cached / uncached |",
+        "|---|---|---|---|---|---|---|",
+    ]
+
+    def mem(r):
+        if r is None:
+            return "-"
+        v = r.get("peak_mb", r.get("peak_above_start_mb"))
+        return "-" if v is None else f"{v:.0f}"
+
+    for (dname, mode), pair in rows.items():
+        c, u = pair.get("cached"), pair.get("uncached")
+        t = lambda r: "-" if r is None else f"{r['median_ms']:.1f} ({r['p90_ms']:.1f})"  # noqa: E731
+        speed = f"{u['median_ms'] / c['median_ms']:.2f}x" if c and u else "-"
+        fl = " / ".join("-" if r is None else f"{r['flops_per_chunk'] / 1e9:.1f}" for r in (c, u))
+        lines.append(f"| {dname} | {mode} | {t(c)} | {t(u)} | {speed} | {fl} | {mem(c)} / {mem(u)} |")
+    return "\n".join(lines)
+
+
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    parser = parser or argparse.ArgumentParser(prog="action-dit bench", description=__doc__.split("\n\n")[0])
+    d = BenchConfig()
+    parser.add_argument("--preset", default=d.preset, help="model preset (paper, tiny)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a model config field, e.g. --set depth=6 (repeatable)")  # fmt: skip
+    parser.add_argument("--device", default=d.device, help="auto, cpu, cuda, cuda:1, ...")
+    for name in ("batch", "steps", "cameras", "patches", "summary", "history", "seed"):
+        parser.add_argument(f"--{name}", type=int, default=getattr(d, name))
+    parser.add_argument("--dtypes", default=",".join(d.dtypes), help="comma list of fp32, bf16")
+    parser.add_argument("--modes", default=",".join(d.modes), help="comma list of eager, compile, cuda_graph")
+    parser.add_argument("--no-uncached", dest="uncached", action="store_false", help="skip the uncached runs")
+    parser.add_argument("--warmup", type=int, default=None, help="untimed calls (default 5 CUDA / 1 CPU)")
+    parser.add_argument("--iters", type=int, default=None, help="timed calls (default 20 CUDA / 3 CPU)")
+    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    parser.add_argument("--out", default=None, help="append one JSON record per measurement to this file")
+    return parser
+
+
+def config_from_args(args: argparse.Namespace) -> BenchConfig:
+    values = {f.name: getattr(args, f.name) for f in dataclasses.fields(BenchConfig)}
+    values["dtypes"] = [x for x in args.dtypes.split(",") if x]
+    values["modes"] = [x for x in args.modes.split(",") if x]
+    return BenchConfig(**values)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    run_bench(config_from_args(args))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

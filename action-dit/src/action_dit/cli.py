@@ -1,0 +1,57 @@
+"""The ``action-dit`` command: ``bench`` (speed, FLOPs, memory) and ``info`` (a preset's config, parameter counts)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from . import __version__
+
+
+def info_main(args: argparse.Namespace) -> int:
+    import torch
+
+    from .configuration_action_dit import preset
+    from .modeling_action_dit import ActionDiT
+
+    cfg = preset(args.preset, args.overrides)
+    if args.json:
+        print(cfg.to_json())
+        return 0
+    with torch.device("meta"):  # counts need no memory
+        counts = ActionDiT(cfg).num_parameters_by_part()
+    print(
+        f"preset {args.preset}: {cfg.depth} blocks x {cfg.width}, {cfg.num_heads} heads,"
+        f" H = {cfg.horizon}, A = {cfg.action_dim}"
+    )
+    print("memory parts: " + ", ".join(f"{p.name} ({p.dim}-d{'' if p.required else ', optional'})" for p in cfg.memory))
+    width = max(len(k) for k in counts)
+    for key, n in counts.items():
+        print(f"  {key:<{width}}  {n:>12,d}  {n / 1e6:8.3f}M")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="action-dit", description="The flow-matching Action DiT.")
+    parser.add_argument("--version", action="version", version=f"action-dit {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    from .bench import build_parser, config_from_args, run_bench
+
+    bench = sub.add_parser("bench", help="time one chunk at the paper size: cache on/off, fp32/bf16, eager/compile")
+    build_parser(bench)
+
+    info = sub.add_parser("info", help="a preset's configuration and its parameter counts per part")
+    info.add_argument("--preset", default="paper")
+    info.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    info.add_argument("--json", action="store_true", help="print the resolved config as JSON")
+
+    args = parser.parse_args(argv)
+    if args.command == "bench":
+        run_bench(config_from_args(args))
+        return 0
+    return info_main(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

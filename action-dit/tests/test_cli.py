@@ -1,0 +1,42 @@
+import json
+import subprocess
+import sys
+
+from action_dit import cli
+
+
+def test_info_prints_counts_per_part(capsys):
+    assert cli.main(["info", "--preset", "tiny", "--set", "depth=3"]) == 0
+    out = capsys.readouterr().out
+    assert "3 blocks x 64" in out
+    for key in ("memory.patches", "memory.state", "blocks.adaLN", "blocks.cross_attn_kv", "total"):
+        assert key in out
+    assert cli.main(["info", "--preset", "paper", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["width"] == 768
+
+
+def test_bench_runs_and_records(tmp_path, capsys):
+    out = tmp_path / "bench.jsonl"
+    argv = ["bench", "--preset", "tiny", "--patches", "8", "--summary", "2", "--history", "3", "--modes", "eager"]
+    argv += ["--dtypes", "fp32,bf16", "--warmup", "1", "--iters", "2", "--out", str(out)]
+    assert cli.main(argv) == 0
+    records = [json.loads(line) for line in out.read_text().splitlines()]
+    assert [(r["dtype"], r["cache"]) for r in records] == [
+        ("fp32", True),
+        ("fp32", False),
+        ("bf16", True),
+        ("bf16", False),
+    ]
+    cached, uncached = records[0], records[1]
+    assert cached["memory_tokens"] == 2 * 8 + 2 * 2 + 1 + 3
+    assert 0 < cached["flops_per_chunk"] < uncached["flops_per_chunk"]
+    assert cached["median_ms"] > 0 and cached["iters"] == 2 and "device_name" in cached
+    assert cached["memory_measure"]
+    assert "| fp32 | eager |" in capsys.readouterr().out
+
+
+def test_module_entry_point():
+    res = subprocess.run(
+        [sys.executable, "-m", "action_dit.bench", "--help"], capture_output=True, text=True, check=True
+    )
+    assert "--no-uncached" in res.stdout and "--modes" in res.stdout
