@@ -21,6 +21,8 @@ class PickPlaceExpert:
         self.phase, self.timer = 0, 0
 
     def bind(self, env) -> None:
+        if not hasattr(env.unwrapped, "block_pos"):
+            raise TypeError(f"PickPlaceExpert drives the built-in task only, not {type(env.unwrapped).__name__}")
         self.env = env.unwrapped
 
     def reset(self, instruction: str) -> None:
