@@ -56,3 +56,27 @@ def test_lerobot_plugin_builds_through_lerobots_factory(tmp_path):
         assert set(sent) == set(JOINT_KEYS)
     finally:
         robot.disconnect()
+
+
+def test_lerobot_command_line_selects_the_piper():
+    from dataclasses import dataclass
+
+    import draccus
+    import robot_piper.lerobot_robot  # noqa: F401 (registers --robot.type=piper, as discover_packages_path does)
+    from lerobot.robots.config import RobotConfig
+
+    @dataclass
+    class Cli:
+        robot: RobotConfig
+
+    args = [
+        "--robot.type=piper",
+        "--robot.robot=piper-sim",
+        "--robot.speed_pct=30",
+        '--robot.cameras={"front": {"name": "front", "source": "synthetic", "width": 64, "height": 48}}',
+    ]
+    cfg = draccus.parse(Cli, args=args).robot
+    assert type(cfg).__name__ == "PiperConfig" and cfg.speed_pct == 30
+    robot_cfg = cfg.robot_config()
+    assert robot_cfg.arm.robot == "piper-sim" and robot_cfg.arm.safety.speed_pct == 30
+    assert robot_cfg.cameras["front"].width == 64
