@@ -81,6 +81,8 @@ def test_resume_after_kill_skips_finished_episodes(tmp_path):
     after = read_records(log)
     assert after[: len(before)] == before
     assert len(after) == 12 and len({r["key"] for r in after}) == 12  # nothing redone, nothing missing
+    with pytest.raises(ValueError, match="resolution: 32 -> 64"):  # resuming must not mix settings
+        evaluate(PickPlaceExpert(), "builtin", trials=12, workers=0, resolution=64, out_dir=str(tmp_path))
 
 
 def test_random_policy_and_chunks(tmp_path):

@@ -5,7 +5,7 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
-from .convention import DEFAULT_RESOLUTION, GRIPPER_OPEN, action_space, observation_space, validate_action
+from .convention import DEFAULT_RESOLUTION, GRIPPER_OPEN, VIEWS, action_space, observation_space, validate_action
 from .perturb import Perturbation
 
 
@@ -26,6 +26,7 @@ class DeltaWAMEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"]}
     default_max_steps: int = 300
     instruction: str = ""
+    agent_camera: str = "agentview"  # the MuJoCo camera behind the "agentview" view (the camera perturbation moves it)
 
     def __init__(self, config: EnvConfig):
         if config.resolution <= 0 or config.resolution % 16:
@@ -58,7 +59,7 @@ class DeltaWAMEnv(gym.Env):
         return self._last_obs, float(success), success, truncated, {"success": success}
 
     def render(self):
-        return np.concatenate([self._last_obs[v] for v in ("agentview", "eye_in_hand")], axis=1)
+        return np.concatenate([self._last_obs[v] for v in VIEWS], axis=1)
 
     # Hooks for the built-in perturbation families (perturb.py).
     def mj_model_data(self):
@@ -66,8 +67,6 @@ class DeltaWAMEnv(gym.Env):
 
     def robot_joint_qpos_indices(self) -> np.ndarray:
         raise NotImplementedError
-
-    agent_camera: str = "agentview"
 
     def rerender(self) -> dict:
         """Render both views of the current state again (what a step spends on rendering)."""

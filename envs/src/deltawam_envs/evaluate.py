@@ -95,6 +95,7 @@ def run_evaluation(policy, cfg: EvalConfig) -> dict:
     out = Path(cfg.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     log = out / "episodes.jsonl"
+    _check_resumable(out / "config.json", cfg)
     (out / "config.json").write_text(json.dumps({"config": asdict(cfg), "versions": versions()}, indent=2))
     done = latest_by_key(read_records(log))
     finished = {k for k, r in done.items() if r["status"] == "ok" or not cfg.retry_errors}
@@ -124,6 +125,20 @@ def run_evaluation(policy, cfg: EvalConfig) -> dict:
     (out / "summary.md").write_text(table + "\n")
     print(table)
     return summary
+
+
+# Settings that change what an episode's result means: a resumed run must not mix them.
+_EPISODE_FIELDS = ("resolution", "max_steps", "settle_steps", "perturbation", "severity")
+
+
+def _check_resumable(path: Path, cfg: EvalConfig) -> None:
+    if not path.is_file():
+        return
+    before = json.loads(path.read_text())["config"]
+    changed = [f for f in _EPISODE_FIELDS if before.get(f) != getattr(cfg, f)]
+    if changed:
+        diff = ", ".join(f"{f}: {before.get(f)} -> {getattr(cfg, f)}" for f in changed)
+        raise ValueError(f"{path.parent} holds episodes run with other settings ({diff}); use another out_dir")
 
 
 def _worker(conn, policy, env_config: EnvConfig, fps: int) -> None:
