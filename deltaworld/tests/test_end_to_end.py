@@ -1,0 +1,25 @@
+"""The whole loop on generated data: tokenizer, pretraining on videos, fine-tuning with instructions on a 2-camera
+LeRobot dataset through the token cache, held-out metrics, and predict."""
+
+import dataclasses
+import json
+
+import pytest
+from deltaworld.demo import DemoConfig, demo
+
+
+@pytest.mark.slow
+def test_demo_pretrain_then_finetune_runs_and_the_loss_falls(tmp_path):
+    config = DemoConfig(out=str(tmp_path / "demo"), tokenizer_steps=30, num_videos=4, num_episodes=4, eval_clips=4)
+    config.pretrain = dataclasses.replace(config.pretrain, steps=40, log_every=5)
+    config.finetune = dataclasses.replace(config.finetune, steps=40, log_every=5)
+    summary = demo(config)
+    for stage in ("pretrain", "finetune"):
+        losses = [json.loads(line)["loss"] for line in (tmp_path / "demo" / stage / "metrics.jsonl").open()]
+        assert sum(losses[-3:]) < sum(losses[:3]), (stage, losses)
+    for name in ("pretrain-videos", "finetune-robot"):
+        metrics = json.loads((tmp_path / "demo" / "eval" / name / "metrics.json").read_text())
+        assert metrics["num_clips"] == 4 and metrics["horizon"] == [1, 2]
+        assert set(metrics["beats_copy_last"]) == {"mse_best_of_k", "mse_mean_of_k"}
+    assert (tmp_path / "demo" / "predict" / "prediction.png").is_file()
+    assert set(summary["loss_first_last"]) == {"pretrain", "finetune"}
