@@ -7,6 +7,7 @@ Reset and step time of the built-in task and of one LIBERO task at each resoluti
 
 import argparse
 import json
+import os
 import platform
 import statistics
 import tempfile
@@ -25,22 +26,23 @@ from .versions import versions
 class BenchConfig:
     resolutions: list[int] = field(default_factory=lambda: [128, 256, 512])
     steps: int = 200  # timed steps per built-in measurement
-    libero_steps: int = 10
+    libero_steps: int = 20
     libero_task: str = "libero_spatial:0"
     skip_libero: bool = False
     eval_episodes: int = 16
     out_dir: str = "runs/bench"
 
 
-def _timed(fn, n: int) -> float:
-    """Median milliseconds of ``fn`` over ``n`` calls, after one warm-up call."""
+def _timed(fn, n: int) -> tuple[float, float]:
+    """(median, minimum) milliseconds of ``fn`` over ``n`` calls after one warm-up call; on a shared machine the
+    minimum is what a call costs with the CPU to itself."""
     fn()
     times = []
     for _ in range(n):
         t = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t)
-    return 1000 * statistics.median(times)
+    return 1000 * statistics.median(times), 1000 * min(times)
 
 
 def bench_env(make, res: int, steps: int, reset_kwargs: dict) -> dict:
@@ -51,15 +53,28 @@ def bench_env(make, res: int, steps: int, reset_kwargs: dict) -> dict:
     env.reset(**reset_kwargs)
     reset = time.perf_counter() - t
     action = NOOP.copy()
-    step_ms = _timed(lambda: env.step(action), steps)
-    render_ms = _timed(env.rerender, steps)
-    if isinstance(env, PickPlaceEnv):
-        physics_ms = _timed(lambda: env._physics_step(action), steps)
-    else:  # robosuite renders inside its step: physics (with controller) is the rest of the step
-        physics_ms = max(step_ms - render_ms, 0.0)
+    step_ms, step_min_ms = _timed(lambda: env.step(action), steps)
+    render_ms = _timed(env.rerender, steps)[0]
+    physics_ms = _timed(lambda: env._physics_step(action), steps)[0] if isinstance(env, PickPlaceEnv) else None
     env.close()
-    return {"create_s": create, "reset_s": reset, "step_ms": step_ms, "render_2views_ms": render_ms,
-            "physics_ms": physics_ms}  # fmt: skip
+    return {"create_s": create, "reset_s": reset, "step_ms": step_ms, "step_min_ms": step_min_ms,
+            "render_2views_ms": render_ms, "physics_ms": physics_ms}  # fmt: skip
+
+
+def libero_physics_ms(ref, steps: int) -> float:
+    """A LIBERO step without cameras (robosuite renders inside its step, so it is timed on an env that has none)."""
+    from .libero_suites import get_task
+
+    task = get_task(ref.suite, int(ref.task))  # imports LIBERO with its config in place
+    from libero.libero.envs.env_wrapper import ControlEnv
+
+    env = ControlEnv(bddl_file_name=str(task.bddl), has_offscreen_renderer=False, use_camera_obs=False)
+    env.seed(7)
+    env.reset()
+    env.set_init_state(task.init_states()[0])
+    ms = _timed(lambda: env.step(NOOP), steps)[0]
+    env.close()
+    return ms
 
 
 def bench_eval(workers: int, episodes: int) -> float:
@@ -81,26 +96,28 @@ def run(cfg: BenchConfig) -> dict:
         rows[f"builtin@{res}"] = bench_env(PickPlaceEnv, res, cfg.steps, {"seed": 0})
     if not cfg.skip_libero:
         ref = resolve_tasks(cfg.libero_task)[0]
+        physics = libero_physics_ms(ref, cfg.libero_steps)
         for res in tqdm(cfg.resolutions, desc="libero"):
             rows[f"{ref.key}@{res}"] = bench_env(
                 lambda c, r=ref: make_env(r, c), res, cfg.libero_steps, {"seed": 7, "options": {"init_state": 0}}
-            )
+            ) | {"physics_ms": physics}
     throughput = {f"{w} worker{'s' if w > 1 else ''}": bench_eval(w, cfg.eval_episodes) for w in (1, 2)}
     return {"envs": rows, "eval_episodes_per_min": throughput}
 
 
 def format_tables(result: dict) -> str:
     lines = [
-        "| env @ px | create s | reset s | step ms | physics ms | render 2 views ms |",
+        "| env @ px | create s | reset s | step ms (median / min) | physics ms | render 2 views ms |",
         "|---|---|---|---|---|---|",
     ]
     for name, r in result["envs"].items():
         lines.append(
-            f"| {name} | {r['create_s']:.2f} | {r['reset_s']:.2f} | {r['step_ms']:.2f} | {r['physics_ms']:.2f} "
-            f"| {r['render_2views_ms']:.2f} |"
+            f"| {name} | {r['create_s']:.2f} | {r['reset_s']:.2f} | {r['step_ms']:.2f} / {r['step_min_ms']:.2f} "
+            f"| {r['physics_ms']:.2f} | {r['render_2views_ms']:.2f} |"
         )
     lines += ["", "| built-in expert evaluation @128 px | episodes / min |", "|---|---|"]
     lines += [f"| {k} | {v:.0f} |" for k, v in result["eval_episodes_per_min"].items()]
+    lines += ["", f"load average at the end of the run (1 / 5 / 15 min): {result['load_average']}"]
     return "\n".join(lines)
 
 
@@ -111,6 +128,7 @@ def main(argv=None) -> None:
     add_dataclass_options(parser, BenchConfig)
     cfg = config_from_args(parser.parse_args(argv), BenchConfig, BenchConfig())
     result = run(cfg)
+    result["load_average"] = " / ".join(f"{x:.1f}" for x in os.getloadavg())
     result |= {
         "config": asdict(cfg),
         "versions": versions(),
