@@ -114,8 +114,15 @@ def test_libero_pro_task_perturbation_loads():
         obs, _ = env.reset(seed=7, options={"init_state": 0})
         assert obs["instruction"] == env.task.instruction != get_task("libero_spatial", 0).instruction
         assert env.max_steps == 220 and env.num_init_states == 50
-        _, _, terminated, _, info = env.step(np.zeros(7))
+        obs, _, terminated, _, info = env.step(np.zeros(7))
         assert not info["success"] and isinstance(env.check_success(), bool)
+        saved, eef = env.get_state(), obs["state"][:3].copy()  # what a demo file stores
+        for _ in range(3):
+            moved, *_ = env.step([0, 0, 1, 0, 0, 0, -1])
+        assert moved["state"][2] > eef[2] + 0.02
+        env.config.settle_steps = 0
+        restored, _ = env.reset(options={"state": saved})  # how a demo replay starts
+        np.testing.assert_allclose(restored["state"][:3], eef, atol=1e-4)
     finally:
         env.close()
 
