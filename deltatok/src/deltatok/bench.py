@@ -2,6 +2,7 @@
 matrix-product rate of the same machine, measured in the same run."""
 
 import contextlib
+import os
 import platform
 import statistics
 import time
@@ -107,7 +108,8 @@ def run(config: BenchConfig) -> list[dict]:
                 "of_matmul": achieved / rates[dtype],
             }
         )
-    print(f"\ndevice: {describe(device)}; torch {torch.__version__}, {torch.get_num_threads()} threads")
+    load = ", load average {:.1f} {:.1f} {:.1f}".format(*os.getloadavg()) if hasattr(os, "getloadavg") else ""
+    print(f"\ndevice: {describe(device)}; torch {torch.__version__}, {torch.get_num_threads()} threads{load}")
     for dt, rate in rates.items():
         print(f"matmul {config.matmul_size}^3 {dt}: {rate / 1e12:.3f} TFLOP/s")
     print("\n| part | px | batch | dtype | ms / frame | GFLOP / frame | TFLOP/s | of matmul rate |")
