@@ -1,7 +1,8 @@
 import json
-import subprocess
+import runpy
 import sys
 
+import pytest
 from action_dit import cli
 
 
@@ -35,8 +36,13 @@ def test_bench_runs_and_records(tmp_path, capsys):
     assert "| fp32 | eager |" in capsys.readouterr().out
 
 
-def test_module_entry_point():
-    res = subprocess.run(
-        [sys.executable, "-m", "action_dit.bench", "--help"], capture_output=True, text=True, check=True
-    )
-    assert "--no-uncached" in res.stdout and "--modes" in res.stdout
+def test_module_entry_points(capsys, monkeypatch):
+    monkeypatch.setattr(sys, "argv", ["python -m action_dit.bench", "--help"])
+    monkeypatch.delitem(sys.modules, "action_dit.bench")  # run it afresh as __main__
+    with pytest.raises(SystemExit) as exit_info:
+        runpy.run_module("action_dit.bench", run_name="__main__", alter_sys=True)
+    assert exit_info.value.code == 0
+    assert "--no-uncached" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        cli.main(["--version"])
+    assert "action-dit 0.1.0" in capsys.readouterr().out

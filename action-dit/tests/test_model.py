@@ -219,8 +219,7 @@ def test_bad_actions(model, cfg):
 
 
 def test_parameter_counts_per_part():
-    with torch.device("meta"):
-        model = ActionDiT(paper())
+    model = ActionDiT(paper(), initialize=False)
     counts = model.num_parameters_by_part()
     assert counts["total"] == sum(v for k, v in counts.items() if k != "total")
     w = 768

@@ -9,7 +9,6 @@ from . import __version__
 
 
 def info_main(args: argparse.Namespace) -> int:
-    import torch
 
     from .configuration_action_dit import preset
     from .modeling_action_dit import ActionDiT
@@ -18,8 +17,7 @@ def info_main(args: argparse.Namespace) -> int:
     if args.json:
         print(cfg.to_json())
         return 0
-    with torch.device("meta"):  # counts need no memory
-        counts = ActionDiT(cfg).num_parameters_by_part()
+    counts = ActionDiT(cfg, initialize=False).num_parameters_by_part()
     print(
         f"preset {args.preset}: {cfg.depth} blocks x {cfg.width}, {cfg.num_heads} heads,"
         f" H = {cfg.horizon}, A = {cfg.action_dim}"

@@ -78,7 +78,7 @@ class PretrainedMixin:
             if not (folder / name).is_file():
                 raise FileNotFoundError(f"{folder} has no {name}")
         config = cls.config_class.from_json((folder / CONFIG_NAME).read_text())
-        model = cls(config)
+        model = cls(config, initialize=False)
         state = load_file(str(folder / WEIGHTS_NAME), device="cpu")
         expected = set(model.state_dict())
         missing, unexpected = sorted(expected - set(state)), sorted(set(state) - expected)

@@ -191,7 +191,8 @@ class ActionDiT(PretrainedMixin, nn.Module):
 
     config_class = ActionDiTConfig
 
-    def __init__(self, config: ActionDiTConfig):
+    def __init__(self, config: ActionDiTConfig, *, initialize: bool = True):
+        """``initialize=False`` skips the weight initialisation (weights about to be loaded, or parameter counting)."""
         super().__init__()
         self.config = config
         w = config.width
@@ -206,7 +207,8 @@ class ActionDiT(PretrainedMixin, nn.Module):
         cos, sin = rope_tables(config.horizon, config.head_dim, config.rope_theta)
         self.register_buffer("rope_cos", cos, persistent=False)
         self.register_buffer("rope_sin", sin, persistent=False)
-        self.initialize_weights()
+        if initialize:
+            self.initialize_weights()
 
     def initialize_weights(self) -> None:
         """DiT's initialisation: Xavier-uniform Linears with zero bias, N(0, 0.02) for the timestep MLP and the memory
