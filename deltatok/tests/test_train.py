@@ -164,3 +164,35 @@ def test_killed_process_resumes(video_folder, tmp_path):
     steps = [json.loads(x)["step"] for x in (out / "metrics.jsonl").read_text().splitlines()]
     assert steps[-1] == killed_at + 5
     assert not list((out / "checkpoints").glob(".*tmp"))
+
+
+@pytest.mark.slow
+def test_torchrun_two_processes(video_folder, tmp_path):
+    """The same command, data-parallel under torchrun (gloo on CPU): each step sees both processes' pairs."""
+    out = tmp_path / "ddp"
+    torchrun = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2"]
+    args = [
+        "-m",
+        "deltatok.cli",
+        "train",
+        "--preset",
+        "tiny",
+        "--data.source",
+        str(video_folder),
+        "--out",
+        str(out),
+        "--steps",
+        "4",
+        "--save-every",
+        "2",
+        "--log-every",
+        "2",
+        "--batch-size",
+        "2",
+    ]
+    result = subprocess.run(torchrun + args, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    records = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in records] == [2, 4]  # one writer, not one per process
+    assert all(r["processes"] == 2 for r in records)
+    assert Checkpointer(out).latest().name == "step-0000004"

@@ -161,6 +161,7 @@ def train(config: TrainConfig) -> Path:
                 copy_prev=copy,
                 grad_norm=grad_norm.item(),
                 lr=scheduler.get_last_lr()[0],
+                processes=procs.world_size,
                 pairs_per_s=rate,
                 skipped=len(data.skipped),
             )
