@@ -23,11 +23,10 @@ PROJECTS = {project(m)["name"]: (m, project(m)) for m in MEMBERS}
 def test_run_tests_every_member_in_order():
     listed = re.search(r"^PACKAGES=\(([^)]*)\)", (ROOT / "run").read_text(), re.M).group(1).split()
     assert sorted(listed) == sorted(MEMBERS)
-    position = {PROJECTS[name][0]: i for i, name in enumerate(PROJECTS)}
-    for name, (member, meta) in PROJECTS.items():
+    for member, meta in PROJECTS.values():
         for dep in map(Requirement, meta.get("dependencies", [])):
             if dep.name in PROJECTS:  # a sibling is tested before its dependents
-                assert listed.index(PROJECTS[dep.name][0]) < listed.index(member), (member, dep.name, position)
+                assert listed.index(PROJECTS[dep.name][0]) < listed.index(member), f"{member} runs before {dep.name}"
 
 
 def test_root_installs_every_member():
