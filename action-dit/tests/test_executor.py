@@ -1,5 +1,6 @@
 import math
 
+import numpy as np
 import pytest
 import torch
 from action_dit import ChunkExecutor, ExecutorConfig
@@ -138,6 +139,16 @@ def test_reset_between_episodes_and_history():
     hist, mask = ex.history(3)
     assert mask.tolist() == [False, False, True]
     torch.testing.assert_close(hist[2, :6], torch.full((6,), 0.4))
+
+
+def test_numpy_in_numpy_out():
+    ex = ChunkExecutor()
+    ex.add_chunk(chunk(0.2).numpy())
+    act = ex.step()
+    assert isinstance(act, np.ndarray) and act.dtype == np.float32
+    np.testing.assert_allclose(act, [0.2] * 6 + [1.0], rtol=1e-6)
+    hist, mask = ex.history(2)
+    assert isinstance(hist, np.ndarray) and mask.tolist() == [False, True]
 
 
 def test_batched_chunks_and_errors():

@@ -36,6 +36,7 @@ from pathlib import Path
 
 import torch
 from torch.utils import flop_counter
+from tqdm import tqdm
 
 from . import __version__
 from . import flow_matching as fm
@@ -125,16 +126,19 @@ def _sync(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
-def time_calls(run: Callable[[], torch.Tensor], device: torch.device, warmup: int, iters: int) -> dict:
+def time_calls(run: Callable[[], torch.Tensor], device: torch.device, warmup: int, iters: int, desc: str = "") -> dict:
     """The first call is timed on its own (it includes compilation or graph capture), then ``warmup - 1`` more untimed
     calls, then ``iters`` timed ones."""
+    bar = tqdm(total=max(warmup, 1) + iters, desc=desc, leave=False, unit="call")
     _sync(device)
     t0 = time.perf_counter()
     output = run()
     _sync(device)
     first = time.perf_counter() - t0
+    bar.update()
     for _ in range(max(warmup - 1, 0)):
         run()
+        bar.update()
     _sync(device)
     times = []
     for _ in range(iters):
@@ -143,6 +147,8 @@ def time_calls(run: Callable[[], torch.Tensor], device: torch.device, warmup: in
         run()
         _sync(device)
         times.append((time.perf_counter() - t) * 1e3)
+        bar.update()
+    bar.close()
     times.sort()
     return {
         "first_ms": first * 1e3,
@@ -306,7 +312,8 @@ def run_bench(bc: BenchConfig, log: Callable[[str], None] = print) -> list[dict]
                         run = chunk_fn(model, torch.compile(model), memory, noise, grid, cached)
                     else:
                         run = cuda_graph_fn(model, memory, noise, grid, cached)
-                    timing = time_calls(run, device, warmup, iters)
+                    desc = f"{dname} {mode} {'cached' if cached else 'uncached'}"
+                    timing = time_calls(run, device, warmup, iters, desc)
                 if not torch.isfinite(timing.pop("output")).all():
                     raise RuntimeError(f"{dname} {mode} produced a non-finite chunk")
                 rec = {

@@ -9,7 +9,6 @@ from . import __version__
 
 
 def info_main(args: argparse.Namespace) -> int:
-
     from .configuration_action_dit import preset
     from .modeling_action_dit import ActionDiT
 

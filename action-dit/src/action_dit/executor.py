@@ -23,6 +23,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -50,7 +51,8 @@ class ExecutorConfig:
 
 
 class ChunkExecutor:
-    """Turns chunks (H, A) or (B, H, A) into one action per control step.
+    """Turns chunks (H, A) or (B, H, A) into one action per control step. Chunks may be torch tensors (on any device)
+    or numpy arrays; actions come back as float32 CPU tensors, or as numpy arrays when the chunks were numpy arrays.
 
     Use it in the control loop::
 
@@ -76,6 +78,7 @@ class ChunkExecutor:
         self._chunks: list[tuple[int, Tensor]] = []  # (query step, chunk (B, H, A)), oldest first
         self._executed: list[Tensor] = []
         self._batched: bool | None = None
+        self._numpy = False
         self.last_raw: Tensor | None = None
 
     @property
@@ -107,6 +110,7 @@ class ChunkExecutor:
             if not -c.shape[-1] <= d < c.shape[-1]:
                 raise ValueError(f"gripper dim {d} is outside the action width {c.shape[-1]}")
         self._batched = batched
+        self._numpy = isinstance(chunk, np.ndarray)
         self._chunks.append((self.t, c))
 
     def weights(self) -> list[tuple[int, float]]:
@@ -125,7 +129,7 @@ class ChunkExecutor:
             out[..., d] = torch.where(action[..., d] > self.config.gripper_threshold, 1.0, -1.0)
         return out
 
-    def step(self) -> Tensor:
+    def step(self) -> Tensor | np.ndarray:
         """The action for the current step, (A,) or (B, A); then advances to the next step."""
         covering = self._covering()
         if not covering:
@@ -136,9 +140,12 @@ class ChunkExecutor:
         self._executed.append(action)
         self.t += 1
         self._chunks = [(q, c) for q, c in self._chunks if self.t < q + self.config.horizon]
-        return action if self._batched else action[0]
+        return self._out(action if self._batched else action[0])
 
-    def __call__(self, query: Callable[[], Tensor]) -> Tensor:
+    def _out(self, x: Tensor):
+        return x.numpy() if self._numpy else x
+
+    def __call__(self, query: Callable[[], Tensor | np.ndarray]) -> Tensor | np.ndarray:
         """Calls ``query()`` for a new chunk when one is due, then returns this step's action."""
         if self.needs_query:
             self.add_chunk(query())
@@ -157,5 +164,5 @@ class ChunkExecutor:
         acts = torch.cat([torch.zeros(b, n - k, a), past], dim=1)
         mask = torch.cat([torch.zeros(b, n - k, dtype=torch.bool), torch.ones(b, k, dtype=torch.bool)], dim=1)
         if self._batched:
-            return acts, mask
-        return acts[0], mask[0]
+            return self._out(acts), self._out(mask)
+        return self._out(acts[0]), self._out(mask[0])
