@@ -208,6 +208,8 @@ def _run_pool(policy, cfg: EvalConfig, todo: list[EpisodeSpec], record) -> None:
                 if failure is None and time.monotonic() - s.started > cfg.timeout_s:
                     failure = f"timeout: episode ran past {cfg.timeout_s:.0f} s"
                 if failure:
+                    if failure == "worker died":
+                        s.proc.join(5)  # reap it, so that its exit code is known
                     code = s.proc.exitcode
                     s.kill()
                     record(_error(s.spec, failure + (f" (exit code {code})" if code else ""), s.started))
