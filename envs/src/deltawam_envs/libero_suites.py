@@ -2,6 +2,7 @@
 
 import contextlib
 import io
+import os
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -129,7 +130,7 @@ def environment_bddl(task: LiberoTask) -> Path:
         if text == source:
             raise ValueError(f"LIBERO-Pro's environment perturbation does not apply to {task.suite}:{task.name}")
         out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_suffix(".tmp")
+        tmp = out.with_suffix(f".{os.getpid()}.tmp")  # workers may race to write the same file
         tmp.write_text(text, encoding="utf-8")
         tmp.replace(out)
     return out
