@@ -1,12 +1,15 @@
 """LIBERO on CPU is slow (seconds to create and reset, ~0.2 s per two-camera step): a few short tests only."""
 
+import json
 from pathlib import Path
 
+import h5py
 import mujoco
 import numpy as np
 import pytest
 from deltawam_envs.base import EnvConfig
 from deltawam_envs.convention import ActionError
+from deltawam_envs.demos import HDF5Replay, _task_of
 from deltawam_envs.libero_env import LiberoEnv
 from deltawam_envs.libero_suites import (
     MAX_STEPS,
@@ -128,10 +131,37 @@ def test_libero_pro_task_perturbation_loads():
 
 
 def test_libero_demo_files_map_to_their_task():
-    from deltawam_envs.demos import _task_of
-
     name = "libero_goal/put_the_bowl_on_the_plate.bddl"
     ref = _task_of({"bddl_file_name": f"chiliocosm/bddl_files/{name}", "problem_info": "{}"})
     assert ref.suite == "libero_goal" and get_task("libero_goal", int(ref.task)).bddl.name == Path(name).name
     with pytest.raises(ValueError, match="no LIBERO task"):
         _task_of({"bddl_file_name": "bddl_files/libero_goal/fly_to_the_moon.bddl", "problem_info": "{}"})
+
+
+@pytest.mark.slow
+def test_libero_hdf5_demos_replay_rerendered_and_failures_left_out(spatial, tmp_path):
+    spatial.reset(seed=7, options={"init_state": 0})
+    start = spatial.get_state()
+    model, data = spatial.mj_model_data()
+    bowl, plate = model.body("akita_black_bowl_1_main"), model.body("plate_1_main")
+    qadr = model.jnt_qposadr[model.body_jntadr[bowl.rootid[0]]]
+    data.qpos[qadr : qadr + 3] = data.xpos[plate.id] + [0, 0, 0.05]  # a demo whose end state is the goal: bowl on plate
+    data.qvel[:] = 0
+    mujoco.mj_forward(model, data)
+    placed = spatial.get_state()
+    actions = np.tile([0, 0, 0, 0, 0, 0, -1.0], (8, 1))
+    path = tmp_path / "pick_up_the_black_bowl_demo.hdf5"
+    with h5py.File(path, "w") as f:  # LIBERO's own layout
+        d = f.create_group("data")
+        d.attrs["bddl_file_name"] = f"libero/libero/bddl_files/libero_spatial/{spatial.task.bddl.name}"
+        d.attrs["problem_info"] = json.dumps({"language_instruction": spatial.instruction})
+        for i, s in enumerate((placed, start)):  # demo_1 never moves the bowl: its replay must fail
+            d.create_dataset(f"demo_{i}/actions", data=actions)
+            d.create_dataset(f"demo_{i}/states", data=np.repeat(s[None], len(actions), 0))
+    replay = HDF5Replay(path, resolution=64)
+    with pytest.warns(UserWarning, match="demo_1"):
+        episodes = list(replay)
+    assert [name for name, _ in replay.failed] == ["demo_1"] and len(episodes) == 1
+    obs, action, instruction = next(iter(episodes[0]))
+    assert obs["agentview"].shape == (64, 64, 3) and instruction == spatial.instruction
+    assert 1 <= len(episodes[0]) <= len(actions) and episodes[0].success
