@@ -10,9 +10,10 @@ from deltaworld.demo import DemoConfig, demo
 
 @pytest.mark.slow
 def test_demo_pretrain_then_finetune_runs_and_the_loss_falls(tmp_path):
-    config = DemoConfig(out=str(tmp_path / "demo"), tokenizer_steps=30, num_videos=4, num_episodes=4, eval_clips=4)
-    config.pretrain = dataclasses.replace(config.pretrain, steps=40, log_every=5)
-    config.finetune = dataclasses.replace(config.finetune, steps=40, log_every=5)
+    config = DemoConfig(out=str(tmp_path / "demo"), num_videos=4, num_episodes=4, eval_clips=4)
+    config.tokenizer = dataclasses.replace(config.tokenizer, steps=10, batch_size=4)
+    config.pretrain = dataclasses.replace(config.pretrain, steps=30, log_every=5)
+    config.finetune = dataclasses.replace(config.finetune, steps=30, log_every=5)
     summary = demo(config)
     for stage in ("pretrain", "finetune"):
         losses = [json.loads(line)["loss"] for line in (tmp_path / "demo" / stage / "metrics.jsonl").open()]

@@ -25,7 +25,7 @@ from deltaworld.train import FinetuneConfig, PretrainConfig, train
 @dataclass
 class DemoConfig:
     out: str = "runs/deltaworld-demo"
-    tokenizer_steps: int = 300
+    tokenizer: TokenizerTrainConfig = field(default_factory=TokenizerTrainConfig.tiny)
     pretrain: PretrainConfig = field(default_factory=PretrainConfig.tiny)
     finetune: FinetuneConfig = field(default_factory=FinetuneConfig.tiny)
     num_videos: int = 6
@@ -54,16 +54,17 @@ def demo(config: DemoConfig) -> dict:
     backbone = make_tiny_backbone(out / "models" / "backbone")
     text = build_tiny_text_encoder(out / "models" / "text")
 
-    tok = TokenizerTrainConfig.tiny()
-    tok.data.source, tok.data.resolution, tok.backbone = str(videos), res, backbone
-    tok.steps, tok.out = config.tokenizer_steps, str(out / "tokenizer")
+    tok = dataclasses.replace(config.tokenizer, backbone=backbone, out=str(out / "tokenizer"))
+    tok.data = dataclasses.replace(tok.data, source=str(videos), resolution=res)
     tokenizer = str(train_tokenizer(tok))
 
-    pre = dataclasses.replace(config.pretrain, backbone=backbone, tokenizer=tokenizer, out=str(out / "pretrain"))
-    pre.data = dataclasses.replace(pre.data, sources=[str(videos)])
+    # Both stages read cached tokens: the frozen backbone and tokenizer see each frame once.
+    pre = dataclasses.replace(config.pretrain, backbone=backbone, tokenizer=tokenizer, out=str(out / "pretrain"),
+                              cache=str(out / "token-cache-videos"))  # fmt: skip
+    pre.data = dataclasses.replace(pre.data, sources=[str(videos)], augment=False)
     pretrained = train(pre)
     fine = dataclasses.replace(config.finetune, backbone=backbone, tokenizer=tokenizer, init=str(pretrained),
-                               text=TextEncoderConfig(model=str(text)), cache=str(out / "token-cache"),
+                               text=TextEncoderConfig(model=str(text)), cache=str(out / "token-cache-robot"),
                                out=str(out / "finetune"))  # fmt: skip
     fine.data = dataclasses.replace(fine.data, sources=[str(robot)])
     finetuned = train(fine)
