@@ -106,3 +106,19 @@ def test_random_policy_and_chunks(tmp_path):
 def test_libero_plus_is_skipped_with_a_message_when_absent(tmp_path, capsys):
     s = evaluate(RandomPolicy(), ["libero_plus:camera"], trials=1, workers=0, out_dir=str(tmp_path))
     assert s["tasks"] == {} and "LIBERO-Plus is not installed" in capsys.readouterr().out
+
+
+def test_cli_options_map_to_config_fields(tmp_path, capsys):
+    from deltawam_envs.cli import main
+
+    out = tmp_path / "cli"
+    main(["eval", "--preset", "smoke", "--tasks", "builtin", "--trials", "2", "--seeds", "4", "5", "--workers", "0",
+          "--resolution", "32", "--max-steps", "150", "--perturbation", "lighting", "--severity", "0.2",
+          "--out-dir", str(out)])  # fmt: skip
+    cfg = json.loads((out / "config.json").read_text())["config"]
+    assert cfg["trials"] == 2 and cfg["seeds"] == [4, 5] and cfg["max_steps"] == 150 and cfg["resolution"] == 32
+    assert cfg["perturbation"] == "lighting" and cfg["severity"] == 0.2 and cfg["videos_per_task"] == 1  # preset
+    assert len(read_records(out / "episodes.jsonl")) == 4
+    with pytest.raises(SystemExit):
+        main(["list", "libero_spatail"])
+    assert "valid:" in capsys.readouterr().err

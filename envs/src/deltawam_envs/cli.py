@@ -10,7 +10,10 @@ import json
 import types
 import typing
 
+from ._gl import GLBackendError
 from .evaluate import PRESETS, EvalConfig, run_evaluation
+from .libero_plus import LiberoPlusUnavailable
+from .libero_suites import UnknownTaskError
 
 POLICIES = ("expert", "random")
 
@@ -58,7 +61,13 @@ def main(argv=None) -> None:
     dm.add_argument("--seed", type=int, default=0)
     dm.add_argument("--out", default="runs/demos/pick_place.hdf5")
     args = parser.parse_args(argv)
+    try:
+        _run(args)
+    except (UnknownTaskError, LiberoPlusUnavailable, GLBackendError) as e:  # bad input: the message says what to do
+        parser.exit(2, f"deltawam-envs: {e}\n")
 
+
+def _run(args) -> None:
     if args.command == "list":
         from .registry import resolve_tasks, valid_suites
 
