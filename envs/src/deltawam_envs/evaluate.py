@@ -99,7 +99,8 @@ def run_evaluation(policy, cfg: EvalConfig) -> dict:
     (out / "config.json").write_text(json.dumps({"config": asdict(cfg), "versions": versions()}, indent=2))
     done = latest_by_key(read_records(log))
     finished = {k for k, r in done.items() if r["status"] == "ok" or not cfg.retry_errors}
-    todo = [s for s in plan(cfg) if s.key not in finished]
+    specs = plan(cfg)
+    todo = [s for s in specs if s.key not in finished]
     bar = tqdm(total=len(todo), desc="episodes", unit="ep", dynamic_ncols=True)
     n_ok = 0
 
@@ -118,7 +119,8 @@ def run_evaluation(policy, cfg: EvalConfig) -> dict:
     else:
         _run_pool(policy, cfg, todo, record)
     bar.close()
-    summary = summarize(read_records(log))
+    planned = {s.key for s in specs}  # the folder may also hold episodes of tasks this run did not ask for
+    summary = summarize([r for r in read_records(log) if r["key"] in planned])
     summary["versions"] = versions()
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     table = format_table(summary)
