@@ -4,9 +4,9 @@ import dataclasses
 
 import pytest
 import torch
-from deltatok.evaluate import load_tokenizer
 from deltaworld.cache import CachedClipDataset, TokenCache, build_cache, fingerprint
 from deltaworld.data import ClipConfig, ClipDataset, draw_clip, index_sources
+from deltaworld.pipeline import frozen_tokenizer
 from deltaworld.synthetic import TASKS
 from deltaworld.train import batch_tokens
 
@@ -15,7 +15,9 @@ from deltatok import DinoBackbone
 
 def frozen(assets):
     torch.manual_seed(0)
-    return DinoBackbone.from_config(assets["backbone"]).eval(), load_tokenizer(assets["tokenizer"]).eval()
+    return DinoBackbone.from_config(assets["backbone"]).eval(), frozen_tokenizer(
+        assets["tokenizer"], torch.device("cpu")
+    )
 
 
 @pytest.mark.parametrize("kind", ["videos", "lerobot"])

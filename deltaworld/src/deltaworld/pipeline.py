@@ -9,9 +9,9 @@ from dataclasses import asdict
 from pathlib import Path
 
 import torch
-from deltatok.evaluate import load_tokenizer
 from deltatok.hub import atomic_write, check_state_dict
 from deltatok.modeling_deltatok import DeltaTok
+from deltatok.official import load_official as load_official_tokenizer
 
 from deltatok import BackboneConfig, DinoBackbone
 from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
@@ -34,7 +34,13 @@ def read_pipeline(world: str | None) -> dict:
 
 
 def frozen_tokenizer(name: str, device: torch.device) -> DeltaTok:
-    return load_tokenizer(name).to(device).eval().requires_grad_(False)
+    """A save_pretrained folder, else official weights (a .bin, a folder holding one, or a hub id such as
+    `Amazon-FAR/deltatok-kinetics`, whose repo holds only pytorch_model.bin)."""
+    if not name:
+        raise ValueError("no tokenizer: set --tokenizer to a DeltaTok folder or official weights (.bin or hub id)")
+    path = Path(name)
+    model = DeltaTok.from_pretrained(path) if (path / "model.safetensors").is_file() else load_official_tokenizer(name)
+    return model.to(device).eval().requires_grad_(False)
 
 
 def frozen_backbone(config: BackboneConfig, device: torch.device) -> DinoBackbone:

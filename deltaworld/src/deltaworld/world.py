@@ -28,6 +28,8 @@ class WorldModel:
              device: str | torch.device = "cpu") -> "WorldModel":  # fmt: skip
         """Empty arguments come from `world`'s pipeline.json, else the official releases (DINOv3 ViT-B/16 at 512,
         deltatok-kinetics, no language)."""
+        if not world:
+            raise ValueError("no world model: set --world to a DeltaWorld folder or official weights (.bin or hub id)")
         device = torch.device(device)
         saved = read_pipeline(world)
         path = Path(world)
