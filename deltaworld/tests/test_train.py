@@ -66,3 +66,31 @@ def test_mismatched_parts_fail_with_what_to_change(assets, tmp_path):
         train(dataclasses.replace(c, model=dataclasses.replace(c.model, token_dim=128)))
     with pytest.raises(ValueError, match="no-augment"):
         train(dataclasses.replace(c, cache=str(tmp_path / "cache")))
+
+
+def test_a_run_killed_while_saving_leaves_the_previous_checkpoint_as_latest(assets, tmp_path, monkeypatch):
+    import deltatok.engine
+
+    real_save = deltatok.engine.save_file
+    calls = []
+
+    def dying_save(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:  # the second checkpoint dies half-way
+            raise KeyboardInterrupt
+        return real_save(*args, **kwargs)
+
+    monkeypatch.setattr(deltatok.engine, "save_file", dying_save)
+    with pytest.raises(KeyboardInterrupt):
+        train(dataclasses.replace(pretrain_config(assets, tmp_path / "k", 4), save_every=1))
+    ckpt = tmp_path / "k" / "checkpoints"
+    assert (ckpt / "latest").read_text().strip() == "step-0000001"
+    assert {p.name for p in (ckpt / "step-0000001").iterdir()} == {
+        "model.safetensors",
+        "config.json",
+        "training_state.pt",
+    }
+    monkeypatch.setattr(deltatok.engine, "save_file", real_save)
+    train(dataclasses.replace(pretrain_config(assets, tmp_path / "k", 2), resume=True))  # resumes from step 1
+    logs = [json.loads(line)["step"] for line in (tmp_path / "k" / "metrics.jsonl").open()]
+    assert logs[-1] == 2 and logs.count(2) == 2  # step 2 ran again after the kill
