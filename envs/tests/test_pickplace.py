@@ -140,8 +140,8 @@ def test_gymnasium_make_and_env_checker():
     import gymnasium as gym
     from gymnasium.utils.env_checker import check_env
 
-    env = gym.make("deltawam_envs/PickPlace-v0", resolution=32)
-    check_env(env.unwrapped, skip_render_check=True)
+    env = gym.make("deltawam_envs/PickPlace-v0", resolution=32, render_mode="rgb_array")
+    check_env(env.unwrapped)
     obs, _ = env.reset(seed=0)
-    assert obs["agentview"].shape == (32, 32, 3)
+    assert obs["agentview"].shape == (32, 32, 3) and env.render().shape == (32, 64, 3)
     env.close()

@@ -6,16 +6,23 @@ import gymnasium as gym
 from .base import EnvConfig
 
 
-def make_pickplace(task: str = "pick_place", **config):
+def make_pickplace(task: str = "pick_place", render_mode: str | None = None, **config):
     from .pickplace import PickPlaceEnv
 
-    return PickPlaceEnv(EnvConfig(**config), task)
+    return _with_render_mode(PickPlaceEnv(EnvConfig(**config), task), render_mode)
 
 
-def make_libero(suite: str = "libero_spatial", task: int | str = 0, **config):
+def make_libero(suite: str = "libero_spatial", task: int | str = 0, render_mode: str | None = None, **config):
     from .libero_env import LiberoEnv
 
-    return LiberoEnv(suite, task, EnvConfig(**config))
+    return _with_render_mode(LiberoEnv(suite, task, EnvConfig(**config)), render_mode)
+
+
+def _with_render_mode(env, render_mode):
+    if render_mode not in (None, "rgb_array"):
+        raise ValueError(f"render_mode must be 'rgb_array' (both views side by side), got {render_mode!r}")
+    env.render_mode = render_mode
+    return env
 
 
 def register() -> None:
