@@ -34,7 +34,7 @@ def test_euler_on_the_exact_field_recovers_the_data(shift):
     noise = torch.randn(3, 16, 7)
     grid = fm.sampling_grid(10, shift)
     assert grid[0] == 1 and grid[-1] == 0 and (grid[1:] < grid[:-1]).all() and grid.numel() == 11
-    out = fm.euler_sample(lambda x, s: (x - a0) / s.view(-1, 1, 1), noise, grid)
+    out = fm.euler_sample(lambda x, s, k: (x - a0) / s.view(-1, 1, 1), noise, grid)
     torch.testing.assert_close(out, a0, atol=1e-5, rtol=0)
 
 

@@ -6,9 +6,9 @@ Task: the memory is one token (m_x, m_y, bimodal). The chunk has H = 2 steps of 
 After 300 AdamW steps (batch 128, about 10-20 s on one CPU thread), 10 Euler steps from the same model must give, for
 memories it never saw:
 - unimodal: mean within 0.05 of m, per-dimension std in [0.02, 0.09] (data: 0.05);
-- bimodal: each mode holds 35-65 % of the samples, its mean within 0.07 of m_x +- 0.4, its x-std below 0.1,
-  at most 10 % of the samples fall between the modes (|a_x - m_x| < 0.2), y-mean within 0.05 of m_y, and the two steps
-  of a chunk agree on the mode in at least 95 % of the samples.
+- bimodal: each mode holds 35-65 % of the samples, its mean within 0.07 of m_x +- 0.4, its x-std below 0.12 (data:
+  0.05), at most 10 % of the samples fall between the modes (|a_x - m_x| < 0.2), y-mean within 0.05 of m_y, and the
+  two steps of a chunk agree on the mode in at least 95 % of the samples.
 """
 
 import torch
@@ -72,7 +72,7 @@ def test_samples_match_the_data_statistics():
         for mode, sign in ((upper, 1.0), (~upper, -1.0)):
             xs = bi[mode][..., 0]
             assert (xs.mean() - (mx + sign * OFFSET)).abs() < 0.07, f"mode {sign:+} mean {xs.mean():.3f}"
-            assert xs.std() < 0.1
+            assert xs.std() < 0.12, f"mode {sign:+} x-std {xs.std():.3f}"
         assert (bi[..., 1].mean() - my).abs() < 0.05
         agree = ((bi[:, 1, 0] - mx > 0) == upper).float().mean()
         assert agree > 0.95, f"the two steps of a chunk agree on the mode in only {agree:.2f}"

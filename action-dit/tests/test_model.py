@@ -14,7 +14,8 @@ def test_zero_init_blocks_are_identity_and_velocity_is_zero(cfg):
     c = torch.randn(2, cfg.width)
     for block, kv in zip(model.blocks, cache.kv, strict=True):
         assert isinstance(block, ActionDiTBlock)
-        torch.testing.assert_close(block(x, c, kv, cache.mask, (model.rope_cos, model.rope_sin)), x, rtol=0, atol=0)
+        out = block(x, block.modulation(c), kv, cache.mask, (model.rope_cos, model.rope_sin))
+        torch.testing.assert_close(out, x, rtol=0, atol=0)
     v = model(torch.randn(2, cfg.horizon, cfg.action_dim), torch.rand(2), mem)
     assert torch.count_nonzero(v) == 0
     # and yet every zero-initialised layer receives a gradient (the output layer first)
@@ -231,3 +232,23 @@ def test_parameter_counts_per_part():
     assert 170e6 < counts["total"] < 190e6
     small = ActionDiT(tiny()).num_parameters_by_part()
     assert small["total"] < 1e6
+
+
+def test_cached_velocity_runs_the_given_forward(model, cfg):
+    mem = make_memory(cfg)
+    cache = model.precompute(mem)
+    grid = torch.linspace(1, 0, 5)
+    calls = []
+
+    class Wrapper(torch.nn.Module):  # like torch.compile's wrapper: a module that is not a container
+        def __len__(self):
+            raise TypeError("no len()")
+
+        def forward(self, *args, **kwargs):
+            calls.append(kwargs["modulation"][0].shape)
+            return model(*args, **kwargs)
+
+    velocity = model.cached_velocity(cache, grid, forward=Wrapper())
+    a = torch.randn(2, cfg.horizon, cfg.action_dim)
+    torch.testing.assert_close(velocity(a, grid[1].expand(2), 1), model(a, grid[1], mem), rtol=0, atol=1e-5)
+    assert calls == [(2, 9 * cfg.width)]

@@ -7,8 +7,9 @@ calls, then ``iters`` timed calls; median, p90, mean and std in ms. Input checks
 call); everything else is ``ActionDiT``'s own code path (``precompute``, then the forward inside
 ``flow_matching.euler_sample``).
 
-- cached: ``precompute(memory)`` once, then every step reuses the keys and values (what ``ActionDiT.sample`` does);
-- uncached: every step re-encodes the memory and recomputes every block's keys and values;
+- cached: what ``ActionDiT.sample`` does: ``precompute(memory)`` once and the adaLN modulation of all steps in one
+  batched call, then every step reuses both;
+- uncached: every step re-encodes the memory, recomputes every block's keys and values and its own modulation;
 - fp32 / bf16: the weights themselves are cast (bf16-resident weights; the Euler state stays fp32);
 - eager / compile (``torch.compile`` of the forward, default mode; the first call's time is reported as compile time) /
   cuda_graph (CUDA only: the whole query, precompute and all steps, captured once into one CUDA graph and replayed).
@@ -99,8 +100,8 @@ def chunk_fn(model: ActionDiT, forward: Callable, memory: dict, noise: torch.Ten
     def run() -> torch.Tensor:
         if cached:
             cache = model.precompute(memory)
-            return fm.euler_sample(lambda a, s: forward(a, s, cache=cache), noise, grid)
-        return fm.euler_sample(lambda a, s: forward(a, s, memory), noise, grid)
+            return fm.euler_sample(model.cached_velocity(cache, grid, forward=forward), noise, grid)
+        return fm.euler_sample(lambda a, s, k: forward(a, s, memory), noise, grid)
 
     return run
 

@@ -116,13 +116,13 @@ def sampling_grid(steps: int, shift: float = 1.0, device: torch.device | str | N
     return shift_time(u, shift)
 
 
-def euler_sample(velocity: Callable[[Tensor, Tensor], Tensor], noise: Tensor, grid: Tensor) -> Tensor:
-    """Integrates da/ds = v(a, s) from ``grid[0]`` (= 1, a = noise) to ``grid[-1]`` (= 0). ``velocity(a, s)`` takes the
-    state and s of shape (B,); the state is kept in float32 whatever the network's dtype."""
+def euler_sample(velocity: Callable[[Tensor, Tensor, int], Tensor], noise: Tensor, grid: Tensor) -> Tensor:
+    """Integrates da/ds = v(a, s) from ``grid[0]`` (= 1, a = noise) to ``grid[-1]`` (= 0). ``velocity(a, s, k)`` takes
+    the state, s of shape (B,) and the step index k; the state is kept in float32 whatever the network's dtype."""
     a = noise.float()
     batch = a.shape[0]
     for k in range(grid.numel() - 1):
         s, s_next = grid[k], grid[k + 1]
-        v = velocity(a, s.expand(batch))
+        v = velocity(a, s.expand(batch), k)
         a = a + (s_next - s) * v.float()
     return a

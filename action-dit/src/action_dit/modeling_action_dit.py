@@ -9,7 +9,8 @@ by the flow time with adaLN-Zero and conditioned on a memory by cross-attention.
 
 Every adaLN Linear and the output Linear start at zero, so at initialisation every block is the identity and v = 0.
 Nothing on the memory side depends on s or on the noisy actions: ``precompute(memory)`` computes each block's keys and
-values once and every flow step reuses them (the ``MemoryCache``).
+values once and every flow step reuses them (the ``MemoryCache``). Likewise the modulation depends on s (and ``cond``)
+alone, so ``sample`` computes it for all of its Euler steps in one batched call (``time_conditioning``).
 """
 
 from __future__ import annotations
@@ -136,12 +137,16 @@ class ActionDiTBlock(nn.Module):
         self.mlp = Mlp(w, int(w * config.mlp_ratio))
         self.adaLN_modulation = nn.Sequential(nn.SiLU(), nn.Linear(w, 9 * w))
 
-    def forward(self, x: Tensor, c: Tensor, kv: tuple[Tensor, Tensor], mask: Tensor | None, rope) -> Tensor:
+    def modulation(self, c: Tensor) -> Tensor:
+        """(B, width) conditioning -> (B, 9 * width): it depends on the flow time alone, never on x."""
+        return self.adaLN_modulation(c)
+
+    def forward(self, x: Tensor, mod: Tensor, kv: tuple[Tensor, Tensor], mask: Tensor | None, rope) -> Tensor:
         (
             shift_sa, scale_sa, gate_sa,
             shift_ca, scale_ca, gate_ca,
             shift_mlp, scale_mlp, gate_mlp,
-        ) = self.adaLN_modulation(c).chunk(9, dim=1)  # fmt: skip
+        ) = mod.chunk(9, dim=1)  # fmt: skip
         x = x + gate_sa.unsqueeze(1) * self.attn(modulate(self.norm1(x), shift_sa, scale_sa), *rope)
         x = x + gate_ca.unsqueeze(1) * self.cross_attn(modulate(self.norm2(x), shift_ca, scale_ca), *kv, mask)
         x = x + gate_mlp.unsqueeze(1) * self.mlp(modulate(self.norm3(x), shift_mlp, scale_mlp))
@@ -155,8 +160,11 @@ class FinalLayer(nn.Module):
         self.linear = nn.Linear(width, out_dim)
         self.adaLN_modulation = nn.Sequential(nn.SiLU(), nn.Linear(width, 2 * width))
 
-    def forward(self, x: Tensor, c: Tensor) -> Tensor:
-        shift, scale = self.adaLN_modulation(c).chunk(2, dim=1)
+    def modulation(self, c: Tensor) -> Tensor:
+        return self.adaLN_modulation(c)
+
+    def forward(self, x: Tensor, mod: Tensor) -> Tensor:
+        shift, scale = mod.chunk(2, dim=1)
         return self.linear(modulate(self.norm_final(x), shift, scale))
 
 
@@ -285,31 +293,42 @@ class ActionDiT(PretrainedMixin, nn.Module):
             raise ValueError("this model has no global conditioning (cond_dim = 0) but cond was given")
         return c
 
+    def time_conditioning(self, s: Tensor | float, batch: int, cond: Tensor | None = None) -> list[Tensor]:
+        """Every block's adaLN modulation, then the final layer's, for flow times s (scalar or (batch,)): what
+        ``forward`` takes as ``modulation``. It depends on s and ``cond`` alone, so several steps' worth can be
+        computed in one call."""
+        c = self._conditioning(s, batch, cond)
+        return [block.modulation(c) for block in self.blocks] + [self.final_layer.modulation(c)]
+
     def forward(
         self,
         noisy_actions: Tensor,
-        s: Tensor | float,
+        s: Tensor | float | None,
         memory: Memory | None = None,
         *,
         cache: MemoryCache | None = None,
         cond: Tensor | None = None,
+        modulation: list[Tensor] | None = None,
     ) -> Tensor:
         """Velocity v(a_s, s) of shape (B, H, A). Give either the ``memory`` (encoded here, every call) or its
-        ``cache`` from ``precompute``."""
+        ``cache`` from ``precompute``; and either the flow time ``s`` (with ``cond`` if the model has one) or its
+        ``modulation`` from ``time_conditioning``."""
         if (memory is None) == (cache is None):
             raise ValueError("give exactly one of memory or cache")
+        if (s is None) == (modulation is None):
+            raise ValueError("give exactly one of s or modulation")
         if cache is None:
             cache = self.precompute(memory)
         self._check_actions(noisy_actions, "noisy actions")
         b = noisy_actions.shape[0]
         if cache.batch_size != b:
             raise ValueError(f"the memory has batch {cache.batch_size}, the actions {b}")
-        c = self._conditioning(s, b, cond)
+        mods = self.time_conditioning(s, b, cond) if modulation is None else modulation
         x = self.action_in(noisy_actions.to(self.dtype))
         rope = (self.rope_cos, self.rope_sin)
-        for block, kv in zip(self.blocks, cache.kv, strict=True):
-            x = block(x, c, kv, cache.mask, rope)
-        return self.final_layer(x, c)
+        for block, kv, mod in zip(self.blocks, cache.kv, mods[:-1], strict=True):
+            x = block(x, mod, kv, cache.mask, rope)
+        return self.final_layer(x, mods[-1])
 
     # -- training -----------------------------------------------------------------------------------------------------
     def loss(
@@ -371,9 +390,12 @@ class ActionDiT(PretrainedMixin, nn.Module):
         to 0 in ``steps`` (default ``config.flow.num_steps``) on a grid shifted by ``shift`` (default
         ``config.flow.sample_shift``).
 
-        The memory's keys and values are computed once (``use_cache=False`` recomputes them at every step, for
-        comparison). ``generator`` (or an int seed) draws the starting noise on the CPU, so a seed gives the same
-        noise on every device; or pass ``noise`` (B * num_samples, H, A) directly."""
+        Whatever does not depend on the noisy actions is computed once per call: the memory's keys and values
+        (``precompute``) and the modulation of every step (``time_conditioning``, one batched call).
+        ``use_cache=False`` recomputes both at every step instead, as a plain sampler would (for comparison).
+
+        ``generator`` (or an int seed) draws the starting noise on the CPU, so a seed gives the same noise on every
+        device; or pass ``noise`` (B * num_samples, H, A) directly."""
         if (memory is None) == (cache is None):
             raise ValueError("give exactly one of memory or cache")
         if cache is None and use_cache:
@@ -402,11 +424,22 @@ class ActionDiT(PretrainedMixin, nn.Module):
             device=self.device,
         )
         if cache is not None:
-            velocity = lambda a, s: self(a, s, cache=cache, cond=cond)  # noqa: E731
+            velocity = self.cached_velocity(cache, grid, cond)
         else:
-            velocity = lambda a, s: self(a, s, memory, cond=cond)  # noqa: E731
+            velocity = lambda a, s, k: self(a, s, memory, cond=cond)  # noqa: E731
         out = fm.euler_sample(velocity, noise, grid)
         return out.view(batch, num_samples, *shape[1:]) if num_samples > 1 else out
+
+    def cached_velocity(self, cache: MemoryCache, grid: Tensor, cond: Tensor | None = None, forward=None):
+        """The velocity ``(a, s, k) -> v`` of Euler step k on ``grid``, with the memory's ``cache`` and the modulation
+        of all steps computed here, in one batched call. ``forward`` runs the network (default: this model; e.g. a
+        ``torch.compile``-d one)."""
+        forward = self if forward is None else forward
+        n, steps = cache.batch_size, grid.numel() - 1
+        s_all = grid[:-1].repeat_interleave(n)  # step-major: row k * n + i is step k of sample i
+        cond_all = None if cond is None else cond.repeat(steps, 1)
+        mods = [m.view(steps, n, -1) for m in self.time_conditioning(s_all, steps * n, cond_all)]
+        return lambda a, s, k: forward(a, None, cache=cache, modulation=[m[k] for m in mods])
 
     def _memory_batch(self, memory: Memory) -> int:
         for value in memory.values():
