@@ -1,3 +1,5 @@
+import dataclasses
+
 import pytest
 import torch
 from deltatok.modeling_deltatok import grid_of
@@ -38,7 +40,8 @@ def test_token_depends_on_both_frames_and_order(tokenizer):
 
 
 def test_decoder_starts_as_copy_previous():
-    model = DeltaTok(DeltaTokConfig.tiny()).eval()  # LayerScale 1e-5: every block is near the identity
+    config = dataclasses.replace(DeltaTokConfig.tiny(), layer_scale_init=1e-5)  # the paper's init
+    model = DeltaTok(config).eval()  # every block starts near the identity
     prev, cur = torch.randn(2, 16, 64), torch.randn(2, 16, 64)
     with torch.no_grad():
         assert (model(prev, cur) - prev).abs().max() < 1e-2

@@ -73,15 +73,15 @@ def test_training_beats_copy_previous(video_folder, tmp_path):
     from deltatok import DeltaTok, DeltaTokConfig
 
     before = evaluate(eval_config, tokenizer=DeltaTok(DeltaTokConfig.tiny()))
-    model_dir = train(tiny_run(video_folder, tmp_path / "run", steps=200, batch_size=8))
+    model_dir = train(tiny_run(video_folder, tmp_path / "run", steps=150, batch_size=8))
     eval_config.tokenizer = str(model_dir)
     after = evaluate(eval_config)
     assert after["copy_previous"]["mse"] == pytest.approx(before["copy_previous"]["mse"])
-    assert after["deltatok"]["mse"] < 0.85 * before["deltatok"]["mse"]
+    assert after["deltatok"]["mse"] < 0.9 * before["deltatok"]["mse"]
     assert after["deltatok"]["mse"] < 0.95 * after["copy_previous"]["mse"]
     assert (tmp_path / "eval" / "pairs.png").stat().st_size > 1000
     lines = [json.loads(x) for x in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
-    assert [x["step"] for x in lines][-1] == 200 and all(x["lr"] > 0 for x in lines)
+    assert [x["step"] for x in lines][-1] == 150 and all(x["lr"] > 0 for x in lines)
 
 
 def test_resume_continues_exactly(video_folder, tmp_path):

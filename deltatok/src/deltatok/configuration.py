@@ -81,4 +81,12 @@ class DeltaTokConfig(JsonConfig):
 
     @classmethod
     def tiny(cls) -> Self:
-        return cls(hidden_size=64, num_heads=2, num_encoder_layers=2, num_decoder_layers=2, mlp_hidden=128)
+        # LayerScale 0.1, as the official tiny configuration: two blocks need no near-identity start to train stably.
+        return cls(
+            hidden_size=64,
+            num_heads=2,
+            num_encoder_layers=2,
+            num_decoder_layers=2,
+            mlp_hidden=128,
+            layer_scale_init=0.1,
+        )

@@ -47,6 +47,13 @@ def markdown_table(rows: dict[str, dict[str, float]]) -> str:
     return "\n".join(lines)
 
 
+def thumbnails(frames_t3hw: torch.Tensor, grid_hw: tuple[int, int], scale: int) -> list:
+    """Frames resized to the size of their PCA pictures, as (h, w, 3) uint8 arrays."""
+    size = (grid_hw[0] * scale, grid_hw[1] * scale)
+    small = F.interpolate(frames_t3hw.float().cpu(), size=size, mode="bilinear", antialias=True).round().byte()
+    return list(small.permute(0, 2, 3, 1).numpy())
+
+
 @dataclass
 class EvalConfig:
     tokenizer: str = ""  # a save_pretrained folder, an official .bin, or a hub id
@@ -67,7 +74,7 @@ def evaluate(config: EvalConfig, tokenizer: DeltaTok | None = None, backbone: Di
     tokenizer = (tokenizer or load_tokenizer(config.tokenizer)).to(device).eval()
     pairs = make_pairs(config.data, config.num_pairs)
     sums = {"deltatok": {"mse": 0.0, "cosine": 0.0}, "copy_previous": {"mse": 0.0, "cosine": 0.0}}
-    shown: list[tuple[torch.Tensor, ...]] = []
+    shown: list[tuple[torch.Tensor, ...]] = []  # (previous rgb, current rgb, previous map, current map, reconstruction)
     for first in tqdm(range(0, config.num_pairs, config.batch_size), desc="eval"):
         frames = torch.stack(
             [pairs[i]["frames"] for i in range(first, min(first + config.batch_size, config.num_pairs))]
@@ -79,7 +86,7 @@ def evaluate(config: EvalConfig, tokenizer: DeltaTok | None = None, backbone: Di
         for name, pred in (("deltatok", recon), ("copy_previous", prev)):
             for k, v in map_metrics(pred, cur).items():
                 sums[name][k] += v * n
-        shown += [(prev[i], cur[i], recon[i]) for i in range(min(n, config.num_pictures - len(shown)))]
+        shown += [(*frames[i], prev[i], cur[i], recon[i]) for i in range(min(n, config.num_pictures - len(shown)))]
     metrics = {name: {k: v / config.num_pairs for k, v in m.items()} for name, m in sums.items()}
     out = Path(config.out)
     write_json(
@@ -87,12 +94,13 @@ def evaluate(config: EvalConfig, tokenizer: DeltaTok | None = None, backbone: Di
         {"metrics": metrics, "skipped_sources": pairs.skipped, "config": dataclasses.asdict(config)},
     )
     grid = backbone.grid(config.data.resolution, config.data.resolution)
-    pca = FeaturePCA.fit(torch.stack([c for _, c, _ in shown]))
-    rows = [[pca.rgb(m, grid) for m in triple] for triple in shown]
-    save_png(
-        image_grid(rows, [f"pair {i}" for i in range(len(rows))], ["previous", "current", "reconstructed"]),
-        out / "pairs.png",
-    )
+    scale = max(1, 96 // grid[0])
+    pca = FeaturePCA.fit(torch.stack([pair[3] for pair in shown]))
+    rows = [
+        thumbnails(torch.stack(pair[:2]), grid, scale) + [pca.rgb(m, grid, scale) for m in pair[2:]] for pair in shown
+    ]
+    columns = ["previous", "current", "previous map", "current map", "reconstructed"]
+    save_png(image_grid(rows, [f"pair {i}" for i in range(len(rows))], columns), out / "pairs.png")
     (out / "metrics.md").write_text(markdown_table(metrics) + "\n")
     return metrics
 
@@ -140,9 +148,7 @@ def reconstruct(config: ReconstructConfig, tokenizer: DeltaTok | None = None) ->
     grid = backbone.grid(*size)
     pca = FeaturePCA.fit(features[0])
     scale = max(1, 96 // grid[0])
-    thumb_size = (grid[0] * scale, grid[1] * scale)
-    thumbs = F.interpolate(frames.float(), size=thumb_size, mode="bilinear", antialias=True).round().byte()
-    rgb = list(thumbs.permute(0, 2, 3, 1).numpy())
+    rgb = thumbnails(frames, grid, scale)
     rows = [rgb] + [
         [pca.rgb(m[0, t], grid, scale) for t in range(len(frames))] for m in (features, one_step, recurrent)
     ]
