@@ -34,7 +34,8 @@ def test_predict_on_a_generated_mp4(world_dir, tmp_path):
     metrics = json.loads((out / "metrics.json").read_text())
     # 16 frames at stride 2: 4 context + 4 future frames exist, the last 2 predicted steps have no ground truth.
     assert metrics["ground_truth_steps"] == 4 and metrics["horizon"] == [1, 2, 3, 4]
-    assert metrics["num_samples"] == 3 and set(metrics["mse"]) == {"copy_last", "best_of_k", "mean_of_k", "per_sample"}
+    methods = {"copy_last", "best_of_k", "mean_of_k", "per_sample", "decoded_gt_tokens"}
+    assert metrics["num_samples"] == 3 and set(metrics["mse"]) == methods
     assert len(metrics["future_times_s"]) == 6
     for name in ("prediction.png", "prediction.mp4", "metrics.png", "config.json"):
         assert (out / name).stat().st_size > 0, name

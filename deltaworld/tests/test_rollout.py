@@ -84,8 +84,9 @@ def test_decoded_rollout_and_metrics_against_copy_last(tmp_path):
     fake = torch.randn(B, K, L, V, 16, 64)
     fake[:, 2] = target
     metrics = ForecastMetrics()
-    metrics.update(fake, target, torch.randn(B, V, 16, 64))
+    metrics.update(fake, target, torch.randn(B, V, 16, 64), oracle_blvnd=target + 0.1)
     summary = metrics.summary()
+    torch.testing.assert_close(torch.tensor(summary["mse"]["decoded_gt_tokens"]), torch.full((L,), 0.01))
     assert summary["mse"]["best_of_k"] == [0.0] * L
     assert all(c > 0.99 for c in summary["cosine"]["best_of_k"])
     assert summary["beats_copy_last"]["mse_best_of_k"]

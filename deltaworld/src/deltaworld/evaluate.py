@@ -46,7 +46,7 @@ def evaluate(config: EvalConfig) -> dict:
         c = config.context
         instructions = list(batch["instruction"]) if wm.text is not None else None
         _, maps = wm.forecast(features[:, :c], times[:, :c], times[:, c:], config.samples, instructions)
-        metrics.update(maps, features[:, c:], features[:, c - 1])
+        metrics.update(maps, features[:, c:], features[:, c - 1], wm.decode_truth(features, c))
     summary = metrics.summary() | {"skipped_unreadable": len(data.skipped), "world": config.world}
     out = Path(config.out)
     write_metrics(summary, out)

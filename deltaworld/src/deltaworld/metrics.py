@@ -1,13 +1,14 @@
 """Forecast quality per horizon against copy-last (reference doc §2.4): DINO-feature cosine and MSE of the best-of-K
 sample (lowest MSE at the last step, as the official evaluation picks it), of the mean of the K samples, and of
-repeating the last context frame."""
+repeating the last context frame. Optionally also of the ground-truth future tokens decoded the same way: the ceiling
+that the tokenizer sets for any token-space predictor."""
 
 import json
 from pathlib import Path
 
 import torch
 
-METHODS = ("copy_last", "best_of_k", "mean_of_k", "per_sample")
+METHODS = ("copy_last", "best_of_k", "mean_of_k", "per_sample", "decoded_gt_tokens")
 
 
 def cosine(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -27,7 +28,15 @@ class ForecastMetrics:
         self.count = 0
         self.num_samples = 0
 
-    def update(self, pred_bklvnd: torch.Tensor, target_blvnd: torch.Tensor, last_bvnd: torch.Tensor) -> None:
+    def update(
+        self,
+        pred_bklvnd: torch.Tensor,
+        target_blvnd: torch.Tensor,
+        last_bvnd: torch.Tensor,
+        oracle_blvnd: torch.Tensor | None = None,
+    ) -> None:
+        """Predicted maps (B, K, L, V, N, D) vs the truth (B, L, V, N, D); `last` is the last context map;
+        `oracle` the ground-truth future tokens decoded recurrently from it."""
         b, k, length = pred_bklvnd.shape[:3]
         assert target_blvnd.shape == (b, *pred_bklvnd.shape[2:]), (
             f"target {tuple(target_blvnd.shape)} vs prediction {tuple(pred_bklvnd.shape)}"
@@ -44,6 +53,9 @@ class ForecastMetrics:
             "cosine": {"copy_last": cosine(copy, target), "best_of_k": cosine(pick, target),
                        "mean_of_k": cosine(mean, target), "per_sample": cosine(pred_bklvnd, target[:, None]).mean(1)},
         }  # fmt: skip
+        if oracle_blvnd is not None:
+            values["mse"]["decoded_gt_tokens"] = mse(oracle_blvnd, target)
+            values["cosine"]["decoded_gt_tokens"] = cosine(oracle_blvnd, target)
         for metric, per_method in values.items():
             for method, v_blv in per_method.items():
                 s = v_blv.mean(-1).sum(0).cpu()  # (L,)
@@ -58,7 +70,7 @@ class ForecastMetrics:
         length = len(next(iter(self.sums["mse"].values())))
         out: dict = {"horizon": list(range(1, length + 1)), "num_clips": self.count, "num_samples": self.num_samples}
         for metric, per_method in self.sums.items():
-            out[metric] = {m: (per_method[m] / self.count).tolist() for m in METHODS}
+            out[metric] = {m: (per_method[m] / self.count).tolist() for m in METHODS if m in per_method}
         out["beats_copy_last"] = {
             "mse_best_of_k": all(a < c for a, c in zip(out["mse"]["best_of_k"], out["mse"]["copy_last"], strict=True)),
             "mse_mean_of_k": all(a < c for a, c in zip(out["mse"]["mean_of_k"], out["mse"]["copy_last"], strict=True)),
@@ -78,13 +90,15 @@ def write_metrics(summary: dict, out_dir: str | Path, name: str = "metrics") -> 
     json_path = out_dir / f"{name}.json"
     json_path.write_text(json.dumps(summary, indent=2) + "\n")
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
-    styles = {"copy_last": "k--", "best_of_k": "C0-o", "mean_of_k": "C1-s", "per_sample": "C2:"}
+    styles = {"copy_last": "k--", "best_of_k": "C0-o", "mean_of_k": "C1-s", "per_sample": "C2:",
+              "decoded_gt_tokens": "C3-."}  # fmt: skip
     labels = {"copy_last": "copy last", "best_of_k": f"best of {summary['num_samples']}",
-              "mean_of_k": f"mean of {summary['num_samples']}", "per_sample": "single sample (avg)"}  # fmt: skip
+              "mean_of_k": f"mean of {summary['num_samples']}", "per_sample": "single sample (avg)",
+              "decoded_gt_tokens": "true tokens, decoded (ceiling)"}  # fmt: skip
     for ax, metric, ylabel in zip(
         axes, ("mse", "cosine"), ("feature MSE (lower is better)", "feature cosine"), strict=True
     ):
-        for method in METHODS:
+        for method in summary[metric]:
             ax.plot(summary["horizon"], summary[metric][method], styles[method], label=labels[method])
         ax.set_xlabel("horizon (future frame)")
         ax.set_ylabel(ylabel)

@@ -78,7 +78,7 @@ def predict(config: PredictConfig) -> dict:
                "future_times_s": future_times.tolist(), "ground_truth_steps": known}  # fmt: skip
     if known:
         metrics = ForecastMetrics()
-        metrics.update(maps[:, :, :known], features[:, c:], features[:, c - 1])
+        metrics.update(maps[:, :, :known], features[:, c:], features[:, c - 1], wm.decode_truth(features, c))
         summary |= metrics.summary()
         write_metrics(summary, out)
     else:

@@ -84,3 +84,11 @@ class WorldModel:
         times, future_times = times_bt.to(self.device), future_times_bl.to(self.device)
         future = rollout(self.world, tokens, times, future_times, num_samples, text)
         return future, decode_rollout(self.tokenizer, future, features_btvnd[:, -1])
+
+    @torch.no_grad()
+    def decode_truth(self, features_btvnd: torch.Tensor, context: int) -> torch.Tensor:
+        """The true future tokens decoded recurrently from the last context map, (B, L, V, N, D): what a perfect
+        token-space predictor would give through this tokenizer."""
+        black = self.backbone.black(self.resolution, self.resolution)
+        tokens = self.tokenizer.tokenize(features_btvnd, black)
+        return self.tokenizer.detokenize(tokens[:, context:], features_btvnd[:, context - 1])
