@@ -33,6 +33,7 @@ def test_bench_runs_and_records(tmp_path, capsys):
     assert 0 < cached["flops_per_chunk"] < uncached["flops_per_chunk"]
     assert cached["median_ms"] > 0 and cached["iters"] == 2 and "device_name" in cached
     assert cached["memory_measure"]
+    assert cached["model_config"]["width"] == 64 and cached["bench_config"]["patches"] == 8
     assert "| fp32 | eager |" in capsys.readouterr().out
 
 

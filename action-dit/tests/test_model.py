@@ -140,6 +140,15 @@ def test_seeded_sampling_and_num_samples(model, cfg):
     }
     torch.testing.assert_close(many.reshape(6, cfg.horizon, -1), model.sample(rep, noise=noise), rtol=0, atol=1e-5)
     torch.testing.assert_close(model.sample(mem, num_samples=3, generator=5, use_cache=False), many, rtol=0, atol=1e-5)
+    # per-sample and broadcast indices survive the repetition on the uncached path too
+    timed = {**mem, "actions": MemoryPart(mem["actions"].tokens, time=torch.randn(2, 8))}
+    timed["summary"] = MemoryPart(mem["summary"].tokens, time=torch.arange(1, 7)[None, None] * 0.1)
+    torch.testing.assert_close(
+        model.sample(timed, num_samples=3, generator=5, use_cache=False),
+        model.sample(timed, num_samples=3, generator=5),
+        rtol=0,
+        atol=1e-5,
+    )
 
 
 def test_bf16_weights_follow_fp32(model, cfg):

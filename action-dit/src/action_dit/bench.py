@@ -69,7 +69,7 @@ class BenchConfig:
     """Timed calls; default 20 on CUDA, 3 on CPU."""
     threads: int | None = None
     out: str | None = None
-    """A JSONL file to append one record per measurement to."""
+    """A JSONL file to append one record per measurement to (each with the resolved bench and model configs)."""
     seed: int = 0
 
 
@@ -331,6 +331,8 @@ def run_bench(bc: BenchConfig, log: Callable[[str], None] = print) -> list[dict]
                     **mem_stats,
                     **info,
                     "warmup": warmup,
+                    "bench_config": dataclasses.asdict(bc),
+                    "model_config": cfg.to_dict(),
                 }
                 records.append(rec)
                 log(

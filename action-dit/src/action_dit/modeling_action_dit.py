@@ -487,13 +487,13 @@ def _repeat_memory(memory: Memory, repeats: int) -> dict:
             continue
         if isinstance(value, MemoryPart):
 
-            def rep(t, lead_ndim=value.tokens.ndim - 1):
+            def rep(t, lead_ndim=value.tokens.ndim - 1, batch=value.tokens.shape[0]):
                 if t is None:
                     return None
                 t = torch.as_tensor(t)
-                if t.ndim == lead_ndim:  # has a batch dimension
+                if t.ndim == lead_ndim and t.shape[0] == batch:  # one row per memory: repeat it with its memory
                     return t.repeat_interleave(repeats, dim=0)
-                return t
+                return t  # broadcasts over the batch as it is
 
             out[name] = MemoryPart(
                 value.tokens.repeat_interleave(repeats, dim=0),
