@@ -39,9 +39,9 @@ def test_predict_on_a_generated_mp4(world_dir, tmp_path):
     assert len(metrics["future_times_s"]) == 6
     for name in ("prediction.png", "prediction.mp4", "metrics.png", "config.json"):
         assert (out / name).stat().st_size > 0, name
-    from PIL import Image
+    from matplotlib.image import imread
 
-    assert Image.open(out / "prediction.png").size[1] >= 5 * 16  # input, ground truth and 3 sample rows of 2x2 patches
+    assert imread(out / "prediction.png").shape[0] >= 5 * 16  # input, ground truth and 3 sample rows of 2x2 patches
 
 
 def test_predict_bad_input_says_what_to_change(world_dir, tmp_path):
