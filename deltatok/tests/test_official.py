@@ -108,3 +108,34 @@ def test_save_pretrained_keeps_the_function(golden, tmp_path):
     prev, cur = io["features"][:, 0], io["features"][:, 1]
     with torch.no_grad():
         assert torch.equal(again.encode(prev, cur), tokenizer.encode(prev, cur))
+
+
+def test_load_tokenizer_takes_every_source(official, tmp_path, monkeypatch):
+    """A save_pretrained folder, an official .bin, and a hub id whose repo holds only pytorch_model.bin."""
+    import huggingface_hub
+
+    from deltatok import load_tokenizer
+
+    state = load_file(official / "deltatok_tiny_tokenizer.safetensors")
+    config = tiny_config(official)
+    repo = tmp_path / "hub" / "Amazon-FAR" / "deltatok-tiny"
+    repo.mkdir(parents=True)
+    torch.save(state, repo / "pytorch_model.bin")
+
+    def fake_download(repo_id, filename, **kwargs):  # the hub, as a folder: only what the repo holds exists
+        path = tmp_path / "hub" / repo_id / filename
+        if not path.is_file():
+            raise huggingface_hub.errors.EntryNotFoundError(f"{repo_id} has no {filename}")
+        return str(path)
+
+    monkeypatch.setattr(huggingface_hub, "hf_hub_download", fake_download)
+    from_hub = load_tokenizer("Amazon-FAR/deltatok-tiny", config)
+    from_bin = load_tokenizer(repo / "pytorch_model.bin", config)
+    from_hub.save_pretrained(tmp_path / "ours")
+    ours = load_tokenizer(tmp_path / "ours")
+    prev, cur = torch.randn(2, 1, 16, 128).unbind(0)
+    with torch.no_grad():
+        token = from_hub.encode(prev, cur)
+        assert torch.equal(token, from_bin.encode(prev, cur)) and torch.equal(token, ours.encode(prev, cur))
+    with pytest.raises(OSError, match="pytorch_model.bin"):
+        load_tokenizer("Amazon-FAR/not-there", config)

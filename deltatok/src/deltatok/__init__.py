@@ -3,7 +3,7 @@
 from deltatok.backbone import DinoBackbone
 from deltatok.configuration import DINOV3_VITB16, BackboneConfig, DeltaTokConfig
 from deltatok.modeling_deltatok import DeltaTok
-from deltatok.official import load_official, read_official
+from deltatok.official import load_official, load_tokenizer, read_official
 
 __version__ = "0.1.0"
 __all__ = [
@@ -13,5 +13,6 @@ __all__ = [
     "DeltaTokConfig",
     "DinoBackbone",
     "load_official",
+    "load_tokenizer",
     "read_official",
 ]

@@ -5,10 +5,9 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import tyro
-
 from deltatok.bench import BenchConfig
 from deltatok.bench import run as bench
+from deltatok.commands import parse_command
 from deltatok.evaluate import EvalConfig, ReconstructConfig, evaluate, markdown_table, reconstruct
 from deltatok.synthetic import make_video_folder
 from deltatok.train import TrainConfig, train
@@ -64,29 +63,10 @@ COMMANDS = {
     "bench": (BenchConfig, bench),
     "demo": (DemoConfig, demo),
 }
-USAGE = "usage: deltatok {" + ",".join(COMMANDS) + "} [--preset NAME] [--FIELD VALUE ...]   (deltatok CMD --help)"
-
-
-def pop_preset(args: list[str]) -> tuple[str | None, list[str]]:
-    for i, arg in enumerate(args):
-        if arg == "--preset" and i + 1 < len(args):
-            return args[i + 1], args[:i] + args[i + 2 :]
-        if arg.startswith("--preset="):
-            return arg.split("=", 1)[1], args[:i] + args[i + 1 :]
-    return None, args
 
 
 def parse(argv: list[str]):
-    if not argv or argv[0] not in COMMANDS:
-        raise SystemExit(USAGE)
-    config_class, run = COMMANDS[argv[0]]
-    preset, rest = pop_preset(argv[1:])
-    if preset is not None and not callable(getattr(config_class, preset, None)):
-        presets = [n for n in ("paper", "tiny") if hasattr(config_class, n)]
-        raise SystemExit(f"deltatok {argv[0]}: unknown preset '{preset}'; presets: {presets or 'none'}")
-    default = getattr(config_class, preset)() if preset else config_class()
-    config = tyro.cli(config_class, default=default, args=rest, prog=f"deltatok {argv[0]}")
-    return config, run
+    return parse_command("deltatok", COMMANDS, argv)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -14,18 +14,9 @@ from deltatok.configuration import BackboneConfig
 from deltatok.data import PairConfig, make_pairs
 from deltatok.hub import atomic_write
 from deltatok.modeling_deltatok import DeltaTok
+from deltatok.official import load_tokenizer
 from deltatok.video import read_video
 from deltatok.visualize import FeaturePCA, image_grid, save_png
-
-
-def load_tokenizer(name_or_path: str) -> DeltaTok:
-    """A save_pretrained folder or hub id, or an official `pytorch_model.bin` (file or folder holding one)."""
-    path = Path(name_or_path)
-    if path.is_file() or (path.is_dir() and not (path / "model.safetensors").exists()):
-        from deltatok.official import load_official
-
-        return load_official(path)
-    return DeltaTok.from_pretrained(name_or_path).eval()
 
 
 def map_metrics(pred_nd: torch.Tensor, target_nd: torch.Tensor) -> dict[str, float]:

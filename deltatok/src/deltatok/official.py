@@ -50,3 +50,20 @@ def deltatok_from_state(state: dict[str, torch.Tensor], config: DeltaTokConfig, 
     check_state_dict(model, state, source)
     model.load_state_dict(state)
     return model.eval()
+
+
+def load_tokenizer(name_or_path: str | Path, official_config: DeltaTokConfig | None = None) -> DeltaTok:
+    """Any DeltaTok: a save_pretrained folder or hub id (model.safetensors + config.json), or official weights (a
+    `pytorch_model.bin`, a folder holding one, or a hub id such as `Amazon-FAR/deltatok-kinetics`), which carry no
+    config and are read at `official_config` (default: the paper size)."""
+    if not str(name_or_path):
+        raise ValueError("no tokenizer given: pass a DeltaTok folder, an official .bin, or a hub id")
+    path = Path(name_or_path)
+    if (path / "model.safetensors").is_file():
+        return DeltaTok.from_pretrained(path).eval()
+    if path.exists():
+        return load_official(path, official_config)
+    try:  # a hub id: this project's layout first, then the official one (which has no config.json)
+        return DeltaTok.from_pretrained(name_or_path).eval()
+    except OSError:
+        return load_official(name_or_path, official_config)

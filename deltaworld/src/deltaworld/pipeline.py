@@ -11,7 +11,7 @@ from pathlib import Path
 import torch
 from deltatok.hub import atomic_write, check_state_dict
 from deltatok.modeling_deltatok import DeltaTok
-from deltatok.official import load_official as load_official_tokenizer
+from deltatok.official import load_tokenizer
 
 from deltatok import BackboneConfig, DinoBackbone
 from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
@@ -38,9 +38,7 @@ def frozen_tokenizer(name: str, device: torch.device) -> DeltaTok:
     `Amazon-FAR/deltatok-kinetics`, whose repo holds only pytorch_model.bin)."""
     if not name:
         raise ValueError("no tokenizer: set --tokenizer to a DeltaTok folder or official weights (.bin or hub id)")
-    path = Path(name)
-    model = DeltaTok.from_pretrained(path) if (path / "model.safetensors").is_file() else load_official_tokenizer(name)
-    return model.to(device).eval().requires_grad_(False)
+    return load_tokenizer(name).to(device).eval().requires_grad_(False)
 
 
 def frozen_backbone(config: BackboneConfig, device: torch.device) -> DinoBackbone:
