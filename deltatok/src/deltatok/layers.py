@@ -130,9 +130,11 @@ class GatedRopeAttention(nn.Module):
             return t.view(b, n, self.num_heads, self.head_dim).transpose(1, 2)
 
         cos, sin = (r.to(x_bld.dtype) for r in rope)
-        q = self.q_norm(apply_rope(heads(self.q_proj(x_bld)), cos, sin))
-        k = self.k_norm(apply_rope(heads(self.k_proj(x_bld)), cos, sin))
-        out_bhld = F.scaled_dot_product_attention(q, k, heads(self.v_proj(x_bld)))
+        v = heads(self.v_proj(x_bld))
+        # Autocast runs LayerNorm (the QK-norm) in fp32: back to v's dtype, or attention silently runs in fp32.
+        q = self.q_norm(apply_rope(heads(self.q_proj(x_bld)), cos, sin)).to(v.dtype)
+        k = self.k_norm(apply_rope(heads(self.k_proj(x_bld)), cos, sin)).to(v.dtype)
+        out_bhld = F.scaled_dot_product_attention(q, k, v)
         gate_bhl1 = torch.sigmoid(self.attn_gate(x_bld)).transpose(1, 2).unsqueeze(-1)
         return self.o_proj((out_bhld * gate_bhl1).transpose(1, 2).reshape(b, n, d))
 
