@@ -196,3 +196,20 @@ def test_torchrun_two_processes(video_folder, tmp_path):
     assert [r["step"] for r in records] == [2, 4]  # one writer, not one per process
     assert all(r["processes"] == 2 for r in records)
     assert Checkpointer(out).latest().name == "step-0000004"
+
+
+def test_init_from_saved_or_official_weights(tmp_path):
+    from deltatok.train import init_model
+
+    from deltatok import DeltaTok, DeltaTokConfig
+
+    source = DeltaTok(DeltaTokConfig.tiny())
+    source.save_pretrained(tmp_path / "saved")
+    torch.save({"state_dict": source.state_dict()}, tmp_path / "pytorch_model.bin")
+    for init in (tmp_path / "saved", tmp_path / "pytorch_model.bin"):
+        config = TrainConfig.tiny()
+        config.init = str(init)
+        model = init_model(config)
+        assert all(
+            torch.equal(a, b) for a, b in zip(model.state_dict().values(), source.state_dict().values(), strict=True)
+        )

@@ -27,6 +27,7 @@ from deltatok.engine import (
 )
 from deltatok.hub import atomic_write
 from deltatok.modeling_deltatok import DeltaTok
+from deltatok.official import load_tokenizer
 
 
 @dataclass
@@ -183,11 +184,5 @@ def frames_hw(batch: dict) -> tuple[int, int]:
 
 
 def init_model(config: TrainConfig) -> DeltaTok:
-    if config.init is None:
-        return DeltaTok(config.model)
-    path = Path(config.init)
-    if path.is_dir() and (path / "model.safetensors").is_file():
-        return DeltaTok.from_pretrained(path)
-    from deltatok.official import load_official
-
-    return load_official(config.init, config.model)
+    """From scratch, or from any tokenizer source (official weights are read at `config.model`'s size)."""
+    return DeltaTok(config.model) if config.init is None else load_tokenizer(config.init, config.model)
