@@ -81,7 +81,11 @@ def run(config: BenchConfig) -> list[dict]:
     )
     backbone = DinoBackbone.from_config(config.backbone).to(device)
     tokenizer = DeltaTok(config.model).to(device).eval()
-    rates = {dt: matmul_rate(config.matmul_size, dt, device, config.warmup, config.repeats) for dt in config.dtypes}
+
+    def rates_now() -> dict[str, float]:
+        return {dt: matmul_rate(config.matmul_size, dt, device, config.warmup, config.repeats) for dt in config.dtypes}
+
+    before = rates_now()
     rows = []
     cases = [
         (r, b, dt, p)
@@ -105,13 +109,21 @@ def run(config: BenchConfig) -> list[dict]:
                 "ms_per_frame": 1e3 * seconds / batch,
                 "gflop_per_frame": flops / batch / 1e9,
                 "tflop_s": achieved / 1e12,
-                "of_matmul": achieved / rates[dtype],
             }
         )
     load = ", load average {:.1f} {:.1f} {:.1f}".format(*os.getloadavg()) if hasattr(os, "getloadavg") else ""
+    # The machine's attainable rate: the better of a measurement before and after the cases, so a disturbance during
+    # one of them does not inflate every ratio.
+    after = rates_now()
+    rates = {dt: max(before[dt], after[dt]) for dt in config.dtypes}
+    for r in rows:
+        r["of_matmul"] = r["tflop_s"] * 1e12 / rates[r["dtype"]]
     print(f"\ndevice: {describe(device)}; torch {torch.__version__}, {torch.get_num_threads()} threads{load}")
     for dt, rate in rates.items():
-        print(f"matmul {config.matmul_size}^3 {dt}: {rate / 1e12:.3f} TFLOP/s")
+        print(
+            f"matmul {config.matmul_size}^3 {dt}: {rate / 1e12:.3f} TFLOP/s "
+            f"(before {before[dt] / 1e12:.3f}, after {after[dt] / 1e12:.3f})"
+        )
     print("\n| part | px | batch | dtype | ms / frame | GFLOP / frame | TFLOP/s | of matmul rate |")
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
