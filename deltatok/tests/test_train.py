@@ -3,6 +3,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 
 import pytest
 import torch
@@ -122,32 +123,18 @@ def test_crash_while_saving_keeps_the_previous_latest(video_folder, tmp_path, mo
     assert (ckpt.latest() / "training_state.pt").is_file()
 
 
+def cli_train(source, out, *flags: str) -> list[str]:
+    """`deltatok train --preset tiny` as a module command line, for subprocesses."""
+    return ["-m", "deltatok.cli", "train", "--preset", "tiny", "--data.source", str(source), "--out", str(out), *flags]
+
+
 @pytest.mark.slow
 def test_killed_process_resumes(video_folder, tmp_path):
     """A real SIGKILL in the middle of a run, then --resume from the command line."""
     out = tmp_path / "killed"
-    args = [
-        sys.executable,
-        "-m",
-        "deltatok.cli",
-        "train",
-        "--preset",
-        "tiny",
-        "--data.source",
-        str(video_folder),
-        "--out",
-        str(out),
-        "--steps",
-        "400",
-        "--save-every",
-        "5",
-        "--batch-size",
-        "2",
-    ]
-    proc = subprocess.Popen(args, stderr=subprocess.DEVNULL, stdout=subprocess.DEVNULL)
+    run = [sys.executable, *cli_train(video_folder, out, "--save-every", "5", "--batch-size", "2")]
+    proc = subprocess.Popen([*run, "--steps", "400"], stderr=subprocess.DEVNULL, stdout=subprocess.DEVNULL)
     ckpt = Checkpointer(out)
-    import time
-
     deadline = time.time() + 120
     while (ckpt.latest() is None or ckpt.latest().name < "step-0000010") and time.time() < deadline:
         time.sleep(0.2)
@@ -155,11 +142,7 @@ def test_killed_process_resumes(video_folder, tmp_path):
     proc.wait()
     killed_at = int(ckpt.latest().name.split("-")[1])
     assert 10 <= killed_at < 400
-    resumed = subprocess.run(
-        args[:-6] + ["--steps", str(killed_at + 5), "--save-every", "5", "--batch-size", "2", "--resume"],
-        capture_output=True,
-        text=True,
-    )
+    resumed = subprocess.run([*run, "--steps", str(killed_at + 5), "--resume"], capture_output=True, text=True)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     steps = [json.loads(x)["step"] for x in (out / "metrics.jsonl").read_text().splitlines()]
     assert steps[-1] == killed_at + 5
@@ -171,26 +154,10 @@ def test_torchrun_two_processes(video_folder, tmp_path):
     """The same command, data-parallel under torchrun (gloo on CPU): each step sees both processes' pairs."""
     out = tmp_path / "ddp"
     torchrun = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2"]
-    args = [
-        "-m",
-        "deltatok.cli",
-        "train",
-        "--preset",
-        "tiny",
-        "--data.source",
-        str(video_folder),
-        "--out",
-        str(out),
-        "--steps",
-        "4",
-        "--save-every",
-        "2",
-        "--log-every",
-        "2",
-        "--batch-size",
-        "2",
-    ]
-    result = subprocess.run(torchrun + args, capture_output=True, text=True, timeout=300)
+    flags = ("--steps", "4", "--save-every", "2", "--log-every", "2", "--batch-size", "2")
+    result = subprocess.run(
+        torchrun + cli_train(video_folder, out, *flags), capture_output=True, text=True, timeout=300
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     records = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
     assert [r["step"] for r in records] == [2, 4]  # one writer, not one per process
