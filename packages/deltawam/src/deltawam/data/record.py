@@ -1,0 +1,68 @@
+"""`deltawam data record`: the built-in task's scripted expert (`deltawam_envs.PickPlaceExpert`) as a LeRobot v3
+dataset. Resumable: a rerun of the same command continues after the last committed episode (see `writer.py`)."""
+
+import re
+from dataclasses import dataclass
+
+from deltawam_envs import expert_episodes
+from tqdm import tqdm
+
+from deltawam.data.writer import EpisodeWriter
+
+ENVS = ("builtin",)
+FPS = 20  # the built-in task's control rate
+
+
+@dataclass
+class RecordConfig:
+    env: str = "builtin"
+    """which environment's expert to record; `builtin` (the pick-and-place task) is the one with a scripted expert"""
+    episodes: int = 100
+    """successful episodes the dataset should hold in the end (a rerun with more extends it)"""
+    out: str = "runs/data/builtin"
+    """dataset folder (LeRobot v3)"""
+    resolution: int = 128
+    """image side in pixels (a multiple of 16)"""
+    cameras: tuple[str, ...] = ("agentview", "eye_in_hand")
+    seed: int = 0
+    """first expert seed; episodes use seeds seed, seed+1, ... (failed ones are left out and counted)"""
+    commit_every: int = 10
+    """episodes per commit: a killed run loses at most this many"""
+    repo_id: str = ""
+    """the dataset's repo id in its metadata (default local/<folder name>)"""
+
+    @classmethod
+    def tiny(cls) -> "RecordConfig":
+        return cls(episodes=4, resolution=32, out="runs/data/builtin-tiny", commit_every=2)
+
+
+def _seed_of(source: str) -> int:
+    match = re.fullmatch(r"expert seed (\d+)", source)
+    if match is None:
+        raise ValueError(f"unexpected expert episode source {source!r}")
+    return int(match.group(1))
+
+
+def record(config: RecordConfig) -> dict:
+    if config.env not in ENVS:
+        raise ValueError(f"no scripted expert for env '{config.env}'; choose one of {list(ENVS)}")
+    if config.resolution % 16:
+        raise ValueError(f"resolution must be a multiple of 16, got {config.resolution}")
+    settings = {"env": config.env, "resolution": config.resolution, "cameras": list(config.cameras),
+                "first_seed": config.seed}  # fmt: skip
+    writer = EpisodeWriter(config.out, FPS, settings, config.commit_every, config.repo_id, robot_type="pick_place")
+    seeds = [_seed_of(k) for k in writer.done]
+    start = max(seeds) + 1 if seeds else config.seed
+    already = len(writer.done)
+    failed_before = list(writer.notes.get("failed_seeds", []))
+    failed: list[str] = []
+    with writer, tqdm(total=config.episodes, initial=min(already, config.episodes), desc="record", unit="ep") as bar:
+        for ep in expert_episodes(max(0, config.episodes - already), config.resolution, seed=start, failed=failed):
+            writer.notes["failed_seeds"] = failed_before + [_seed_of(s) for s in failed]
+            writer.add(f"expert seed {_seed_of(ep.source)}", ep, list(config.cameras))
+            bar.update()
+    summary = {"out": config.out, "episodes": len(writer.done), "new": len(writer.done) - already,
+               "failed_seeds": writer.notes.get("failed_seeds", [])}  # fmt: skip
+    print(f"{summary['episodes']} expert episodes in {config.out} ({summary['new']} new); "
+          f"{len(summary['failed_seeds'])} failed expert seeds left out")  # fmt: skip
+    return summary

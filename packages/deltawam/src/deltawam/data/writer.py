@@ -1,0 +1,186 @@
+"""Episodes into a LeRobot v3 dataset, in commits, so that a killed run loses at most the episodes since its last
+commit and a rerun continues from there.
+
+LeRobot's writer keeps Parquet files open between episodes (their footers are written by `finalize()`), so a process
+killed mid-recording leaves files that cannot be read back and an `info.json` that counts episodes whose metadata was
+never flushed. Here the dataset is written in sessions of at most `commit_every` episodes: each session is a
+`LeRobotDataset.create`/`resume` followed by `finalize()`, after which a journal (`.deltawam/journal.json`, written
+atomically) records the episodes now safe, the files of the dataset and a copy of the metadata files a session rewrites
+(`info.json`, `stats.json`, `tasks.parquet`). On opening, anything not in the journal is removed and those files are
+restored: the dataset is exactly the last committed one. (`resume` starts new data, video and episode-metadata files,
+so a session never modifies the files of an earlier commit except those three.)
+"""
+
+import json
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from deltatok.hub import atomic_write
+
+JOURNAL_DIR = ".deltawam"
+JOURNAL = "journal.json"
+REWRITTEN = ("meta/info.json", "meta/stats.json", "meta/tasks.parquet")  # what a resumed session rewrites in place
+IMAGE_NAMES = ["height", "width", "channels"]
+
+
+def features_of(observation: dict, action: np.ndarray, cameras: list[str], use_videos: bool = True) -> dict:
+    """LeRobot features of one control step in the envs convention: `observation.images.<camera>` (R, R, 3),
+    `observation.state` (S,) float32, `action` (A,) float32."""
+    missing = [c for c in [*cameras, "state"] if c not in observation]
+    if missing:
+        raise KeyError(f"observation lacks {missing}; it has {sorted(observation)}")
+    out = {}
+    for c in cameras:
+        image = np.asarray(observation[c])
+        if image.dtype != np.uint8 or image.ndim != 3 or image.shape[-1] != 3:
+            raise ValueError(f"camera {c}: expected uint8 (R, R, 3), got {image.dtype} {image.shape}")
+        out[f"observation.images.{c}"] = {"dtype": "video" if use_videos else "image", "shape": tuple(image.shape),
+                                          "names": IMAGE_NAMES}  # fmt: skip
+    s, a = np.asarray(observation["state"]).shape, np.asarray(action).shape
+    out["observation.state"] = {"dtype": "float32", "shape": s, "names": [f"state_{i}" for i in range(s[0])]}
+    out["action"] = {"dtype": "float32", "shape": a, "names": [f"action_{i}" for i in range(a[0])]}
+    return out
+
+
+def frame_of(observation: dict, action: np.ndarray, instruction: str, cameras: list[str]) -> dict:
+    frame = {f"observation.images.{c}": np.ascontiguousarray(observation[c]) for c in cameras}
+    frame["observation.state"] = np.asarray(observation["state"], dtype=np.float32)
+    frame["action"] = np.asarray(action, dtype=np.float32)
+    frame["task"] = instruction
+    return frame
+
+
+def _jsonable(features: dict) -> dict:
+    return json.loads(json.dumps(features, default=list))
+
+
+@dataclass
+class EpisodeWriter:
+    """Append episodes (each under a unique `key`) to the dataset at `root`; `done` holds the committed keys.
+
+    `settings` (e.g. the resolution and cameras) are stored in the journal: reopening with other settings or other
+    features is refused, since the dataset would mix two kinds of episodes."""
+
+    root: str | Path
+    fps: int
+    settings: dict
+    commit_every: int = 10
+    repo_id: str = ""
+    robot_type: str | None = None
+    use_videos: bool = True
+    done: list[str] = field(default_factory=list, init=False)
+    notes: dict = field(default_factory=dict, init=False)  # free-form counters committed with the episodes
+    _features: dict | None = field(default=None, init=False)
+    _dataset: object = field(default=None, init=False)
+    _pending: list[str] = field(default_factory=list, init=False)
+    _saving: bool = field(default=False, init=False)
+
+    def __post_init__(self):
+        self.root = Path(self.root)
+        self.repo_id = self.repo_id or f"local/{self.root.name}"
+        if self.commit_every < 1:
+            raise ValueError(f"commit_every must be >= 1, got {self.commit_every}")
+        journal = self.root / JOURNAL_DIR / JOURNAL
+        if journal.is_file():
+            state = json.loads(journal.read_text())
+            if state["settings"] != _jsonable(self.settings) or state["fps"] != self.fps:
+                raise ValueError(
+                    f"{self.root} was recorded with {state['settings']} at {state['fps']} fps, this run asks for "
+                    f"{_jsonable(self.settings)} at {self.fps} fps: use another output folder or the same settings"
+                )
+            self.done, self.notes, self._features = state["done"], state["notes"], state["features"]
+            self._rollback(state)
+        elif self.root.exists() and any(self.root.iterdir()):
+            raise FileExistsError(
+                f"{self.root} exists and is not a dataset this command was writing (no {JOURNAL_DIR}/{JOURNAL}): "
+                "choose another output folder"
+            )
+
+    # -- the journal ------------------------------------------------------------------------------------------------
+    def _files(self) -> dict[str, int]:
+        return {
+            str(p.relative_to(self.root)): p.stat().st_size
+            for p in sorted(self.root.rglob("*"))
+            if p.is_file() and JOURNAL_DIR not in p.relative_to(self.root).parts
+        }
+
+    def _rollback(self, state: dict) -> None:
+        """Remove whatever a killed session left and restore the metadata it rewrote: the last commit, exactly."""
+        kept = state["files"]
+        for rel in self._files():
+            if rel not in kept:
+                (self.root / rel).unlink()
+        for rel in REWRITTEN:
+            saved = self.root / JOURNAL_DIR / "committed" / rel
+            if saved.is_file():
+                shutil.copy2(saved, self.root / rel)
+        for d in sorted((p for p in self.root.rglob("*") if p.is_dir()), reverse=True):
+            if JOURNAL_DIR not in d.relative_to(self.root).parts and not any(d.iterdir()):
+                d.rmdir()
+        changed = [r for r, size in kept.items() if (self.root / r).stat().st_size != size]
+        missing = [r for r in kept if not (self.root / r).is_file()]
+        if missing or changed:
+            raise RuntimeError(f"{self.root}: committed files are missing {missing} or were changed {changed}")
+
+    def _commit(self) -> None:
+        self._dataset.finalize()
+        self._dataset = None
+        self.done += self._pending
+        self._pending = []
+        committed = self.root / JOURNAL_DIR / "committed"
+        for rel in REWRITTEN:  # copies first, journal last: a journal always has its copies
+            if (self.root / rel).is_file():
+                src = self.root / rel
+                atomic_write(committed / rel, lambda tmp, src=src: shutil.copyfile(src, tmp))
+        state = {"fps": self.fps, "settings": _jsonable(self.settings), "features": self._features,
+                 "done": self.done, "notes": self.notes, "files": self._files()}  # fmt: skip
+        atomic_write(self.root / JOURNAL_DIR / JOURNAL, lambda p: Path(p).write_text(json.dumps(state, indent=1)))
+
+    # -- writing ------------------------------------------------------------------------------------------------------
+    def _open(self, features: dict):
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+        if self.done:
+            return LeRobotDataset.resume(self.repo_id, root=self.root)
+        if self.root.exists():  # a first session that never committed: start over
+            shutil.rmtree(self.root)
+        return LeRobotDataset.create(self.repo_id, fps=self.fps, features=features, root=self.root,
+                                     robot_type=self.robot_type, use_videos=self.use_videos)  # fmt: skip
+
+    def add(self, key: str, steps, cameras: list[str]) -> None:
+        """One episode, `steps` an iterable of (observation, action, instruction) as `deltawam_envs.Episode` yields."""
+        if key in self.done or key in self._pending:
+            raise ValueError(f"episode {key} is already in {self.root}")
+        steps = list(steps)
+        if not steps:
+            raise ValueError(f"episode {key} has no steps")
+        features = _jsonable(features_of(steps[0][0], steps[0][1], cameras, self.use_videos))
+        if self._features is None:
+            self._features = features
+        elif features != self._features:
+            raise ValueError(f"episode {key} has features {features}, the dataset {self._features}")
+        if self._dataset is None:
+            self._dataset = self._open(features)
+        for obs, action, instruction in steps:
+            self._dataset.add_frame(frame_of(obs, action, instruction, cameras))
+        self._saving = True  # an exception inside save_episode leaves the session unusable: not committed
+        self._dataset.save_episode(parallel_encoding=False)
+        self._saving = False
+        self._pending.append(key)
+        if len(self._pending) >= self.commit_every:
+            self._commit()
+
+    def close(self) -> None:
+        """Commit the episodes saved since the last commit (`finalize()` of the session)."""
+        if self._dataset is not None:
+            self._dataset.clear_episode_buffer()  # a partly added episode is dropped
+            self._commit()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, *_):
+        if not self._saving:  # on an error or Ctrl-C between episodes, what was saved is kept
+            self.close()

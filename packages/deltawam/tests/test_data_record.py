@@ -1,0 +1,78 @@
+"""`deltawam data record`: a LeRobot v3 dataset of the built-in expert, that survives being killed."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+from deltawam.data.record import RecordConfig, record
+
+pytest.importorskip("lerobot.datasets.lerobot_dataset")
+from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
+
+
+def actions_of(ds: LeRobotDataset) -> list[np.ndarray]:
+    frames = ds.hf_dataset.with_format("numpy")[:]
+    ep, act = np.asarray(frames["episode_index"]), np.stack(frames["action"])
+    return [act[ep == e] for e in range(ds.meta.total_episodes)]
+
+
+def test_record_killed_mid_session_keeps_committed_episodes_and_resumes(tmp_path):
+    out = tmp_path / "builtin"
+    config = RecordConfig(episodes=4, resolution=32, out=str(out), commit_every=2, seed=3)
+    # a run that is SIGKILLed after its third episode is saved (one commit of 2 done, the second session open)
+    script = textwrap.dedent(f"""
+        import os, signal
+        import deltawam.data.record as rec
+        from deltawam.data.writer import EpisodeWriter
+        add = EpisodeWriter.add
+        def add_then_die(self, *a, **k):
+            add(self, *a, **k)
+            if len(self.done) + len(self._pending) == 3:
+                os.kill(os.getpid(), signal.SIGKILL)
+        EpisodeWriter.add = add_then_die
+        rec.record(rec.RecordConfig(episodes=4, resolution=32, out={str(out)!r}, commit_every=2, seed=3))
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr[-2000:]
+    journal = json.loads((out / ".deltawam" / "journal.json").read_text())
+    assert journal["done"] == ["expert seed 3", "expert seed 4"]
+    # the killed session left an unreadable data file and an info.json that counts 3 episodes
+    assert json.loads((out / "meta" / "info.json").read_text())["total_episodes"] == 3
+
+    summary = record(config)
+    assert summary["episodes"] == 4 and summary["new"] == 2
+    ds = LeRobotDataset("local/builtin", root=out)
+    assert ds.meta.total_episodes == 4 and ds.fps == 20
+    assert set(ds.meta.camera_keys) == {"observation.images.agentview", "observation.images.eye_in_hand"}
+    item = ds[0]
+    assert item["observation.images.agentview"].shape == (3, 32, 32)
+    assert item["observation.state"].shape == (9,) and item["action"].shape == (7,)
+    assert "block" in item["task"]
+    # the expert episodes are exactly seeds 3..6 (re-recorded seed 5 is the same episode the killed run made)
+    from deltawam_envs import expert_episodes
+
+    expected = [ep.actions for ep in expert_episodes(4, resolution=32, seed=3)]
+    for got, want in zip(actions_of(ds), expected, strict=True):
+        np.testing.assert_allclose(got, want.astype(np.float32))
+    assert ds.meta.stats["action"]["mean"].shape == (7,)
+
+    # rerunning the finished command does nothing; asking for more extends; other settings are refused
+    assert record(config)["new"] == 0
+    with pytest.raises(ValueError, match="resolution"):
+        record(RecordConfig(episodes=4, resolution=48, out=str(out)))
+
+
+def test_record_refuses_foreign_folders_and_unknown_envs(tmp_path):
+    (tmp_path / "x").mkdir()
+    (tmp_path / "x" / "notes.txt").write_text("mine")
+    with pytest.raises(FileExistsError, match="another output folder"):
+        record(RecordConfig(episodes=1, resolution=32, out=str(tmp_path / "x")))
+    assert (tmp_path / "x" / "notes.txt").read_text() == "mine"
+    with pytest.raises(ValueError, match="builtin"):
+        record(RecordConfig(env="libero_spatial", out=str(tmp_path / "y")))
+    assert not os.path.exists(tmp_path / "y")
