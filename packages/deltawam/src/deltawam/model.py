@@ -1,0 +1,572 @@
+"""`DeltaWAM`: the frozen DINOv3 backbone and DeltaTok tokenizer, DeltaWorld, and the Action DiT, composed.
+
+Stage methods (each one step of the per-query pipeline, so that they can be timed one by one):
+
+    features(frames)                        uint8 (B, T, V, 3, R, R) -> DINO maps (B, T, V, N, D)       backbone
+    tokenize(prev, cur)                     maps (B, V, N, D) x 2 -> delta tokens (B, V, D)              encoder g
+    context_tokens(features)                (B, C, V, N, D) -> (B, C, V, D), token 0 from the black frame
+    rollout(tokens, times, future, text, K) (B, C, V, D) -> sampled futures (B, K, L, V, D)              DeltaWorld
+    decode_future(tokens, start)            (B, L, V, D) + (B, V, N, D) -> maps (B, L, V, N, D)          decoder h
+    memory(anchor, future, state, history)  -> the DiT's memory (a mapping of named parts)
+    precompute(memory)                      -> MemoryCache (every block's K/V, once per query)
+    sample(cache, steps, generator)         -> normalised chunk (B, H, A)                                Euler
+
+Context convention (the one DeltaWorld is trained with): the C context frames at the stride are tokenised as a
+clip, token 0 = g(black, first context frame), token i = g(frame i-1, frame i). Future token l = g(frame l-1, frame l)
+with frame 0 = now. Padded frames (before an episode's start, after its end) repeat the edge frame.
+
+Normalisation: the state by its mean and std, actions min-max to [-1, 1] (DESIGN.md section 2), from the dataset's
+statistics; they are buffers, saved with the weights (and as stats.json).
+"""
+
+import contextlib
+import dataclasses
+import json
+import os
+import platform
+import shutil
+import tempfile
+import warnings
+from collections.abc import Mapping
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from action_dit import ActionDiT, MemoryCache, MemoryPart
+from deltatok.hub import resolve_file
+from deltatok.official import load_tokenizer
+from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
+from deltaworld.language import TextEncoder, build_tiny_text_encoder
+from deltaworld.pipeline import init_world, read_pipeline
+from deltaworld.rollout import rollout as world_rollout
+from safetensors.torch import load_file, save_file
+from torch import nn
+
+from deltatok import BackboneConfig, DeltaTok, DeltaTokConfig, DinoBackbone
+from deltawam.config import CONDITIONINGS, TINY_TEXT, WAMConfig
+
+CONFIG_NAME, WEIGHTS_NAME, STATS_NAME, VERSIONS_NAME = "config.json", "model.safetensors", "stats.json", "versions.json"
+SAVED_PREFIXES = ("world.", "dit.", "history_gate", "normalizer.")  # what a checkpoint holds: every trained part
+# Fields that only change how the trained model is used, so from_pretrained(..., field=value) may set them.
+RUNTIME_FIELDS = ("conditioning", "future_steps", "flow_steps", "execute", "ensemble_decay", "ensemble")
+VERSIONED = ("deltawam", "deltatok", "deltaworld", "action-dit", "torch", "transformers", "lerobot")
+
+
+def versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for name in VERSIONED:
+        with contextlib.suppress(PackageNotFoundError):
+            out[name] = version(name)
+    return out
+
+
+def tiny_text_folder(dim: int, seed: int = 0) -> Path:
+    """The tiny random T5 (deltaworld's generator), built once under $DELTAWAM_CACHE (default ~/.cache/deltawam)."""
+    root = Path(os.environ.get("DELTAWAM_CACHE", Path.home() / ".cache" / "deltawam"))
+    folder = root / f"tiny-t5-d{dim}-s{seed}"
+    if not (folder / "config.json").is_file():
+        root.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(dir=root, prefix=".tiny-t5."))
+        with torch.random.fork_rng(devices=[]):
+            build_tiny_text_encoder(tmp, d_model=dim, seed=seed)
+        try:
+            os.replace(tmp, folder)
+        except OSError:  # another process built it first
+            shutil.rmtree(tmp, ignore_errors=True)
+    return folder
+
+
+def build_text_encoder(config: TextEncoderConfig, dim: int) -> TextEncoder | None:
+    if not config.model:
+        return None
+    if config.model == TINY_TEXT:
+        config = dataclasses.replace(config, model=str(tiny_text_folder(dim)))
+    return TextEncoder(config)
+
+
+class Normalizer(nn.Module):
+    """State: (x - mean) / std. Actions: min-max to [-1, 1]. Identity until `set_stats`."""
+
+    def __init__(self, state_dim: int, action_dim: int, eps: float = 1e-6):
+        super().__init__()
+        self.eps = eps
+        self.register_buffer("state_mean", torch.zeros(state_dim))
+        self.register_buffer("state_std", torch.ones(state_dim))
+        self.register_buffer("action_min", -torch.ones(action_dim))
+        self.register_buffer("action_max", torch.ones(action_dim))
+
+    def set_stats(self, stats: Mapping[str, Mapping[str, Any]]) -> None:
+        """From LeRobot's `meta.stats` layout: {"observation.state": {"mean", "std"}, "action": {"min", "max"}}."""
+
+        def get(key: str, stat: str, like: torch.Tensor) -> torch.Tensor:
+            if key not in stats or stat not in stats[key]:
+                raise KeyError(f"normalisation statistics lack {key}.{stat} (have {sorted(stats)})")
+            value = torch.as_tensor(np.asarray(stats[key][stat], dtype=np.float32)).reshape(-1)
+            if value.shape != like.shape:
+                raise ValueError(f"{key}.{stat} has {value.numel()} values, the model expects {like.numel()}")
+            if not torch.isfinite(value).all():
+                raise ValueError(f"{key}.{stat} contains NaN or Inf")
+            return value.to(like.device)
+
+        self.state_mean.copy_(get("observation.state", "mean", self.state_mean))
+        self.state_std.copy_(get("observation.state", "std", self.state_std))
+        self.action_min.copy_(get("action", "min", self.action_min))
+        self.action_max.copy_(get("action", "max", self.action_max))
+
+    def stats(self) -> dict[str, dict[str, list[float]]]:
+        return {
+            "observation.state": {"mean": self.state_mean.tolist(), "std": self.state_std.tolist()},
+            "action": {"min": self.action_min.tolist(), "max": self.action_max.tolist()},
+        }
+
+    def action_range(self) -> torch.Tensor:
+        return (self.action_max - self.action_min).clamp_min(self.eps)  # a constant dimension maps to -1
+
+    def normalize_state(self, state: torch.Tensor) -> torch.Tensor:
+        return (state - self.state_mean) / self.state_std.clamp_min(self.eps)
+
+    def normalize_actions(self, actions: torch.Tensor) -> torch.Tensor:
+        return (actions - self.action_min) / self.action_range() * 2 - 1
+
+    def unnormalize_actions(self, actions: torch.Tensor) -> torch.Tensor:
+        return (actions + 1) / 2 * self.action_range() + self.action_min
+
+
+class DeltaWAM(nn.Module):
+    """The policy. `DeltaWAM(config)` builds every part from its source (hub ids, folders, or random weights);
+    `DeltaWAM.from_pretrained(folder_or_hub_id)` loads a trained one."""
+
+    def __init__(self, config: WAMConfig, *, load_world: bool = True, text_encoder: nn.Module | None = None):
+        """`load_world=False` starts DeltaWorld from random weights (its trained ones are about to be loaded).
+        `text_encoder` replaces the one `config.text` names (parameter counting without the download)."""
+        super().__init__()
+        self.config = config
+        c = config
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(c.init_seed)
+            self.backbone = DinoBackbone.from_config(c.backbone)
+            if c.tokenizer:
+                self.tokenizer = load_tokenizer(c.tokenizer)
+                self.config = c = dataclasses.replace(c, tokenizer_config=self.tokenizer.config)
+            else:
+                self.tokenizer = DeltaTok(c.tokenizer_config)
+            torch.manual_seed(c.init_seed + 1)
+            self.world = init_world(c.world if (c.world and load_world) else None, c.world_config)
+            torch.manual_seed(c.init_seed + 2)
+            self.dit = ActionDiT(c.dit_config())
+        self.text = text_encoder if text_encoder is not None else build_text_encoder(c.text, c.world_config.text_dim)
+        if self.text is not None and getattr(self.text, "dim", c.world_config.text_dim) != c.world_config.text_dim:
+            raise ValueError(f"text encoder width {self.text.dim} != world_config.text_dim {c.world_config.text_dim}")
+        self.history_gate = nn.Parameter(torch.tensor(float(c.history_gate_init)))
+        self.normalizer = Normalizer(c.state_dim, c.action_dim)
+        if self.backbone.hidden_size != c.tokenizer_config.hidden_size:
+            raise ValueError(
+                f"backbone width {self.backbone.hidden_size} != tokenizer width {c.tokenizer_config.hidden_size}"
+            )
+        if self.tokenizer.config.hidden_size != c.world_config.token_dim:
+            raise ValueError(
+                f"tokenizer width {self.tokenizer.config.hidden_size} != world token width "
+                f"{c.world_config.token_dim}: pass the tokenizer the world model was trained with"
+            )
+        for frozen in (self.backbone, self.tokenizer, self.text):
+            if frozen is not None:
+                frozen.eval().requires_grad_(False)
+        self.set_stage("policy")
+
+    # -- stages and modes ----------------------------------------------------------------------------------------------
+    def set_stage(self, stage: str) -> None:
+        """Which parts train: "world" (stage 1: DeltaWorld) or "policy" (stage 2: the DiT and the history gate)."""
+        if stage not in ("world", "policy"):
+            raise ValueError(f"stage must be 'world' or 'policy', got {stage!r}")
+        self.world.requires_grad_(stage == "world")
+        self.dit.requires_grad_(stage == "policy")
+        self.history_gate.requires_grad_(stage == "policy")
+        self.stage = stage
+
+    def train(self, mode: bool = True) -> "DeltaWAM":
+        super().train(mode)
+        for frozen in (self.backbone, self.tokenizer, self.text):
+            if frozen is not None:
+                frozen.eval()
+        if self.stage == "policy":
+            self.world.eval()  # frozen in stage 2
+        return self
+
+    def configure(self, **changes: Any) -> None:
+        """Set runtime fields (conditioning, future_steps, flow_steps, execute, ensemble_decay, ensemble)."""
+        bad = sorted(set(changes) - set(RUNTIME_FIELDS))
+        if bad:
+            raise ValueError(f"{bad} change the architecture; only {list(RUNTIME_FIELDS)} can be set on a built model")
+        config = dataclasses.replace(self.config, **changes)
+        parts = {p.name for p in self.dit.config.memory}
+        if config.conditioning == "decoded_future_dino" and "future_dino" not in parts:
+            raise ValueError(
+                "this model's DiT has no decoded-future-DINO memory part: conditioning "
+                "'decoded_future_dino' needs a policy trained with it (--model.conditioning)"
+            )
+        self.config = config
+
+    @property
+    def device(self) -> torch.device:
+        return self.history_gate.device
+
+    @property
+    def uses_future(self) -> bool:
+        return self.config.conditioning != "current_dino" and self.config.future_steps > 0
+
+    # -- normalisation -------------------------------------------------------------------------------------------------
+    def normalize_state(self, state: torch.Tensor) -> torch.Tensor:
+        return self.normalizer.normalize_state(state.to(self.device, torch.float32))
+
+    def normalize_actions(self, actions: torch.Tensor) -> torch.Tensor:
+        return self.normalizer.normalize_actions(actions.to(self.device, torch.float32))
+
+    def unnormalize_actions(self, actions: torch.Tensor) -> torch.Tensor:
+        return self.normalizer.unnormalize_actions(actions.to(self.device, torch.float32))
+
+    def set_stats(self, stats: Mapping[str, Mapping[str, Any]]) -> None:
+        self.normalizer.set_stats(stats)
+
+    # -- stage methods ---------------------------------------------------------------------------------------------
+    @torch.no_grad()
+    def features(self, frames: torch.Tensor) -> torch.Tensor:
+        """uint8 (..., 3, R, R) -> DINO maps (..., N, D)."""
+        r = self.config.resolution
+        if tuple(frames.shape[-2:]) != (r, r):
+            raise ValueError(f"frames are {tuple(frames.shape[-2:])}, this policy runs at {r}x{r} (config.resolution)")
+        return self.backbone(frames.to(self.device))
+
+    @torch.no_grad()
+    def tokenize(self, prev_features: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
+        """g(prev, cur): maps (..., N, D) -> delta tokens (..., D)."""
+        return self.tokenizer.encode(prev_features, features)
+
+    def black(self) -> torch.Tensor:
+        return self.backbone.black(self.config.resolution, self.config.resolution)
+
+    @torch.no_grad()
+    def context_tokens(self, features_bcvnd: torch.Tensor) -> torch.Tensor:
+        """Tokens (B, C, V, D) of C context maps, as a clip: token 0 from the black frame."""
+        return self.tokenizer.tokenize(features_bcvnd, self.black())
+
+    def encode_text(self, instructions: list[str]) -> tuple[torch.Tensor, torch.Tensor] | None:
+        if self.text is None:
+            return None
+        tokens, mask = self.text(list(instructions))
+        return tokens.to(self.device), mask.to(self.device)
+
+    @torch.no_grad()
+    def rollout(
+        self,
+        context_tokens: torch.Tensor,
+        times: torch.Tensor,
+        future_times: torch.Tensor,
+        text: tuple[torch.Tensor, torch.Tensor] | list[str] | None = None,
+        num_samples: int = 1,
+        generator: torch.Generator | None = None,
+    ) -> torch.Tensor:
+        """Sampled futures (B, K, L, V, D) after context tokens (B, C, V, D) at times (B, C) (seconds)."""
+        b, _, v, d = context_tokens.shape
+        length = future_times.shape[1]
+        if length == 0:
+            return context_tokens.new_zeros(b, num_samples, 0, v, d)
+        if isinstance(text, list):
+            text = self.encode_text(text)
+        if self.world.language is None:
+            text = None
+        noise = self.world.sample_noise(b, length, num_samples, generator=generator).to(self.device)
+        return world_rollout(
+            self.world,
+            context_tokens,
+            times.to(self.device),
+            future_times.to(self.device),
+            num_samples,
+            text,
+            noise_blkh=noise,
+        )
+
+    @torch.no_grad()
+    def decode_future(self, tokens_blvd: torch.Tensor, start_features_bvnd: torch.Tensor) -> torch.Tensor:
+        """Future tokens decoded recurrently from the current maps: (B, L, V, N, D)."""
+        return self.tokenizer.detokenize(tokens_blvd, start_features_bvnd)
+
+    def memory(
+        self,
+        anchor_features: torch.Tensor,
+        future_tokens: torch.Tensor | None = None,
+        state: torch.Tensor | None = None,
+        history: torch.Tensor | None = None,
+        text: tuple[torch.Tensor, torch.Tensor] | None = None,
+        *,
+        history_mask: torch.Tensor | None = None,
+    ) -> dict[str, torch.Tensor | MemoryPart]:
+        """The DiT's memory. anchor (B, V, N, D) current maps; future tokens (B, L, V, D) (the first
+        `config.future_steps` are used, per `config.conditioning`); state (B, S) and history (B, K, A) normalised,
+        `history_mask` (B, K) True for real actions; text (tokens (B, S, E), mask (B, S))."""
+        c = self.config
+        b, v, n, _ = anchor_features.shape
+        if v != c.num_views or n != c.num_patches:
+            raise ValueError(
+                f"anchor features {tuple(anchor_features.shape)}: expected (B, {c.num_views}, "
+                f"{c.num_patches}, D) for cameras {c.cameras} at {c.resolution} px"
+            )
+        memory: dict[str, torch.Tensor | MemoryPart] = {"patches": anchor_features}
+        if self.uses_future:
+            if future_tokens is None:
+                raise ValueError(f"conditioning {c.conditioning!r} with future_steps {c.future_steps} needs tokens")
+            if future_tokens.shape[1] < c.future_steps:
+                raise ValueError(f"{future_tokens.shape[1]} future tokens given, future_steps is {c.future_steps}")
+            future = future_tokens[:, : c.future_steps]
+            times = torch.tensor(c.future_times(c.future_steps), device=anchor_features.device)
+            if c.conditioning == "delta_tokens":
+                memory["summary"] = MemoryPart(future.transpose(1, 2), time=times.view(1, 1, -1))
+            else:  # decoded_future_dino: the predicted tokens decoded into full maps
+                maps = self.decode_future(future, anchor_features)  # (B, L, V, N, D)
+                tokens = maps.permute(0, 2, 1, 3, 4).reshape(b, v, -1, maps.shape[-1])
+                memory["future_dino"] = MemoryPart(tokens, time=times.repeat_interleave(n).view(1, 1, -1))
+        if state is not None:
+            memory["state"] = state.reshape(b, 1, -1).float()
+        if history is not None:
+            k = history.shape[1]
+            times = torch.arange(-k, 0, device=history.device, dtype=torch.float32) / c.fps
+            memory["actions"] = MemoryPart(
+                history.float() * self.history_gate, time=times.view(1, -1), mask=history_mask
+            )
+        if text is not None and "text" in self.dit.memory_encoder.parts:
+            memory["text"] = MemoryPart(text[0], mask=text[1])
+        return memory
+
+    def precompute(self, memory) -> MemoryCache:
+        return self.dit.precompute(memory)
+
+    @torch.no_grad()
+    def sample(self, cache: MemoryCache, steps: int | None = None, generator=None) -> torch.Tensor:
+        """A normalised chunk (B, H, A): `steps` Euler steps (default config.flow_steps)."""
+        return self.dit.sample(cache=cache, steps=steps or self.config.flow_steps, generator=generator)
+
+    # -- offline use ---------------------------------------------------------------------------------------------------
+    @torch.no_grad()
+    def predict(
+        self,
+        context_tokens: torch.Tensor,
+        anchor_features: torch.Tensor,
+        state: torch.Tensor,
+        history: torch.Tensor,
+        history_mask: torch.Tensor,
+        instructions: list[str],
+        generator: torch.Generator | int | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """One query: raw state (B, S) and raw history (B, K, A) in; the chunk (B, H, A) in dataset units and the
+        sampled future tokens (B, L, V, D) (None without future conditioning) out."""
+        c = self.config
+        b = context_tokens.shape[0]
+        if isinstance(generator, int):
+            generator = torch.Generator().manual_seed(generator)
+        text = self.encode_text(instructions)
+        future = None
+        if self.uses_future:
+            times = torch.tensor(c.context_times(), device=self.device).expand(b, -1)
+            future_times = torch.tensor(c.future_times(c.future_steps), device=self.device).expand(b, -1)
+            future = self.rollout(context_tokens, times, future_times, text, 1, generator)[:, 0]
+        memory = self.memory(
+            anchor_features,
+            future,
+            self.normalize_state(state),
+            self.normalize_actions(history),
+            text,
+            history_mask=history_mask.to(self.device),
+        )
+        chunk = self.sample(self.precompute(memory), generator=generator)
+        return self.unnormalize_actions(chunk), future
+
+    # -- training (stage 2) --------------------------------------------------------------------------------------------
+    def batch_tokens(self, batch: Mapping[str, Any]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(anchor maps (B, V, N, D), context tokens (B, C, V, D), true future tokens (B, L, V, D)) of a batch in
+        either form: frames, or cached features + tokens."""
+        c = self.config
+        if "frames_tv3hw" in batch:
+            frames = batch["frames_tv3hw"].to(self.device)
+            if frames.shape[1] < c.context + c.max_future_steps:
+                raise ValueError(
+                    f"{frames.shape[1]} frames per sample, need context {c.context} + future {c.max_future_steps}"
+                )
+            feats = self.features(frames)
+            context = self.context_tokens(feats[:, : c.context])
+            future = self.tokenize(feats[:, c.context - 1 : -1], feats[:, c.context :])
+            return feats[:, c.context - 1], context, future[:, : c.max_future_steps]
+        if "tokens_tvd" not in batch or "features_vnd" not in batch:
+            raise KeyError(f"a batch needs frames_tv3hw, or features_vnd + tokens_tvd; got {sorted(batch)}")
+        tokens = batch["tokens_tvd"].to(self.device).float()
+        context = tokens[:, : c.context].clone()
+        if "black_token_vd" in batch:  # g(black, first context frame): the clip convention DeltaWorld trains with
+            context[:, 0] = batch["black_token_vd"].to(self.device).float()
+        else:
+            warn_once(
+                "cached batch without black_token_vd: context token 0 is g(frame - stride, frame), not "
+                "g(black, frame) as at inference; add black_token_vd to the cache"
+            )
+        future = tokens[:, c.context : c.context + c.max_future_steps]
+        return batch["features_vnd"].to(self.device).float(), context, future
+
+    def loss(
+        self, batch: Mapping[str, Any], num_rollouts: int = 8, p_oracle: float = 0.5
+    ) -> tuple[torch.Tensor, dict[str, float]]:
+        """Stage 2: K = `num_rollouts` futures from one batched rollout; per sample the oracle branch (least MSE
+        against the true future tokens) with probability `p_oracle`, a random branch otherwise; the DiT's
+        flow-matching loss on the normalised chunk, given that branch."""
+        c = self.config
+        anchor, context, true_future = self.batch_tokens(batch)
+        b = anchor.shape[0]
+        instructions = list(batch["instruction"])
+        if len(instructions) != b:
+            raise ValueError(f"{len(instructions)} instructions for a batch of {b}")
+        text = self.encode_text(instructions)
+        metrics: dict[str, float] = {}
+        future = None
+        if self.uses_future:
+            times = batch["times_t"].to(self.device).float()
+            ctx_times, fut_times = times[:, : c.context], times[:, c.context : c.context + c.max_future_steps]
+            branches = self.rollout(context, ctx_times, fut_times, text, num_rollouts)  # (B, K, L, V, D)
+            pad = batch.get("frame_is_pad")
+            real = torch.ones(b, true_future.shape[1], dtype=torch.bool, device=self.device)
+            if pad is not None:
+                real = ~pad[:, c.context : c.context + c.max_future_steps].to(self.device)
+            w = real.float()[:, None, :, None, None]
+            err = ((branches.float() - true_future[:, None]) ** 2 * w).sum((2, 3, 4))
+            err = err / (w.sum((2, 3, 4)) * branches.shape[3] * branches.shape[4]).clamp_min(1.0)  # (B, K)
+            oracle = err.argmin(dim=1)
+            rand = torch.randint(0, num_rollouts, (b,), device=self.device)
+            use_oracle = torch.rand(b, device=self.device) < p_oracle
+            choice = torch.where(use_oracle, oracle, rand)
+            future = branches[torch.arange(b, device=self.device), choice]
+            metrics |= {
+                "oracle_mse": err.min(1).values.mean().item(),
+                "branch_mse": err.mean().item(),
+                "chosen_mse": err.gather(1, choice[:, None]).mean().item(),
+                "oracle_share": use_oracle.float().mean().item(),
+            }
+        history = self.normalize_actions(batch["history_ka"])
+        history_mask = ~batch["history_is_pad"].to(self.device)
+        memory = self.memory(
+            anchor, future, self.normalize_state(batch["state"]), history, text, history_mask=history_mask
+        )
+        actions = self.normalize_actions(batch["actions_ha"])
+        action_mask = ~batch["action_is_pad"].to(self.device)
+        loss = self.dit.loss(actions, memory, action_mask=action_mask)
+        metrics["flow_loss"] = loss.item()
+        return loss, metrics
+
+    # -- parameters ------------------------------------------------------------------------------------------------
+    def parameter_counts(self) -> dict[str, Any]:
+        """Total per part, and trainable per stage (stage 1: DeltaWorld; stage 2: the DiT + the history gate)."""
+        count = lambda m: sum(p.numel() for p in m.parameters()) if m is not None else 0  # noqa: E731
+        parts = {
+            "backbone": count(self.backbone),
+            "tokenizer": count(self.tokenizer),
+            "world": count(self.world),
+            "text": count(self.text),
+            "dit": count(self.dit),
+            "history_gate": self.history_gate.numel(),
+        }
+        return {
+            "parts": parts,
+            "total": sum(parts.values()),
+            "trainable": {"world": parts["world"], "policy": parts["dit"] + parts["history_gate"]},
+            "dit_parts": dict(self.dit.num_parameters_by_part()),
+        }
+
+    # -- checkpoints -----------------------------------------------------------------------------------------------
+    def trained_state(self) -> dict[str, torch.Tensor]:
+        return {k: v for k, v in self.state_dict().items() if k.startswith(SAVED_PREFIXES)}
+
+    def save_pretrained(self, folder: str | Path) -> Path:
+        """config.json (resolved) + model.safetensors (DeltaWorld, DiT, gate, statistics) + stats.json +
+        versions.json, written into a temporary folder that replaces `folder` whole."""
+        folder = Path(folder)
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}."))
+        try:
+            state = {k: v.detach().contiguous().cpu() for k, v in self.trained_state().items()}
+            save_file(state, tmp / WEIGHTS_NAME, metadata={"format": "pt"})
+            self.config.save(tmp / CONFIG_NAME)
+            (tmp / STATS_NAME).write_text(json.dumps(self.normalizer.stats(), indent=2) + "\n")
+            (tmp / VERSIONS_NAME).write_text(json.dumps(versions(), indent=2) + "\n")
+            old = None
+            if folder.exists():
+                old = folder.parent / f".{folder.name}.old-{os.getpid()}"
+                os.replace(folder, old)
+            os.replace(tmp, folder)
+            if old is not None:
+                shutil.rmtree(old, ignore_errors=True)
+        finally:
+            if tmp.exists():
+                shutil.rmtree(tmp, ignore_errors=True)
+        return folder
+
+    def load_trained_state(self, state: Mapping[str, torch.Tensor], source: str) -> None:
+        own = self.trained_state()
+        missing, unexpected = sorted(set(own) - set(state)), sorted(set(state) - set(own))
+        shapes = [
+            f"{k}: {tuple(state[k].shape)} vs {tuple(v.shape)}"
+            for k, v in own.items()
+            if k in state and state[k].shape != v.shape
+        ]
+        if missing or unexpected or shapes:
+            raise ValueError(
+                f"{source} does not match this DeltaWAM: missing {missing[:8]}, unexpected "
+                f"{unexpected[:8]}, shapes {shapes[:8]}"
+            )
+        self.load_state_dict(dict(state), strict=False)
+
+    @classmethod
+    def from_pretrained(cls, name_or_path: str | Path, device: str | torch.device = "cpu", **overrides: Any):
+        """A trained policy from a save_pretrained folder or hub id. `overrides`: runtime fields (conditioning,
+        future_steps, flow_steps, execute, ensemble_decay, ensemble) or any other WAMConfig field that leaves the
+        trained weights' shapes as they are (e.g. backbone=BackboneConfig(...) pointing at a local copy)."""
+        config = WAMConfig.load(resolve_file(name_or_path, CONFIG_NAME))
+        runtime = {k: overrides.pop(k) for k in list(overrides) if k in RUNTIME_FIELDS}
+        if overrides:
+            config = dataclasses.replace(config, **overrides)
+        model = cls(config, load_world=False)
+        state = load_file(str(resolve_file(name_or_path, WEIGHTS_NAME)))
+        model.load_trained_state(state, str(name_or_path))
+        if runtime:
+            model.configure(**runtime)
+        return model.to(device).eval()
+
+
+def config_from_world(config: WAMConfig, world: str) -> WAMConfig:
+    """`config` with the DeltaWorld of a trained folder (deltaworld `train finetune` or `deltawam train world`
+    output): its weights as the start, its architecture, and the backbone, tokenizer, text encoder and resolution its
+    pipeline.json names."""
+    path = Path(world)
+    if not (path / CONFIG_NAME).is_file():
+        raise FileNotFoundError(f"{world} is not a trained DeltaWorld folder (no {CONFIG_NAME})")
+    changes: dict[str, Any] = {"world": str(path), "world_config": DeltaWorldConfig.load(path / CONFIG_NAME)}
+    pipeline = read_pipeline(str(path))
+    if "backbone" in pipeline:
+        changes["backbone"] = BackboneConfig.from_dict(pipeline["backbone"])
+    if pipeline.get("tokenizer"):
+        changes["tokenizer"] = pipeline["tokenizer"]
+        tok_config = Path(pipeline["tokenizer"]) / CONFIG_NAME
+        if tok_config.is_file():
+            changes["tokenizer_config"] = DeltaTokConfig.load(tok_config)
+    if "text" in pipeline:
+        changes["text"] = TextEncoderConfig.from_dict(pipeline["text"])
+    if "resolution" in pipeline:
+        changes["resolution"] = int(pipeline["resolution"])
+    return dataclasses.replace(config, **changes)
+
+
+_warned: set[str] = set()
+
+
+def warn_once(message: str) -> None:
+    if message not in _warned:
+        _warned.add(message)
+        warnings.warn(message, stacklevel=3)
+
+
+__all__ = ["CONDITIONINGS", "DeltaWAM", "Normalizer", "config_from_world", "versions"]

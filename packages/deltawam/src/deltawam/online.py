@@ -1,0 +1,214 @@
+"""`OnlinePolicy`: DeltaWAM in a control loop, one observation per control step.
+
+Per view, ring buffers hold the DINO maps of the last (context - 1) * stride + 1 frames and the delta tokens
+g(frame - stride, frame) of as many frames. A new frame costs one backbone pass (all views batched) and one encoder
+pass (all views batched); the history is never recomputed. Every `execute` steps a query reads the context from the
+buffers (plus one encoder pass for token 0 = g(black, first context frame), the clip convention DeltaWorld trains
+with), samples ONE future from DeltaWorld, builds the DiT memory, computes its K/V once, and integrates 10 Euler steps.
+action_dit's `ChunkExecutor` ensembles the overlapping chunks (age-decay 0.1: newer chunks weigh more), clips the arm
+and thresholds the gripper, in normalised units; the action returned is in dataset units.
+
+Before the episode's first frame there is nothing: the buffers start full of copies of the first frame (edge padding,
+as the training samples pad with LeRobot's clamping), and the executed-action history starts empty (masked).
+"""
+
+import time
+from collections import deque
+from typing import Any
+
+import numpy as np
+import torch
+from action_dit import ChunkExecutor, ExecutorConfig
+
+from deltawam.model import DeltaWAM
+
+
+class OnlinePolicy:
+    """`reset(instruction)`, then `select_action(observation)` (alias `act`) once per control step. Deploy-style use:
+    `observe` + `predict_chunk` + `record_executed`. Picklable (for `deltawam_envs.evaluate` workers)."""
+
+    def __init__(self, model: DeltaWAM, seed: int = 0, decode_future: bool = False):
+        self.model = model.eval()
+        self.seed = seed
+        self.decode_future = decode_future  # keep the decoded future maps of each query in last_query (pictures)
+        c = model.config
+        self.span = (c.context - 1) * c.stride + 1  # frames the buffers hold
+        self.executor = ChunkExecutor(
+            ExecutorConfig(
+                horizon=c.horizon,
+                query_every=c.execute,
+                decay=c.ensemble_decay,
+                ensemble=c.ensemble,
+                gripper_dims=c.gripper_dims,
+            )
+        )
+        self.instruction: str | None = None
+        self._generator: torch.Generator | None = None
+        self.episode = -1
+        self._clear()
+
+    def _clear(self) -> None:
+        self.features: deque[torch.Tensor] = deque(maxlen=self.span)  # (V, N, D) per frame, oldest first
+        self.tokens: deque[torch.Tensor] = deque(maxlen=self.span)  # (V, D) per frame: g(frame - stride, frame)
+        self.executed: deque[torch.Tensor] = deque(maxlen=self.model.config.history)  # normalised (A,)
+        self.state: torch.Tensor | None = None
+        self.steps = 0  # frames observed this episode
+        self.last_query: dict[str, Any] = {}
+        self.observe_latency: dict[str, float] = {"backbone": 0.0, "encoder": 0.0}
+        self._text = None
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state["_generator"] = None  # torch generators do not pickle; reset() makes a new one
+        return state
+
+    # -- episode ---------------------------------------------------------------------------------------------------
+    def reset(self, instruction: str) -> None:
+        """Start an episode: empty buffers, empty history, a fresh executor; the instruction is encoded once."""
+        if not isinstance(instruction, str):
+            raise TypeError(f"instruction must be a string, got {type(instruction).__name__}")
+        self._clear()
+        self.executor.reset()
+        self.instruction = instruction
+        self.episode += 1
+        self._generator = torch.Generator().manual_seed(self.seed * 1_000_003 + self.episode)
+        with torch.no_grad():
+            self._text = self.model.encode_text([instruction])
+
+    def _check_started(self) -> None:
+        if self.instruction is None:
+            raise RuntimeError("call reset(instruction) before the first observation")
+
+    # -- per control step --------------------------------------------------------------------------------------------
+    def frames_of(self, observation: dict) -> torch.Tensor:
+        """uint8 (V, 3, R, R) from the observation's camera images (R, R, 3), in config.cameras order."""
+        c = self.model.config
+        missing = [cam for cam in c.cameras if cam not in observation]
+        if missing:
+            raise KeyError(
+                f"observation lacks camera(s) {missing}; it has {sorted(observation)}; the policy's cameras"
+                f" are {list(c.cameras)} (config.cameras)"
+            )
+        images = []
+        for cam in c.cameras:
+            image = np.asarray(observation[cam])
+            if image.dtype != np.uint8 or image.ndim != 3 or image.shape[-1] != 3:
+                raise ValueError(f"camera {cam!r}: expected uint8 (R, R, 3), got {image.dtype} {image.shape}")
+            if image.shape[:2] != (c.resolution, c.resolution):
+                raise ValueError(
+                    f"camera {cam!r} is {image.shape[0]}x{image.shape[1]}, the policy runs at "
+                    f"{c.resolution}x{c.resolution}: render or resize to that (config.resolution)"
+                )
+            images.append(torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1))
+        return torch.stack(images)
+
+    @torch.no_grad()
+    def observe(self, observation: dict) -> None:
+        """One new frame per view: one backbone pass and one encoder pass (all views batched)."""
+        self._check_started()
+        c, m = self.model.config, self.model
+        state = np.asarray(observation["state"], dtype=np.float32).reshape(-1)
+        if state.shape != (c.state_dim,) or not np.isfinite(state).all():
+            raise ValueError(f"state must be {c.state_dim} finite floats, got shape {state.shape}")
+        frames = self.frames_of(observation).to(m.device)
+        tick = time.perf_counter()
+        features = m.features(frames)  # (V, N, D)
+        tock = time.perf_counter()
+        if not self.features:
+            self.features.extend([features] * self.span)  # edge padding before the first frame
+        self.features.append(features)
+        prev = self.features[-1 - c.stride]
+        token = m.tokenize(prev, features)  # (V, D)
+        if not self.tokens:
+            self.tokens.extend([token] * self.span)
+        self.tokens.append(token)
+        self.observe_latency = {"backbone": tock - tick, "encoder": time.perf_counter() - tock}
+        self.state = torch.from_numpy(state)
+        self.steps += 1
+
+    def context(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """From the buffers: context tokens (1, C, V, D) (token 0 = g(black, first context frame), encoded now) and
+        the current maps (1, V, N, D)."""
+        c, m = self.model.config, self.model
+        picks = [self.span - 1 - (c.context - 1 - i) * c.stride for i in range(c.context)]
+        tokens = torch.stack([self.tokens[p] for p in picks])  # (C, V, D)
+        first = self.features[picks[0]]
+        tokens[0] = m.tokenize(m.black().expand_as(first), first)
+        return tokens[None], self.features[-1][None]
+
+    @torch.no_grad()
+    def query(self) -> torch.Tensor:
+        """A normalised chunk (H, A) for the current step: one sampled future, the memory cache, Euler steps."""
+        self._check_started()
+        if not self.steps:
+            raise RuntimeError("no observation yet: observe(observation) first")
+        c, m = self.model.config, self.model
+        latency: dict[str, float] = dict(self.observe_latency)
+        tick = time.perf_counter()
+        context, anchor = self.context()
+        latency["context"] = time.perf_counter() - tick
+        future = None
+        if m.uses_future:
+            tick = time.perf_counter()
+            times = torch.tensor([c.context_times()], device=m.device)
+            future_times = torch.tensor([c.future_times(c.future_steps)], device=m.device)
+            future = m.rollout(context, times, future_times, self._text, 1, self._generator)[:, 0]  # (1, L, V, D)
+            latency["world"] = time.perf_counter() - tick
+        tick = time.perf_counter()
+        history, mask = self.history()
+        memory = m.memory(
+            anchor, future, m.normalize_state(self.state[None]), history[None], self._text, history_mask=mask[None]
+        )
+        cache = m.precompute(memory)
+        latency["memory"] = time.perf_counter() - tick
+        tick = time.perf_counter()
+        chunk = m.sample(cache, generator=self._generator)[0]  # (H, A) normalised
+        latency["dit"] = time.perf_counter() - tick
+        self.last_query = {
+            "step": self.steps - 1,
+            "context_tokens": context[0].cpu(),
+            "latency_s": latency,
+            "future_tokens": None if future is None else future[0].cpu(),
+            "chunk": chunk.cpu(),
+        }
+        if self.decode_future and future is not None:
+            self.last_query["future_features"] = m.decode_future(future, anchor)[0].cpu()  # (L, V, N, D)
+        return chunk
+
+    def history(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The executed actions (K, A), normalised, oldest first, left-padded, and their mask (K,)."""
+        c, m = self.model.config, self.model
+        k = len(self.executed)
+        history = torch.zeros(c.history, c.action_dim, device=m.device)
+        mask = torch.zeros(c.history, dtype=torch.bool, device=m.device)
+        if k:
+            history[c.history - k :] = torch.stack(list(self.executed)).to(m.device)
+            mask[c.history - k :] = True
+        return history, mask
+
+    # -- the public surface ------------------------------------------------------------------------------------------
+    def predict_chunk(self, observation: dict | None = None) -> np.ndarray:
+        """A chunk (H, A) in dataset action units (observes `observation` first when given)."""
+        if observation is not None:
+            self.observe(observation)
+        chunk = self.query()
+        return self.model.unnormalize_actions(chunk).cpu().numpy().astype(np.float32)
+
+    def record_executed(self, action) -> None:
+        """An action (A,) in dataset units that was executed (deploy: the control thread executes)."""
+        a = torch.as_tensor(np.asarray(action, dtype=np.float32)).reshape(-1)
+        if a.shape != (self.model.config.action_dim,):
+            raise ValueError(f"action must have {self.model.config.action_dim} values, got {tuple(a.shape)}")
+        self.executed.append(self.model.normalize_actions(a).cpu())
+
+    def select_action(self, observation: dict) -> np.ndarray:
+        """Observe, query every `execute` steps, ensemble, post-process; records the action in the history and
+        returns it (A,) in dataset units."""
+        self.observe(observation)
+        if self.executor.needs_query:
+            self.executor.add_chunk(self.query().cpu())
+        action = self.executor.step()  # normalised, clipped / thresholded
+        self.executed.append(action.clone())
+        return self.model.unnormalize_actions(action).cpu().numpy().astype(np.float32)
+
+    act = select_action  # the deltawam_envs policy protocol

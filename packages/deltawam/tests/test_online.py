@@ -1,0 +1,202 @@
+"""OnlinePolicy: ring buffers equal recomputation, the query schedule, units, pickling, one built-in episode."""
+
+import pickle
+
+import numpy as np
+import pytest
+import torch
+from deltawam.config import WAMConfig
+from deltawam.model import DeltaWAM
+from deltawam.online import OnlinePolicy
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def text_cache(tmp_path_factory):
+    mp = pytest.MonkeyPatch()
+    mp.setenv("DELTAWAM_CACHE", str(tmp_path_factory.mktemp("deltawam-cache")))
+    yield
+    mp.undo()
+
+
+@pytest.fixture(scope="module")
+def model() -> DeltaWAM:
+    m = DeltaWAM(WAMConfig.tiny()).eval()
+    g = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        for p in [*m.world.parameters(), *m.dit.parameters()]:
+            p.copy_(torch.randn(p.shape, generator=g) * 0.1)
+    m.set_stats(
+        {
+            "observation.state": {"mean": [0.0] * 9, "std": [1.0] * 9},
+            "action": {"min": [-0.5] * 6 + [-1.0], "max": [0.5] * 6 + [1.0]},
+        }
+    )
+    return m
+
+
+def observation(config: WAMConfig, t: int, seed: int = 0) -> dict:
+    rng = np.random.default_rng([seed, t])
+    r = config.resolution
+    obs = {cam: rng.integers(0, 256, (r, r, 3), dtype=np.uint8) for cam in config.cameras}
+    return obs | {"state": rng.normal(size=config.state_dim).astype(np.float32), "instruction": "open the drawer"}
+
+
+def test_ring_buffers_give_the_tokens_of_recomputing_from_scratch(model):
+    c = model.config
+    policy = OnlinePolicy(model)
+    policy.reset("open the drawer")
+    frames = []
+    for t in range(12):  # past the buffer span (7), so the buffers have wrapped
+        obs = observation(c, t)
+        policy.observe(obs)
+        frames.append(policy.frames_of(obs))
+        context, anchor = policy.context()
+        # from scratch: the context frames at the stride, clamped to the first frame, tokenised as a clip
+        picks = [max(0, t - (c.context - 1 - i) * c.stride) for i in range(c.context)]
+        feats = model.features(torch.stack([frames[p] for p in picks])[None])  # (1, C, V, N, D)
+        expected = model.context_tokens(feats)
+        expected_tokens = [
+            model.tokenize(model.features(frames[max(0, p - c.stride)]), model.features(frames[p])) for p in picks[1:]
+        ]
+        assert torch.allclose(anchor, feats[:, -1], atol=1e-6)
+        assert torch.allclose(context[0, 0], expected[0, 0], atol=1e-5)
+        for i, tok in enumerate(expected_tokens, start=1):
+            assert torch.allclose(context[0, i], tok, atol=1e-5), (t, i)
+        if t >= (c.context - 1) * c.stride:  # no padding left: the clip tokens are exactly the buffered ones
+            assert torch.allclose(context, expected, atol=1e-5)
+
+
+def test_one_backbone_and_one_encoder_pass_per_frame(model, monkeypatch):
+    c = model.config
+    policy = OnlinePolicy(model)
+    policy.reset("open the drawer")
+    for t in range(9):
+        policy.observe(observation(c, t))
+    calls = {"backbone": [], "encode": []}
+    real_backbone, real_encode = model.backbone.forward, model.tokenizer.encode
+    monkeypatch.setattr(model.backbone, "forward", lambda x: calls["backbone"].append(x.shape) or real_backbone(x))
+    monkeypatch.setattr(
+        model.tokenizer, "encode", lambda p, q, *a: calls["encode"].append(p.shape) or real_encode(p, q, *a)
+    )
+    policy.observe(observation(c, 9))
+    assert calls["backbone"] == [(c.num_views, 3, c.resolution, c.resolution)]  # all views, one pass
+    assert calls["encode"] == [(c.num_views, c.num_patches, c.backbone.hidden_size)]
+
+
+def test_queries_happen_every_execute_steps_and_actions_are_valid(model, monkeypatch):
+    c = model.config
+    policy = OnlinePolicy(model)
+    queried = []
+    real = policy.query
+    monkeypatch.setattr(policy, "query", lambda: queried.append(policy.steps - 1) or real())
+    policy.reset("open the drawer")
+    actions = np.stack([policy.select_action(observation(c, t)) for t in range(20)])
+    assert queried == [0, 8, 16]
+    assert actions.shape == (20, 7) and actions.dtype == np.float32
+    assert (np.abs(actions[:, :6]) <= 0.5 + 1e-6).all()  # arm clipped to [-1, 1] normalised = the data's range
+    assert set(np.unique(actions[:, 6])) <= {-1.0, 1.0}  # gripper thresholded
+    history, mask = policy.history()
+    assert mask.all() and torch.allclose(model.unnormalize_actions(history[-1]), torch.from_numpy(actions[-1]))
+    # a new episode starts from nothing
+    policy.reset("close the microwave")
+    assert policy.steps == 0 and not policy.executed
+    policy.select_action(observation(c, 0))
+    assert queried[-1] == 0
+
+
+def test_predict_chunk_is_reproducible_per_episode_and_in_dataset_units(model):
+    c = model.config
+
+    def episode_chunks(policy):
+        policy.reset("open the drawer")
+        return [policy.predict_chunk(observation(c, t)) for t in range(3)]
+
+    a = episode_chunks(OnlinePolicy(model, seed=1))
+    b = episode_chunks(OnlinePolicy(model, seed=1))
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    assert a[0].shape == (c.horizon, c.action_dim)
+    raw = OnlinePolicy(model, seed=1)
+    raw.reset("open the drawer")
+    raw.observe(observation(c, 0))
+    norm = raw.query()
+    assert np.allclose(model.unnormalize_actions(norm).numpy(), a[0], atol=1e-6)
+    assert raw.last_query["future_tokens"].shape == (c.future_steps, c.num_views, c.world_config.token_dim)
+    assert {"backbone", "encoder", "world", "dit"} <= set(raw.last_query["latency_s"])
+
+
+def test_record_executed_feeds_the_history(model):
+    c = model.config
+    policy = OnlinePolicy(model)
+    policy.reset("open the drawer")
+    policy.observe(observation(c, 0))
+    policy.record_executed(np.full(7, 0.25, np.float32))
+    history, mask = policy.history()
+    assert mask.tolist() == [False] * 7 + [True]
+    assert torch.allclose(history[-1, :6], torch.full((6,), 0.5))  # 0.25 in [-0.5, 0.5] -> 0.5 normalised
+    with pytest.raises(ValueError, match="7 values"):
+        policy.record_executed(np.zeros(3))
+
+
+def test_the_policy_pickles_and_acts_the_same(model):
+    c = model.config
+    policy = OnlinePolicy(model, seed=3)
+    clone = pickle.loads(pickle.dumps(policy))
+    for p in (policy, clone):
+        p.reset("open the drawer")
+    for t in range(3):
+        assert np.array_equal(policy.act(observation(c, t)), clone.act(observation(c, t)))
+
+
+def test_bad_observations_say_what_is_wrong(model):
+    c = model.config
+    policy = OnlinePolicy(model)
+    with pytest.raises(RuntimeError, match="reset"):
+        policy.select_action(observation(c, 0))
+    policy.reset("open the drawer")
+    obs = observation(c, 0)
+    with pytest.raises(KeyError, match="eye_in_hand"):
+        policy.select_action({k: v for k, v in obs.items() if k != "eye_in_hand"})
+    with pytest.raises(ValueError, match="runs at 64x64"):
+        policy.select_action(obs | {"agentview": np.zeros((32, 32, 3), np.uint8)})
+    with pytest.raises(ValueError, match="state must be 9"):
+        policy.select_action(obs | {"state": np.zeros(8, np.float32)})
+
+
+def test_conditioning_modes_run_online(model):
+    c = model.config
+    for changes in ({"conditioning": "current_dino"}, {"future_steps": 0}, {"future_steps": 3}):
+        model.configure(**changes)
+        try:
+            policy = OnlinePolicy(model)
+            policy.reset("open the drawer")
+            chunk = policy.predict_chunk(observation(c, 0))
+            assert chunk.shape == (16, 7) and np.isfinite(chunk).all()
+            if model.uses_future:
+                assert policy.last_query["future_tokens"].shape[0] == 3
+            else:
+                assert policy.last_query["future_tokens"] is None
+        finally:
+            model.configure(conditioning="delta_tokens", future_steps=6)
+
+
+def test_one_episode_of_the_built_in_task(model):
+    import deltawam_envs  # noqa: F401  (registers the environments)
+    import gymnasium as gym
+
+    c = model.config
+    env = gym.make("deltawam_envs/PickPlace-v0", resolution=c.resolution, max_steps=12)
+    policy = OnlinePolicy(model)
+    obs, _ = env.reset(seed=0)
+    policy.reset(obs["instruction"])
+    steps = 0
+    done = False
+    while not done:
+        action = policy.act(obs)
+        assert env.action_space.contains(action.astype(env.action_space.dtype))
+        obs, _, terminated, truncated, _ = env.step(action)
+        done = terminated or truncated
+        steps += 1
+    assert steps == 12 and policy.steps == 12
+    env.close()
