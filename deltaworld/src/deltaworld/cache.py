@@ -44,18 +44,25 @@ def sequence_frames(source, seq: Sequence) -> torch.Tensor:
 
 
 @torch.no_grad()
-def encode_sequence(frames_tv3hw, strides, backbone, tokenizer, resolution: int, window: int = 16) -> dict:
-    """Tokens of one sequence (T, V, D) per stride, in windows of frames so memory stays bounded."""
+def encode_sequence(
+    frames_tv3hw, strides, backbone, tokenizer, resolution: int, window: int = 16, features_dtype=None
+) -> dict:
+    """Tokens of one sequence (T, V, D) per stride, in windows of frames so memory stays bounded. With
+    `features_dtype`, also the DINO maps of every frame, "features" (T, V, N, D) in that dtype (on the CPU)."""
     t, v = frames_tv3hw.shape[:2]
     device = next(tokenizer.parameters()).device
     black = backbone.black(resolution, resolution)
     pad = max(strides)
     out = {"first": [], **{f"stride_{s}": [] for s in strides}}
+    if features_dtype is not None:
+        out["features"] = []
     for a in range(0, t, window):
         lo, hi = max(0, a - pad), min(t, a + window)
         images = center_resize(frames_tv3hw[lo:hi].flatten(0, 1), resolution).to(device)
         feats = backbone(images).view(hi - lo, v, -1, black.shape[-1])  # frames lo..hi-1
         cur = feats[a - lo :]
+        if features_dtype is not None:
+            out["features"].append(cur.to("cpu", features_dtype))
         out["first"].append(tokenizer.encode(black.expand_as(cur), cur).cpu())
         for s in strides:  # targets a..hi-1 with their frame - s, where it exists
             first_target = max(a, s)
