@@ -158,8 +158,10 @@ def test_bad_observations_say_what_is_wrong(model):
     obs = observation(c, 0)
     with pytest.raises(KeyError, match="eye_in_hand"):
         policy.select_action({k: v for k, v in obs.items() if k != "eye_in_hand"})
-    with pytest.raises(ValueError, match="runs at 64x64"):
-        policy.select_action(obs | {"agentview": np.zeros((32, 32, 3), np.uint8)})
+    with pytest.raises(ValueError, match="crop it square"):
+        policy.select_action(obs | {"agentview": np.zeros((64, 48, 3), np.uint8)})
+    with pytest.raises(ValueError, match="uint8"):
+        policy.select_action(obs | {"agentview": np.zeros((64, 64, 3), np.float32)})
     with pytest.raises(ValueError, match="state must be 9"):
         policy.select_action(obs | {"state": np.zeros(8, np.float32)})
 

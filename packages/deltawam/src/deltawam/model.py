@@ -86,6 +86,27 @@ def build_text_encoder(config: TextEncoderConfig, dim: int) -> TextEncoder | Non
     return TextEncoder(config)
 
 
+def fit_resolution(frames: torch.Tensor, resolution: int) -> torch.Tensor:
+    """uint8 (..., 3, H, W) square frames at `resolution` (bilinear, antialiased, when they are another size; the
+    official LIBERO recipe upsamples 256 -> 512 the same way). Non-square frames are refused: crop them first."""
+    h, w = frames.shape[-2:]
+    if (h, w) == (resolution, resolution):
+        return frames
+    if h != w:
+        raise ValueError(f"frames are {h}x{w}: crop them square (the policy runs at {resolution}x{resolution})")
+    lead = frames.shape[:-3]
+    x = frames.reshape(-1, 3, h, w).float()
+    x = nn.functional.interpolate(x, size=(resolution, resolution), mode="bilinear", antialias=True)
+    return x.round().clamp(0, 255).to(torch.uint8).reshape(*lead, 3, resolution, resolution)
+
+
+def random_tokenizer(config: WAMConfig) -> DeltaTok:
+    """The tokenizer of `tokenizer = ""`: `tokenizer_config` with weights drawn from `init_seed` (always the same)."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(config.init_seed)
+        return DeltaTok(config.tokenizer_config)
+
+
 class Normalizer(nn.Module):
     """State: (x - mean) / std. Actions: min-max to [-1, 1]. Identity until `set_stats`."""
 
@@ -151,7 +172,7 @@ class DeltaWAM(nn.Module):
                 self.tokenizer = load_tokenizer(c.tokenizer)
                 self.config = c = dataclasses.replace(c, tokenizer_config=self.tokenizer.config)
             else:
-                self.tokenizer = DeltaTok(c.tokenizer_config)
+                self.tokenizer = random_tokenizer(c)
             torch.manual_seed(c.init_seed + 1)
             self.world = init_world(c.world if (c.world and load_world) else None, c.world_config)
             torch.manual_seed(c.init_seed + 2)
@@ -232,11 +253,9 @@ class DeltaWAM(nn.Module):
     # -- stage methods ---------------------------------------------------------------------------------------------
     @torch.no_grad()
     def features(self, frames: torch.Tensor) -> torch.Tensor:
-        """uint8 (..., 3, R, R) -> DINO maps (..., N, D)."""
-        r = self.config.resolution
-        if tuple(frames.shape[-2:]) != (r, r):
-            raise ValueError(f"frames are {tuple(frames.shape[-2:])}, this policy runs at {r}x{r} (config.resolution)")
-        return self.backbone(frames.to(self.device))
+        """uint8 (..., 3, H, W) -> DINO maps (..., N, D); square frames of another size are resized to
+        config.resolution first."""
+        return self.backbone(fit_resolution(frames.to(self.device), self.config.resolution))
 
     @torch.no_grad()
     def tokenize(self, prev_features: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
@@ -457,6 +476,12 @@ class DeltaWAM(nn.Module):
         loss = self.dit.loss(actions, memory, action_mask=action_mask)
         metrics["flow_loss"] = loss.item()
         return loss, metrics
+
+    def forward(
+        self, batch: Mapping[str, Any], num_rollouts: int = 8, p_oracle: float = 0.5
+    ) -> tuple[torch.Tensor, dict[str, float]]:
+        """`loss`, as the forward pass (so that a DistributedDataParallel wrapper all-reduces its gradients)."""
+        return self.loss(batch, num_rollouts, p_oracle)
 
     # -- parameters ------------------------------------------------------------------------------------------------
     def parameter_counts(self) -> dict[str, Any]:

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 from action_dit import ChunkExecutor, ExecutorConfig
 
-from deltawam.model import DeltaWAM
+from deltawam.model import DeltaWAM, fit_resolution
 
 
 class OnlinePolicy:
@@ -81,7 +81,8 @@ class OnlinePolicy:
 
     # -- per control step --------------------------------------------------------------------------------------------
     def frames_of(self, observation: dict) -> torch.Tensor:
-        """uint8 (V, 3, R, R) from the observation's camera images (R, R, 3), in config.cameras order."""
+        """uint8 (V, 3, R, R) from the observation's square camera images (S, S, 3), in config.cameras order
+        (resized to R = config.resolution when S differs)."""
         c = self.model.config
         missing = [cam for cam in c.cameras if cam not in observation]
         if missing:
@@ -94,12 +95,12 @@ class OnlinePolicy:
             image = np.asarray(observation[cam])
             if image.dtype != np.uint8 or image.ndim != 3 or image.shape[-1] != 3:
                 raise ValueError(f"camera {cam!r}: expected uint8 (R, R, 3), got {image.dtype} {image.shape}")
-            if image.shape[:2] != (c.resolution, c.resolution):
+            if image.shape[0] != image.shape[1]:
                 raise ValueError(
-                    f"camera {cam!r} is {image.shape[0]}x{image.shape[1]}, the policy runs at "
-                    f"{c.resolution}x{c.resolution}: render or resize to that (config.resolution)"
+                    f"camera {cam!r} is {image.shape[0]}x{image.shape[1]}: crop it square (the policy runs at "
+                    f"{c.resolution}x{c.resolution}; square images of another size are resized)"
                 )
-            images.append(torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1))
+            images.append(fit_resolution(torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1), c.resolution))
         return torch.stack(images)
 
     @torch.no_grad()

@@ -1,0 +1,242 @@
+"""`deltawam train policy`: stage 2, the Action DiT with DeltaWorld frozen (DESIGN.md section 2, paper recipe).
+
+Per sample: the context tokens go through ONE batched DeltaWorld rollout of K = 8 branches; the oracle branch (least
+MSE against the tokens of the true future) conditions the DiT with probability 0.5, a random branch otherwise; the loss
+is action_dit's flow matching on the normalised chunk (`DeltaWAM.loss`). Data: one or more LeRobot datasets, drawn
+source-first (suite-balanced) by a pure function of (seed, sample index), so that `--resume` sees the very batches the
+uninterrupted run would have. bf16 autocast, gradient accumulation, clipping, JSONL metrics, atomic checkpoints with
+the whole training state (deltatok.engine), torchrun / accelerate data-parallel. The policy is written as a
+save_pretrained folder under `<out>/model` at every checkpoint and at the end.
+"""
+
+import contextlib
+import dataclasses
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Self
+
+import numpy as np
+import torch
+from deltatok.engine import Checkpointer, JsonlLogger, adamw, init_processes, seed_everything, warmup_constant
+from deltatok.hub import atomic_write
+from deltatok.train import ResumableSampler
+from torch import nn
+from torch.utils.data import DataLoader, Dataset
+from tqdm import tqdm
+
+from deltawam.config import WAMConfig
+from deltawam.data.layout import SampleLayout, from_lerobot
+from deltawam.model import DeltaWAM, config_from_world
+
+
+@dataclass
+class PolicyStageConfig:
+    sources: list[str] = field(default_factory=list)  # LeRobot v3 datasets: local folders or hub repo ids
+    model: WAMConfig = field(default_factory=WAMConfig.paper)
+    world: str = ""  # a trained DeltaWorld folder (`train world` output): its weights, backbone, tokenizer, text
+    init: str = ""  # a DeltaWAM checkpoint folder or hub id to start from (weights only; e.g. suite specialisation)
+    out: str = "runs/policy"
+    steps: int = 30_000  # optimiser steps
+    batch_size: int = 2  # samples per process per micro-batch
+    grad_accum: int = 2  # micro-batches per optimiser step
+    lr: float = 5e-5
+    weight_decay: float = 0.01
+    warmup_steps: int = 500
+    grad_clip: float = 1.0
+    num_rollouts: int = 8  # DeltaWorld branches per sample (one batched rollout)
+    p_oracle: float = 0.5  # probability of conditioning on the oracle branch instead of a random one
+    balance_sources: bool = True  # draw the source uniformly first (suite-balanced), then a frame within it
+    bf16: bool = True
+    num_workers: int = 4
+    log_every: int = 10
+    save_every: int = 1000
+    resume: bool = False  # continue from out/checkpoints/latest: weights, optimiser, schedule, RNG, data position
+    device: str = "auto"
+    seed: int = 0
+
+    @classmethod
+    def paper(cls) -> Self:
+        """DESIGN.md section 4, stage 2: AdamW lr 5e-5, wd 0.01, warm-up 500, batch 2 x accum 2 per GPU, clip 1.0,
+        8 rollouts, p_oracle 0.5."""
+        return cls()
+
+    @classmethod
+    def tiny(cls) -> Self:
+        return cls(
+            model=WAMConfig.tiny(),
+            steps=20,
+            batch_size=2,
+            grad_accum=2,
+            lr=1e-3,
+            warmup_steps=5,
+            num_rollouts=4,
+            bf16=False,
+            num_workers=0,
+            log_every=5,
+            save_every=10,
+        )
+
+
+def open_lerobot(source: str, delta_timestamps: dict | None = None):
+    """A LeRobot v3 dataset from a local folder (repo id local/<name>) or a hub repo id."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    path = Path(source)
+    if path.is_dir():
+        if not (path / "meta" / "info.json").is_file():
+            raise FileNotFoundError(f"{source} is not a LeRobot v3 dataset (no meta/info.json)")
+        return LeRobotDataset(f"local/{path.name}", root=path, delta_timestamps=delta_timestamps)
+    return LeRobotDataset(source, delta_timestamps=delta_timestamps)
+
+
+class BalancedSamples(Dataset):
+    """Item i of `length` is a pure function of (seed, i): a source (uniformly, when balanced; else by size), then a
+    frame within it. Items are LeRobot dicts at the layout's offsets (batches go through `from_lerobot`)."""
+
+    def __init__(self, datasets: list, length: int, seed: int, balanced: bool = True):
+        self.datasets, self.length, self.seed, self.balanced = datasets, length, seed, balanced
+        sizes = np.array([len(d) for d in datasets], dtype=np.float64)
+        if (sizes == 0).any():
+            raise ValueError(f"empty dataset(s) among the sources (frames per source: {sizes.astype(int).tolist()})")
+        self.weights = np.full(len(datasets), 1 / len(datasets)) if balanced else sizes / sizes.sum()
+
+    def __len__(self) -> int:
+        return self.length
+
+    def __getitem__(self, index: int) -> dict:
+        rng = np.random.default_rng([self.seed, index])
+        source = int(rng.choice(len(self.datasets), p=self.weights))
+        return self.datasets[source][int(rng.integers(len(self.datasets[source])))]
+
+
+def check_sources(datasets: list, sources: list[str], config: WAMConfig) -> None:
+    for ds, name in zip(datasets, sources, strict=True):
+        keys = set(ds.meta.camera_keys)
+        want = {f"observation.images.{c}" for c in config.cameras}
+        if not want <= keys:
+            raise ValueError(f"{name} has cameras {sorted(keys)}, the policy wants {sorted(want)}: set --model.cameras")
+        if abs(ds.fps - config.fps) > 1e-6:
+            raise ValueError(f"{name} runs at {ds.fps} fps, the policy at {config.fps}: set --model.fps")
+        for key, dim in (("observation.state", config.state_dim), ("action", config.action_dim)):
+            shape = tuple(ds.meta.features[key]["shape"])
+            if shape != (dim,):
+                raise ValueError(f"{name}: {key} has shape {shape}, the policy expects ({dim},): set --model.*_dim")
+
+
+def dataset_stats(datasets: list) -> dict:
+    """The normalisation statistics of all sources together (LeRobot's own aggregation of `meta.stats`)."""
+    from lerobot.datasets.compute_stats import aggregate_stats
+
+    stats = aggregate_stats([ds.meta.stats for ds in datasets])
+    return {k: stats[k] for k in ("observation.state", "action")}
+
+
+class TrainedParts(nn.Module):
+    """A view of the parts a checkpoint holds (shared with the model, not copies): what `Checkpointer` saves."""
+
+    def __init__(self, model: DeltaWAM):
+        super().__init__()
+        self.world, self.dit, self.normalizer = model.world, model.dit, model.normalizer
+        self.history_gate = model.history_gate
+
+
+def build_model(config: PolicyStageConfig) -> DeltaWAM:
+    wam = config_from_world(config.model, config.world) if config.world else config.model
+    if config.init:
+        model = DeltaWAM.from_pretrained(config.init)
+        if model.config.dit_config() != wam.dit_config():
+            raise ValueError(f"--init {config.init} has another DiT layout than --model: make them the same")
+        return model
+    return DeltaWAM(wam)
+
+
+def train(config: PolicyStageConfig) -> Path:
+    """Returns the folder of the trained policy (`<out>/model`)."""
+    if not config.sources:
+        raise ValueError("no data: set --sources to one or more LeRobot datasets")
+    if config.grad_accum < 1 or config.batch_size < 1:
+        raise ValueError("batch_size and grad_accum must be >= 1")
+    procs = init_processes(config.device)
+    seed_everything(config.seed + procs.rank)
+    out = Path(config.out)
+    model = build_model(config).to(procs.device)
+    model.set_stage("policy")
+    wam = model.config
+    if procs.is_main:
+        resolved = dataclasses.asdict(dataclasses.replace(config, model=wam))
+        atomic_write(out / "config.json", lambda p: Path(p).write_text(json.dumps(resolved, indent=2) + "\n"))
+
+    layout = SampleLayout.of(wam)
+    datasets = [open_lerobot(s, layout.delta_timestamps()) for s in config.sources]
+    check_sources(datasets, config.sources, wam)
+    if not config.init:
+        model.set_stats(dataset_stats(datasets))
+
+    optimizer = adamw(model, config.lr, config.weight_decay)
+    scheduler = warmup_constant(optimizer, config.warmup_steps)
+    checkpoints = Checkpointer(out)
+    saved = TrainedParts(model)
+    start = checkpoints.load(saved, optimizer, scheduler)["step"] if config.resume else 0
+    net: nn.Module = model
+    if procs.world_size > 1:  # parts a conditioning mode leaves unused get no gradient: tell DDP
+        ids = [procs.device.index] if procs.device.type == "cuda" else None
+        net = nn.parallel.DistributedDataParallel(model, device_ids=ids, find_unused_parameters=True)
+
+    micro = config.batch_size * config.grad_accum
+    length = config.steps * micro * procs.world_size
+    data = BalancedSamples(datasets, length, config.seed, config.balance_sources)
+    sampler = ResumableSampler(
+        start * config.grad_accum, config.steps * config.grad_accum, config.batch_size, procs.rank, procs.world_size
+    )
+    loader_rng = torch.Generator().manual_seed(config.seed)
+    loader = DataLoader(
+        data, config.batch_size, sampler=sampler, num_workers=config.num_workers, generator=loader_rng, drop_last=True
+    )
+    metrics = JsonlLogger(out / "metrics.jsonl", procs.is_main)
+    autocast = torch.autocast(procs.device.type, torch.bfloat16, enabled=config.bf16)
+
+    model.train()
+    batches = iter(loader)
+    bar = tqdm(range(start, config.steps), total=config.steps, initial=start, disable=not procs.is_main)
+    tick = time.perf_counter()
+    for step in bar:
+        totals: dict[str, float] = {}
+        for i in range(config.grad_accum):
+            batch = from_lerobot(next(batches), layout)
+            sync = i == config.grad_accum - 1 or procs.world_size == 1
+            with contextlib.nullcontext() if sync else net.no_sync(), autocast:
+                loss, parts = net(batch, config.num_rollouts, config.p_oracle)
+            (loss / config.grad_accum).backward()
+            for k, v in parts.items():
+                totals[k] = totals.get(k, 0.0) + v / config.grad_accum
+        grad_norm = torch.nn.utils.clip_grad_norm_(
+            [p for p in model.parameters() if p.requires_grad], config.grad_clip if config.grad_clip > 0 else math.inf
+        )
+        optimizer.step()
+        scheduler.step()
+        optimizer.zero_grad(set_to_none=True)
+
+        done = step + 1
+        if done % config.log_every == 0 or done == config.steps:
+            rate = config.log_every * micro * procs.world_size / (time.perf_counter() - tick)
+            metrics.log(
+                step=done,
+                loss=totals["flow_loss"],
+                grad_norm=grad_norm.item(),
+                lr=scheduler.get_last_lr()[0],
+                history_gate=model.history_gate.item(),
+                samples_per_s=rate,
+                **{k: v for k, v in totals.items() if k != "flow_loss"},
+            )
+            bar.set_postfix(loss=f"{totals['flow_loss']:.4f}")
+            tick = time.perf_counter()
+        if procs.is_main and (done % config.save_every == 0 or done == config.steps):
+            checkpoints.save(done, saved, wam.to_dict(), optimizer, scheduler, {"train": dataclasses.asdict(config)})
+            model.save_pretrained(out / "model")
+
+    if procs.world_size > 1:
+        torch.distributed.barrier()
+    return out / "model"

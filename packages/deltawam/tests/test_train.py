@@ -1,0 +1,131 @@
+"""Both training stages on a tiny recorded dataset: exact resume, checkpoints, then the trained policy acting."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+
+pytest.importorskip("lerobot.datasets.lerobot_dataset")
+
+from deltawam.data.record import RecordConfig, record  # noqa: E402
+from deltawam.model import DeltaWAM  # noqa: E402
+from deltawam.online import OnlinePolicy  # noqa: E402
+from deltawam.train import policy as policy_stage  # noqa: E402
+from deltawam.train import world as world_stage  # noqa: E402
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def text_cache(tmp_path_factory):
+    mp = pytest.MonkeyPatch()
+    mp.setenv("DELTAWAM_CACHE", str(tmp_path_factory.mktemp("deltawam-cache")))
+    yield
+    mp.undo()
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory) -> str:
+    """Two expert episodes of the built-in task at the tiny preset's 64 px (B's `deltawam data record`)."""
+    out = tmp_path_factory.mktemp("data") / "builtin"
+    record(RecordConfig(episodes=2, resolution=64, out=str(out), commit_every=2))
+    return str(out)
+
+
+def policy_run(dataset, out, steps, **changes):
+    c = policy_stage.PolicyStageConfig.tiny()
+    return dataclasses.replace(
+        c,
+        sources=[dataset],
+        out=str(out),
+        steps=steps,
+        batch_size=1,
+        grad_accum=2,
+        num_rollouts=2,
+        save_every=2,
+        log_every=1,
+        **changes,
+    )
+
+
+def test_policy_resume_is_exact(dataset, tmp_path):
+    straight = policy_stage.train(policy_run(dataset, tmp_path / "a", 4))
+    policy_stage.train(policy_run(dataset, tmp_path / "b", 2))  # "killed" after step 2 ...
+    resumed = policy_stage.train(policy_run(dataset, tmp_path / "b", 4, resume=True))  # ... and resumed
+    a, b = load_file(straight / "model.safetensors"), load_file(resumed / "model.safetensors")
+    assert a.keys() == b.keys() and any(k.startswith("dit.") for k in a)
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], atol=0, rtol=0, msg=k)
+    sa = torch.load(tmp_path / "a" / "checkpoints" / "step-0000004" / "training_state.pt", weights_only=True)
+    sb = torch.load(tmp_path / "b" / "checkpoints" / "step-0000004" / "training_state.pt", weights_only=True)
+    assert sa["scheduler"] == sb["scheduler"]
+    for i, state in sa["optimizer"]["state"].items():
+        assert torch.equal(state["exp_avg_sq"], sb["optimizer"]["state"][i]["exp_avg_sq"])
+    logs = [json.loads(line) for line in (tmp_path / "a" / "metrics.jsonl").open()]
+    assert [r["step"] for r in logs] == [1, 2, 3, 4] and all(np.isfinite(r["loss"]) for r in logs)
+    # the checkpoint holds the trained parts only (DiT, DeltaWorld, gate, statistics), never the frozen backbone
+    ckpt = load_file(tmp_path / "a" / "checkpoints" / "step-0000004" / "model.safetensors")
+    assert ckpt.keys() == a.keys() and not any(k.startswith(("backbone.", "tokenizer.")) for k in ckpt)
+    # the statistics are the dataset's
+    stats = json.loads((straight / "stats.json").read_text())
+    from deltawam.train.policy import dataset_stats, open_lerobot
+
+    expected = dataset_stats([open_lerobot(dataset)])
+    assert np.allclose(stats["action"]["max"], expected["action"]["max"])
+    assert np.allclose(stats["observation.state"]["mean"], expected["observation.state"]["mean"])
+
+
+def test_wrong_data_says_what_to_change(dataset, tmp_path):
+    run = policy_run(dataset, tmp_path / "x", 1)
+    with pytest.raises(ValueError, match="--model.cameras"):
+        policy_stage.train(dataclasses.replace(run, model=dataclasses.replace(run.model, cameras=("front", "wrist"))))
+    with pytest.raises(ValueError, match="--sources"):
+        policy_stage.train(dataclasses.replace(run, sources=[]))
+
+
+@pytest.mark.slow
+def test_both_stages_then_the_policy_acts_in_the_built_in_task(dataset, tmp_path, monkeypatch):
+    import deltawam_envs  # noqa: F401  (registers the environments)
+    import gymnasium as gym
+
+    w = dataclasses.replace(
+        world_stage.WorldStageConfig.tiny(),
+        sources=[dataset],
+        out=str(tmp_path / "world"),
+        steps=2,
+        batch_size=2,
+        save_every=2,
+        log_every=1,
+    )
+    world = world_stage.train(w)
+    assert (world / "pipeline.json").is_file() and (tmp_path / "world" / "tokenizer" / "model.safetensors").is_file()
+    trained_world = load_file(world / "model.safetensors")
+
+    folder = policy_stage.train(policy_run(dataset, tmp_path / "policy", 2, world=str(world)))
+    model = DeltaWAM.from_pretrained(folder)
+    # stage 2 kept stage 1's DeltaWorld exactly (frozen) and read the tokenizer stage 1 saved
+    for k, v in trained_world.items():
+        assert torch.equal(model.world.state_dict()[k], v), k
+    assert model.config.tokenizer == str(tmp_path / "world" / "tokenizer")
+
+    policy = OnlinePolicy(model)
+    queried = []
+    real = policy.query
+    monkeypatch.setattr(policy, "query", lambda: queried.append(policy.steps - 1) or real())
+    env = gym.make("deltawam_envs/PickPlace-v0", resolution=model.config.resolution, max_steps=17)
+    obs, _ = env.reset(seed=0)
+    policy.reset(obs["instruction"])
+    done, steps = False, 0
+    while not done:
+        action = policy.act(obs)
+        assert action.shape == (7,) and np.isfinite(action).all()
+        assert env.action_space.contains(action.astype(env.action_space.dtype))
+        assert action[6] in (-1.0, 1.0)
+        obs, _, terminated, truncated, _ = env.step(action)
+        done = terminated or truncated
+        steps += 1
+    env.close()
+    assert steps == 17 and queried == [0, 8, 16]
