@@ -71,16 +71,16 @@ def test_policy_resume_is_exact(dataset, tmp_path):
     assert ckpt.keys() == a.keys() and not any(k.startswith(("backbone.", "tokenizer.")) for k in ckpt)
     # the statistics are the dataset's
     stats = json.loads((straight / "stats.json").read_text())
-    from deltawam.train.policy import dataset_stats, open_lerobot
+    from deltawam.data.samples import policy_stats
 
-    expected = dataset_stats([open_lerobot(dataset)])
+    expected = policy_stats(dataset)
     assert np.allclose(stats["action"]["max"], expected["action"]["max"])
     assert np.allclose(stats["observation.state"]["mean"], expected["observation.state"]["mean"])
 
 
 def test_wrong_data_says_what_to_change(dataset, tmp_path):
     run = policy_run(dataset, tmp_path / "x", 1)
-    with pytest.raises(ValueError, match="--model.cameras"):
+    with pytest.raises(ValueError, match="cameras"):
         policy_stage.train(dataclasses.replace(run, model=dataclasses.replace(run.model, cameras=("front", "wrist"))))
     with pytest.raises(ValueError, match="--sources"):
         policy_stage.train(dataclasses.replace(run, sources=[]))
@@ -129,3 +129,16 @@ def test_both_stages_then_the_policy_acts_in_the_built_in_task(dataset, tmp_path
         steps += 1
     env.close()
     assert steps == 17 and queried == [0, 8, 16]
+
+
+def test_policy_trains_from_the_frame_cache_as_from_frames(dataset, tmp_path):
+    frames = policy_stage.train(policy_run(dataset, tmp_path / "frames", 1, cache_dtype="float32"))
+    cached = policy_stage.train(
+        policy_run(dataset, tmp_path / "cached", 1, cache=str(tmp_path / "cache"), cache_dtype="float32")
+    )
+    assert len(list((tmp_path / "cache").glob("*/index.json"))) == 1
+    logs = [json.loads((tmp_path / name / "metrics.jsonl").read_text()) for name in ("frames", "cached")]
+    assert logs[0]["loss"] == pytest.approx(logs[1]["loss"], rel=1e-3)
+    assert logs[0]["oracle_mse"] == pytest.approx(logs[1]["oracle_mse"], rel=1e-3)
+    a, b = load_file(frames / "model.safetensors"), load_file(cached / "model.safetensors")
+    assert all(torch.allclose(a[k], b[k], atol=1e-4) for k in a)

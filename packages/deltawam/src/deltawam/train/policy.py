@@ -28,7 +28,9 @@ from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
 from deltawam.config import WAMConfig
-from deltawam.data.layout import SampleLayout, from_lerobot
+from deltawam.data.cache import cache_for
+from deltawam.data.layout import SampleLayout
+from deltawam.data.samples import PolicySamples, open_metadata, policy_stats
 from deltawam.model import DeltaWAM, config_from_world
 
 
@@ -48,6 +50,8 @@ class PolicyStageConfig:
     grad_clip: float = 1.0
     num_rollouts: int = 8  # DeltaWorld branches per sample (one batched rollout)
     p_oracle: float = 0.5  # probability of conditioning on the oracle branch instead of a random one
+    cache: str = ""  # frame-cache root (one folder per source): anchor maps and tokens computed once, no video
+    cache_dtype: str = "float16"  # dtype of the cached DINO maps
     balance_sources: bool = True  # draw the source uniformly first (suite-balanced), then a frame within it
     bf16: bool = True
     num_workers: int = 4
@@ -80,21 +84,9 @@ class PolicyStageConfig:
         )
 
 
-def open_lerobot(source: str, delta_timestamps: dict | None = None):
-    """A LeRobot v3 dataset from a local folder (repo id local/<name>) or a hub repo id."""
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-    path = Path(source)
-    if path.is_dir():
-        if not (path / "meta" / "info.json").is_file():
-            raise FileNotFoundError(f"{source} is not a LeRobot v3 dataset (no meta/info.json)")
-        return LeRobotDataset(f"local/{path.name}", root=path, delta_timestamps=delta_timestamps)
-    return LeRobotDataset(source, delta_timestamps=delta_timestamps)
-
-
 class BalancedSamples(Dataset):
     """Item i of `length` is a pure function of (seed, i): a source (uniformly, when balanced; else by size), then a
-    frame within it. Items are LeRobot dicts at the layout's offsets (batches go through `from_lerobot`)."""
+    frame within it."""
 
     def __init__(self, datasets: list, length: int, seed: int, balanced: bool = True):
         self.datasets, self.length, self.seed, self.balanced = datasets, length, seed, balanced
@@ -112,26 +104,37 @@ class BalancedSamples(Dataset):
         return self.datasets[source][int(rng.integers(len(self.datasets[source])))]
 
 
-def check_sources(datasets: list, sources: list[str], config: WAMConfig) -> None:
-    for ds, name in zip(datasets, sources, strict=True):
-        keys = set(ds.meta.camera_keys)
-        want = {f"observation.images.{c}" for c in config.cameras}
-        if not want <= keys:
-            raise ValueError(f"{name} has cameras {sorted(keys)}, the policy wants {sorted(want)}: set --model.cameras")
-        if abs(ds.fps - config.fps) > 1e-6:
-            raise ValueError(f"{name} runs at {ds.fps} fps, the policy at {config.fps}: set --model.fps")
+def check_dims(samples: list[PolicySamples], config: WAMConfig) -> None:
+    for ds in samples:
         for key, dim in (("observation.state", config.state_dim), ("action", config.action_dim)):
             shape = tuple(ds.meta.features[key]["shape"])
             if shape != (dim,):
-                raise ValueError(f"{name}: {key} has shape {shape}, the policy expects ({dim},): set --model.*_dim")
+                raise ValueError(f"{ds.root}: {key} has shape {shape}, the policy expects ({dim},): set --model.*-dim")
 
 
-def dataset_stats(datasets: list) -> dict:
-    """The normalisation statistics of all sources together (LeRobot's own aggregation of `meta.stats`)."""
+def dataset_stats(sources: list[str]) -> dict:
+    """The normalisation statistics of all sources together (LeRobot's aggregation of each `meta.stats`)."""
+    stats = [policy_stats(s) for s in sources]
+    if len(stats) == 1:
+        return stats[0]
     from lerobot.datasets.compute_stats import aggregate_stats
 
-    stats = aggregate_stats([ds.meta.stats for ds in datasets])
-    return {k: stats[k] for k in ("observation.state", "action")}
+    merged = aggregate_stats([open_metadata(s).stats for s in sources])
+    return {k: merged[k] for k in ("observation.state", "action")}
+
+
+def open_samples(config: "PolicyStageConfig", model: DeltaWAM, layout: SampleLayout) -> list[PolicySamples]:
+    """One `PolicySamples` per source: frames decoded per sample, or (with --cache) the frozen outputs read from a
+    frame cache per source, built on first use (episodes sharded over the processes) and refused if stale."""
+    out = []
+    for i, source in enumerate(config.sources):
+        cache = None
+        if config.cache:
+            folder = Path(config.cache) / f"{i:02d}-{Path(source).name or 'source'}"
+            cache = cache_for(model, source, folder, config.cache_dtype)
+        out.append(PolicySamples(source, layout, resolution=model.config.resolution, cache=cache))
+    check_dims(out, model.config)
+    return out
 
 
 class TrainedParts(nn.Module):
@@ -170,10 +173,9 @@ def train(config: PolicyStageConfig) -> Path:
         atomic_write(out / "config.json", lambda p: Path(p).write_text(json.dumps(resolved, indent=2) + "\n"))
 
     layout = SampleLayout.of(wam)
-    datasets = [open_lerobot(s, layout.delta_timestamps()) for s in config.sources]
-    check_sources(datasets, config.sources, wam)
+    datasets = open_samples(config, model, layout)
     if not config.init:
-        model.set_stats(dataset_stats(datasets))
+        model.set_stats(dataset_stats(config.sources))
 
     optimizer = adamw(model, config.lr, config.weight_decay)
     scheduler = warmup_constant(optimizer, config.warmup_steps)
@@ -205,7 +207,7 @@ def train(config: PolicyStageConfig) -> Path:
     for step in bar:
         totals: dict[str, float] = {}
         for i in range(config.grad_accum):
-            batch = from_lerobot(next(batches), layout)
+            batch = next(batches)
             sync = i == config.grad_accum - 1 or procs.world_size == 1
             with contextlib.nullcontext() if sync else net.no_sync(), autocast:
                 loss, parts = net(batch, config.num_rollouts, config.p_oracle)
