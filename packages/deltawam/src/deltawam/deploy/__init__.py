@@ -1,0 +1,88 @@
+"""`deltawam deploy`: a DeltaWAM checkpoint on the AgileX PiPER (or the simulated one), with an MCAP log.
+
+    deltawam deploy --robot piper --interface socketcan --channel can0 --checkpoint CKPT \\
+        --camera front=0 --camera wrist=2 --hz 30 --instruction "put the bottle on the plate"
+    deltawam deploy --robot piper-sim --checkpoint CKPT --duration-s 10          # rendered cameras, virtual CAN
+    deltawam deploy ... --dry-run                                                # compute and log, send nothing
+
+An inference thread produces chunks while a control thread sends one action per step at `hz` (see loop.py); actions
+are six absolute joint targets + the gripper opening, through robot_piper's `SafeArm` (see arm.py). Ctrl-C, an
+exception or a late chunk leaves the arm enabled and held; the reason is on /log. The log (see log.py) opens in
+Foxglove.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Annotated, Literal
+
+import tyro
+
+
+@dataclass
+class DeployConfig:
+    checkpoint: str = ""  # a save_pretrained folder or hub id (PiPER: cameras front/wrist, state_dim 7, action_dim 7)
+    robot: Literal["piper", "piper-sim"] = "piper-sim"  # piper-sim: the simulated arm on a virtual CAN bus
+    interface: str = "socketcan"  # python-can interface of a real arm
+    channel: str = "can0"
+    camera: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()
+    """NAME=SOURCE per policy camera (an OpenCV index or path; `render` draws the simulated arm); piper-sim with no
+    camera given renders every camera (front: the arm from the front; any other name: a wrist view)"""
+    camera_width: int = 640
+    camera_height: int = 480
+    hz: float = 30.0  # control rate; must be the checkpoint's fps (its context frames are `stride` steps apart)
+    instruction: str = "pick up the bottle and put it on the plate"
+    duration_s: float = 0.0  # 0: until Ctrl-C
+    dry_run: bool = False  # compute and log actions, send nothing (the arm is not enabled)
+    log: str = ""  # MCAP file; empty: runs/deploy/<UTC time>.mcap
+    conditioning: Literal["delta_tokens", "current_dino", "decoded_future_dino"] | None = None  # None: checkpoint's
+    future_steps: int | None = None  # None: the checkpoint's
+    device: str = "auto"  # auto: cuda if available
+    seed: int = 0  # sampling noise of the policy
+    speed_pct: int = 50  # firmware speed once enabled
+    max_speed_rad_s: float = 1.0  # per joint, enforced by the safety layer on the stream of targets
+    gripper_effort_nm: float = 1.0
+    first_chunk_timeout_s: float = 30.0
+    pictures_every: int = 1  # log the predicted future as a picture every N queries; 0: never
+    state_hz: float = 50.0  # joint state / TF samples in the log
+
+    @classmethod
+    def paper(cls) -> DeployConfig:
+        """The paper's real-robot setup: the PiPER at 30 Hz, front + wrist cameras."""
+        return cls(robot="piper", camera=("front=0", "wrist=2"))
+
+    @classmethod
+    def tiny(cls) -> DeployConfig:
+        """The simulated arm with rendered cameras, 5 s, on the CPU."""
+        return cls(robot="piper-sim", duration_s=5.0, device="cpu", camera_width=160, camera_height=120)
+
+
+def cameras_of(config: DeployConfig, names: tuple[str, ...]) -> dict[str, str]:
+    """Policy camera -> source."""
+    given = {}
+    for spec in config.camera:
+        name, sep, source = spec.partition("=")
+        if not sep or not name or not source:
+            raise ValueError(f"--camera takes NAME=SOURCE (e.g. front=0, wrist=/dev/video2), got {spec!r}")
+        given[name] = source
+    if not given and config.robot == "piper-sim":
+        given = dict.fromkeys(names, "render")
+    missing, extra = [n for n in names if n not in given], [n for n in given if n not in names]
+    if missing or extra:
+        raise ValueError(f"the policy's cameras are {list(names)}; --camera gave {sorted(given)} (give exactly "
+                         f"NAME=SOURCE for each)")  # fmt: skip
+    if config.robot == "piper" and "render" in given.values():
+        raise ValueError("render cameras draw the simulated arm; a real arm needs real cameras")
+    return given
+
+
+def deploy(config: DeployConfig, policy=None) -> dict:
+    """Run the policy on the arm until the duration ends, Ctrl-C, a late chunk or an error; returns a summary.
+    Errors are raised after the arm is held and the reason logged. `policy`: an `OnlinePolicy` to use instead of
+    loading `config.checkpoint` (tests)."""
+    from .run import run
+
+    return run(config, policy)
+
+
+__all__ = ["DeployConfig", "cameras_of", "deploy"]

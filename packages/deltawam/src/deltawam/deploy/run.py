@@ -1,0 +1,154 @@
+"""Set a deployment up (policy, arm session, cameras, log), run the two threads, and leave the arm held."""
+
+from __future__ import annotations
+
+import datetime
+import json
+import math
+import threading
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+from robot_piper.cameras import CameraConfig, CameraRig, OpenCVCamera
+from robot_piper.driver import BusConfig
+from robot_piper.kinematics import PiperKinematics
+from robot_piper.recording import SessionRecording
+from robot_piper.safety import SafetyConfig
+from robot_piper.session import ArmConfig, ArmSession
+
+from . import DeployConfig, cameras_of
+from .arm import ACTION_DIM, STATE_DIM, PiperIO
+from .log import DeployRecorder, FuturePictures
+from .loop import InferenceWorker, Stop, control_loop
+from .render import ArmViewCamera
+from .timeline import ChunkTimeline
+
+
+def check_policy(model_config, config: DeployConfig) -> None:
+    """The checkpoint must speak the PiPER convention (arm.py) at the control rate."""
+    c = model_config
+    if c.state_dim != STATE_DIM or c.action_dim != ACTION_DIM:
+        raise ValueError(
+            f"this checkpoint has state_dim {c.state_dim} and action_dim {c.action_dim}; deploy on the PiPER runs "
+            f"state ({STATE_DIM}) = 6 joint positions (rad) + gripper opening (m) and action ({ACTION_DIM}) = 6 "
+            f"absolute joint targets + gripper opening, robot_piper's PiperRobot features"
+        )
+    if not math.isclose(c.fps, config.hz, rel_tol=1e-6):
+        raise ValueError(f"--hz {config.hz:g} differs from the checkpoint's fps {c.fps:g}: its context frames and "
+                         f"history are {c.stride} and 1 steps apart at that rate")  # fmt: skip
+
+
+def load_policy(config: DeployConfig):
+    from ..evaluate import load_online_policy
+
+    return load_online_policy(config.checkpoint, config.conditioning, config.future_steps, config.device,
+                              seed=config.seed, decode_future=config.pictures_every > 0)  # fmt: skip
+
+
+def make_cameras(config: DeployConfig, sources: dict[str, str], session: ArmSession) -> CameraRig:
+    def state():
+        snap = session.driver.snapshot()
+        return snap.q_rad, (snap.gripper.opening_m if snap.gripper else 0.0)
+
+    cams = []
+    for name, source in sources.items():
+        if source == "render":
+            view = "front" if name == "front" else "wrist"
+            cams.append(ArmViewCamera(name, view, state, config.camera_width, config.camera_height))
+        else:
+            cams.append(OpenCVCamera(CameraConfig(name, source, config.camera_width, config.camera_height, config.hz)))
+    return CameraRig(cams, rate_hz=config.hz)
+
+
+def _wait_for_frames(rig: CameraRig, names, timeout_s: float = 5.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if all(n in rig.latest() for n in names):
+            return
+        time.sleep(0.01)
+    missing = [n for n in names if n not in rig.latest()]
+    raise ConnectionError(f"no frame from camera(s) {missing} within {timeout_s:g} s: {rig.errors}")
+
+
+def _percentiles(values: list[float]) -> dict:
+    if not values:
+        return {}
+    v = np.asarray(values)
+    return {"p50": float(np.median(v)), "p90": float(np.percentile(v, 90)), "max": float(v.max())}
+
+
+def run(config: DeployConfig, policy=None) -> dict:
+    if not config.checkpoint and policy is None:
+        raise ValueError("--checkpoint is required: a save_pretrained folder or hub id")
+    if config.hz <= 0:
+        raise ValueError(f"--hz must be > 0, got {config.hz}")
+    policy = policy if policy is not None else load_policy(config)
+    mc = policy.model.config
+    check_policy(mc, config)
+    sources = cameras_of(config, mc.cameras)
+    stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%d-%H%M%S")
+    log_path = Path(config.log or f"runs/deploy/{stamp}.mcap")
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    arm_config = ArmConfig(
+        robot=config.robot,
+        bus=BusConfig(config.interface, config.channel),
+        safety=SafetyConfig(speed_pct=config.speed_pct, max_speed_rad_s=config.max_speed_rad_s),
+    )
+    stop = Stop()
+    summary: dict = {"log": str(log_path), "dry_run": config.dry_run}
+    with ArmSession(arm_config) as session:
+        rig = make_cameras(config, sources, session)
+        with DeployRecorder(log_path) as rec, rig, SessionRecording(session, rec, PiperKinematics(), rig,
+                                                                    config.state_hz):  # fmt: skip
+            meta = {"deploy_config": asdict(config), "model_config": mc.to_dict(), "checkpoint": config.checkpoint}
+            rec.metadata("deltawam", {k: json.dumps(v) for k, v in meta.items()})
+            _wait_for_frames(rig, mc.cameras)
+            io = PiperIO(session.arm, rig, mc.cameras, mc.resolution, config.dry_run, config.gripper_effort_nm)
+            if config.dry_run:
+                rec.log("info", "dry run: actions are computed and logged, nothing is sent", "deltawam.deploy")
+            else:
+                session.arm.enable()  # anti-lunge: 1 % speed, target pinned to the measured position
+            tick = time.perf_counter()  # warm-up query (first-call allocations, kernel selection), then a clean start
+            policy.reset(config.instruction)
+            policy.predict_chunk(io.observation(config.instruction))
+            rec.log("info", f"warm-up query {time.perf_counter() - tick:.3f} s", "deltawam.deploy")
+            policy.reset(config.instruction)
+            step = [0]
+            pictures = FuturePictures(mc.cameras, mc.dt) if config.pictures_every > 0 else None
+            worker = InferenceWorker(policy, rec, pictures, max(config.pictures_every, 1), lambda: step[0], stop)
+            timeline = ChunkTimeline(policy.executor.config)
+            counts: dict = {}
+
+            def control() -> None:
+                counts.update(control_loop(io, timeline, worker, rec, policy, config.instruction, config.hz,
+                                           config.duration_s, config.first_chunk_timeout_s, stop, step))  # fmt: skip
+
+            worker.start()
+            thread = threading.Thread(target=control, name="deltawam-control", daemon=True)
+            thread.start()
+            try:
+                while thread.is_alive():
+                    thread.join(0.1)
+            except KeyboardInterrupt:
+                stop.set("interrupted (Ctrl-C)", "warning")
+                thread.join()
+            stop.set("stopped")  # no-op when a reason is already set; releases the inference thread
+            worker.join(timeout=30.0)
+            reason = stop.reason.splitlines()[0] if stop.reason else "stopped"
+            if not config.dry_run:
+                session.arm.hold(f"deploy stopped: {reason}", stop.level)
+            rec.log(stop.level, f"deploy stopped: {stop.reason}", "deltawam.deploy")
+            summary |= {
+                "stop_reason": reason,
+                "queries": worker.queries,
+                "latency_s": _percentiles(worker.latencies),
+                **counts,
+                "arm_mode": session.arm.mode.value,
+            }
+            rec.metadata("deltawam.summary", {k: json.dumps(v) for k, v in summary.items()})
+    print(json.dumps(summary, indent=2))
+    if stop.error is not None:
+        raise stop.error
+    return summary

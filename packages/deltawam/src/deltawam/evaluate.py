@@ -1,0 +1,241 @@
+"""`deltawam eval`: a DeltaWAM checkpoint, closed loop in simulation, through `deltawam_envs`' evaluation runner.
+
+    deltawam eval --env libero --suite libero_spatial --checkpoint CKPT --trials 50 --seeds 0 1 2 --workers 2
+    deltawam eval --env libero --suite all --pro task --checkpoint CKPT          # LIBERO-Pro task perturbation
+    deltawam eval --env libero --plus camera --checkpoint CKPT                   # LIBERO-Plus, 1 trial per task
+    deltawam eval --env builtin --checkpoint CKPT --conditioning current_dino --future-steps 2   # test-time ablation
+
+The protocol, the worker pool, per-episode time limits, the episode log, the summary table / JSON and the videos are
+`deltawam_envs.run_evaluation`'s (see envs/README.md); this module only chooses the tasks, turns the checkpoint into a
+policy and keeps a run folder from mixing checkpoints or ablation settings. Running the same command again resumes:
+finished episodes are skipped.
+
+The policy is `deltawam.online.OnlinePolicy` over `DeltaWAM.from_pretrained(checkpoint, conditioning=...,
+future_steps=...)`. Workers are spawned processes, so what travels to them is `CheckpointPolicy`, which holds the
+checkpoint's name and loads the model in the worker at its first episode (no weights or CUDA tensors are pickled).
+Sampling noise is seeded per episode from the episode's own first observation and `seed`, so a result does not depend
+on which worker ran it, or on a resume.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import zlib
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from deltatok.hub import CONFIG_NAME, WEIGHTS_NAME, resolve_file
+
+HEADLINE_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10")  # LIBERO average = their mean
+SIM_FPS = 20.0  # LIBERO and the built-in task step at 20 Hz
+
+Conditioning = Literal["delta_tokens", "current_dino", "decoded_future_dino"]
+ProPerturbation = Literal["task", "object", "position", "paraphrase", "environment"]
+PlusCategory = Literal["camera", "robot", "language", "light", "background", "noise", "layout"]
+
+
+@dataclass
+class EvalConfig:
+    checkpoint: str = ""  # a `save_pretrained` folder (train policy writes <out>/model) or a hub id
+    env: Literal["libero", "builtin"] = "libero"
+    suite: tuple[str, ...] = ("libero_spatial",)  # LIBERO suites (libero_spatial/object/goal/10/90); "all": the four
+    task: tuple[str, ...] = ()  # task ids or names within each suite; empty: every task
+    pro: ProPerturbation | None = None  # LIBERO-Pro perturbation of the suites (the paper reports "task")
+    plus: PlusCategory | None = None  # LIBERO-Plus category (all suites of that category; needs LIBERO-Plus)
+    perturbation: Literal["camera", "lighting", "robot_init"] | None = None  # the envs' built-in families
+    severity: float = 0.5  # of `perturbation`, in [0, 1]
+    conditioning: Conditioning | None = None  # ablation: what the Action DiT sees; None: the checkpoint's
+    future_steps: int | None = None  # ablation: predicted future steps per view, 0..6; None: the checkpoint's
+    trials: int | None = None  # per task and seed; None: the protocol's (50; LIBERO-Plus 1)
+    seeds: tuple[int, ...] = (7,)
+    workers: int = 1  # spawned evaluation processes, each with its own model; 0: in this process
+    max_steps: int | None = None  # None: each suite's standard limit
+    device: str = "auto"  # where each worker runs the model: auto (cuda if available), cpu, cuda, cuda:1
+    seed: int = 0  # mixed into every episode's sampling seed
+    videos_per_task: int = 1
+    timeout_s: float = 900.0  # per episode, including a fresh worker's start-up and model load
+    retry_errors: bool = False
+    out_dir: str = ""  # empty: runs/eval/<env>-<tasks>-<conditioning>-f<future_steps>
+
+    @classmethod
+    def paper(cls) -> EvalConfig:
+        """The standard protocol: 50 trials per task, seed 7, the checkpoint's resolution (512 for the paper's)."""
+        return cls()
+
+    @classmethod
+    def tiny(cls) -> EvalConfig:
+        """A smoke run: the built-in task, 2 trials, 30 steps, in this process."""
+        return cls(env="builtin", trials=2, max_steps=30, workers=0, device="cpu")
+
+
+def task_names(cfg: EvalConfig) -> list[str]:
+    """The `deltawam_envs` task names the config asks for."""
+    from deltawam_envs.libero_suites import PRO_BASES, PRO_PERTURBATIONS
+
+    if cfg.env == "builtin":
+        if cfg.pro or cfg.plus:
+            raise ValueError("--pro and --plus perturb LIBERO suites; use --perturbation with --env builtin")
+        return [f"builtin:{t}" for t in cfg.task] or ["builtin"]
+    if cfg.plus is not None:
+        if cfg.pro is not None:
+            raise ValueError("LIBERO-Pro and LIBERO-Plus cannot be combined")
+        return [f"libero_plus:{cfg.plus}"]
+    suites = list(HEADLINE_SUITES) if "all" in cfg.suite else list(cfg.suite)
+    if not suites:
+        raise ValueError("no suite given: --suite libero_spatial (or libero_object, libero_goal, libero_10, all)")
+    if cfg.pro is not None:
+        bad = [s for s in suites if s not in PRO_BASES]
+        if bad:
+            raise ValueError(f"LIBERO-Pro perturbs {', '.join(PRO_BASES)} only, not {', '.join(bad)}")
+        suites = [f"{s}_{PRO_PERTURBATIONS[cfg.pro]}" for s in suites]
+    return [f"{s}:{t}" for s in suites for t in cfg.task] or suites
+
+
+def checkpoint_identity(checkpoint: str) -> dict:
+    """What identifies the weights a run used: the resolved config and the SHA-256 of model.safetensors."""
+    config_path = resolve_file(checkpoint, CONFIG_NAME)
+    digest = hashlib.sha256()
+    with resolve_file(checkpoint, WEIGHTS_NAME).open("rb") as f:
+        for block in iter(lambda: f.read(1 << 22), b""):
+            digest.update(block)
+    return {"checkpoint": checkpoint, "config": json.loads(config_path.read_text()), "sha256": digest.hexdigest()}
+
+
+def load_online_policy(checkpoint: str, conditioning=None, future_steps=None, device: str = "auto", seed: int = 0,
+                       decode_future: bool = False):  # fmt: skip
+    """`OnlinePolicy(DeltaWAM.from_pretrained(checkpoint, conditioning=..., future_steps=...))` on `device`."""
+    import torch
+
+    from .model import DeltaWAM
+    from .online import OnlinePolicy
+
+    overrides = {k: v for k, v in (("conditioning", conditioning), ("future_steps", future_steps)) if v is not None}
+    if device == "auto":
+        device = "cuda" if torch.cuda.is_available() else "cpu"
+    model = DeltaWAM.from_pretrained(checkpoint, device=device, **overrides)
+    return OnlinePolicy(model, seed=seed, decode_future=decode_future)
+
+
+class CheckpointPolicy:
+    """The envs' policy protocol (`reset(instruction)`, `act(observation) -> (A,)`) over a checkpoint, loaded lazily
+    in the process that runs the episodes; pickles as its settings only."""
+
+    def __init__(self, checkpoint: str, conditioning=None, future_steps=None, device: str = "auto", seed: int = 0):
+        self.checkpoint, self.conditioning, self.future_steps = checkpoint, conditioning, future_steps
+        self.device, self.seed = device, seed
+        self._policy = None
+        self._seeded = False
+
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "_policy": None}
+
+    @property
+    def policy(self):
+        if self._policy is None:
+            self._policy = load_online_policy(self.checkpoint, self.conditioning, self.future_steps, self.device)
+        return self._policy
+
+    def reset(self, instruction: str) -> None:
+        self.policy.reset(instruction)
+        self._instruction, self._seeded = instruction, False
+
+    def act(self, observation: dict) -> np.ndarray:
+        if not self._seeded:  # the episode's first observation fixes its noise, whichever worker runs it
+            state = np.asarray(observation["state"], dtype=np.float32).tobytes()
+            policy = self.policy
+            policy.seed = zlib.crc32(state + self._instruction.encode(), self.seed)
+            policy.episode = -1  # reset() draws the episode's generator from (seed, episode 0)
+            policy.reset(self._instruction)
+            self._seeded = True
+        return self.policy.act(observation)
+
+
+def _default_out_dir(cfg: EvalConfig, tasks: list[str], model_config: dict) -> str:
+    conditioning = cfg.conditioning or model_config.get("conditioning", "default")
+    future = cfg.future_steps if cfg.future_steps is not None else model_config.get("future_steps", "d")
+    name = "+".join(t.replace(":", "_") for t in tasks)[:80]
+    extra = f"-{cfg.perturbation}{cfg.severity:g}" if cfg.perturbation else ""
+    return str(Path("runs/eval") / f"{cfg.env}-{name}{extra}-{conditioning}-f{future}")
+
+
+def _check_same_policy(path: Path, run: dict) -> None:
+    """A run folder holds episodes of one policy: resuming with other weights or ablation settings would mix them."""
+    if not path.is_file():
+        return
+    before = json.loads(path.read_text())
+    changed = [k for k in ("sha256", "conditioning", "future_steps", "seed") if before.get(k) != run.get(k)]
+    if changed:
+        diff = ", ".join(f"{k}: {before.get(k)} -> {run.get(k)}" for k in changed)
+        raise ValueError(f"{path.parent} holds episodes of another policy ({diff}); use another --out-dir")
+
+
+def evaluate(cfg: EvalConfig) -> dict:
+    """Run (or resume) the evaluation; returns `deltawam_envs`' summary (tasks, suites, versions)."""
+    from deltawam_envs import EvalConfig as EnvsEvalConfig
+    from deltawam_envs import run_evaluation
+
+    from . import __version__
+
+    if not cfg.checkpoint:
+        raise ValueError("--checkpoint is required: a save_pretrained folder (train policy writes <out>/model)")
+    if cfg.future_steps is not None and not 0 <= cfg.future_steps <= 6:
+        raise ValueError(f"--future-steps must be in 0..6, got {cfg.future_steps}")
+    identity = checkpoint_identity(cfg.checkpoint)
+    model_config = identity["config"]
+    cameras = tuple(model_config.get("cameras", ()))
+    from deltawam_envs.convention import ACTION_DIM, STATE_DIM, VIEWS
+
+    if cameras and not set(cameras) <= set(VIEWS):
+        raise ValueError(f"the checkpoint's cameras {cameras} are not the simulator's views {VIEWS}")
+    for key, want in (("state_dim", STATE_DIM), ("action_dim", ACTION_DIM)):
+        if key in model_config and model_config[key] != want:
+            raise ValueError(f"the checkpoint's {key} is {model_config[key]}, the simulator's is {want}")
+    if not math.isclose(float(model_config.get("fps", SIM_FPS)), SIM_FPS):
+        raise ValueError(f"the checkpoint runs at {model_config['fps']} Hz, the simulator at {SIM_FPS} Hz")
+    trained = model_config.get("conditioning")
+    if cfg.conditioning == "decoded_future_dino" and trained != "decoded_future_dino":
+        raise ValueError(f"--conditioning decoded_future_dino needs a policy trained with it (this one: {trained})")
+    if cfg.future_steps is not None and cfg.future_steps > model_config.get("max_future_steps", 6):
+        raise ValueError(f"--future-steps {cfg.future_steps} > the trained {model_config['max_future_steps']}")
+    tasks = task_names(cfg)
+    resolution = int(model_config["resolution"])  # frames at the resolution the policy was trained at
+    trials = cfg.trials if cfg.trials is not None else (1 if cfg.plus else 50)
+    out_dir = Path(cfg.out_dir or _default_out_dir(cfg, tasks, model_config))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    run = {
+        "sha256": identity["sha256"],
+        "conditioning": cfg.conditioning or model_config.get("conditioning"),
+        "future_steps": cfg.future_steps if cfg.future_steps is not None else model_config.get("future_steps"),
+        "seed": cfg.seed,
+        "checkpoint": cfg.checkpoint,
+        "tasks": tasks,
+        "config": asdict(cfg),
+        "model_config": model_config,
+        "deltawam": __version__,
+    }
+    _check_same_policy(out_dir / "deltawam_eval.json", run)
+    (out_dir / "deltawam_eval.json").write_text(json.dumps(run, indent=2))
+    envs_cfg = EnvsEvalConfig(
+        tasks=tasks,
+        trials=trials,
+        seeds=list(cfg.seeds),
+        workers=cfg.workers,
+        resolution=resolution,
+        max_steps=cfg.max_steps,
+        perturbation=cfg.perturbation,
+        severity=cfg.severity,
+        timeout_s=cfg.timeout_s,
+        videos_per_task=cfg.videos_per_task,
+        retry_errors=cfg.retry_errors,
+        out_dir=str(out_dir),
+    )
+    policy = CheckpointPolicy(cfg.checkpoint, cfg.conditioning, cfg.future_steps, cfg.device, cfg.seed)
+    if cfg.workers <= 0:
+        policy.policy  # noqa: B018 (load here: a broken checkpoint fails now, not as one error per episode)
+    summary = run_evaluation(policy, envs_cfg)
+    print(f"results: {out_dir}/summary.md, summary.json, episodes.jsonl, videos/")
+    return summary

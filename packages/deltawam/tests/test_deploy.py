@@ -1,0 +1,197 @@
+"""`deltawam deploy` against robot-piper's simulated arm (its CAN protocol on a private python-can virtual bus) with
+camera frames rendered from the arm's measured state: the whole loop for a few seconds, then the MCAP log is read
+back. A tiny random-weight PiPER checkpoint (front/wrist cameras, 7-d state and action) at 10 Hz, so that a query on
+this shared CPU (tens of ms, up to a few hundred under load) stays well inside the chunk overlap."""
+
+import _thread
+import base64
+import json
+
+import cv2
+import numpy as np
+import pytest
+import torch
+from action_dit import ChunkExecutor, ExecutorConfig
+from deltawam.config import WAMConfig
+from deltawam.deploy import DeployConfig, cameras_of, deploy
+from deltawam.deploy.timeline import ChunkTimeline, LateChunk
+from deltawam.model import DeltaWAM
+from deltawam.online import OnlinePolicy
+from mcap.reader import make_reader
+
+Q0 = np.array([0.0, 0.8, -0.7, 0.0, 0.4, 0.0])
+MOTION_IDS = {0x150, 0x151, 0x155, 0x156, 0x157, 0x159, 0x471}  # e-stop/resume, mode, joint targets, gripper, enable
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    torch.set_num_threads(1)
+    config = WAMConfig.tiny().replace(cameras=("front", "wrist"), state_dim=7, action_dim=7, fps=10.0)
+    model = DeltaWAM(config)
+    model.set_stats({"observation.state": {"mean": [*Q0, 0.03], "std": [0.3] * 6 + [0.02]},
+                     "action": {"min": [*(Q0 - 0.25), 0.0], "max": [*(Q0 + 0.25), 0.07]}})  # fmt: skip
+    return str(model.save_pretrained(tmp_path_factory.mktemp("piper") / "model"))
+
+
+def config(tmp_path, checkpoint, **changes) -> DeployConfig:
+    base = dict(checkpoint=checkpoint, robot="piper-sim", hz=10.0, duration_s=3.0, device="cpu", camera_width=160,
+                camera_height=120, log=str(tmp_path / "run.mcap"), max_speed_rad_s=2.0)  # fmt: skip
+    return DeployConfig(**{**base, **changes})
+
+
+def read_log(path) -> tuple[dict[str, list], dict]:
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        messages: dict[str, list] = {}
+        for _, channel, message in reader.iter_messages():
+            messages.setdefault(channel.topic, []).append(json.loads(message.data))
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+    return messages, metadata
+
+
+def logs(messages) -> str:
+    return "\n".join(entry["message"] for entry in messages.get("/log", []))
+
+
+class FaultyPolicy(OnlinePolicy):
+    """Calls `fault()` at its `at`-th query of the run (the warm-up query is query 0)."""
+
+    def __init__(self, model, fault, at: int):
+        super().__init__(model, decode_future=True)
+        self.fault, self.at, self.calls = fault, at, 0
+
+    def query(self):
+        self.calls += 1
+        if self.calls == self.at + 1:
+            self.fault()
+        return super().query()
+
+
+def test_timeline_places_late_chunks_at_their_query_step():
+    cfg = ExecutorConfig(horizon=16, query_every=8, decay=0.1, gripper_dims=(6,))
+    timeline = ChunkTimeline(cfg)
+    rng = np.random.default_rng(0)
+    a, b = rng.uniform(-0.9, 0.9, (2, 16, 7)).astype(np.float32)
+    assert not timeline.add(a, step=0, now=16)  # covers nothing from step 16 on: not kept
+    assert not timeline.started
+    assert timeline.add(a, step=0, now=3)  # predicted from step 0, ready at step 3
+    for t in range(3, 11):
+        action, weights = timeline.action(t)
+        assert weights == [(t, 1.0)]
+        np.testing.assert_allclose(action[:6], a[t, :6], rtol=1e-6)  # action t of the chunk is for step t
+        assert action[6] == (1.0 if a[t, 6] > 0 else -1.0)
+    assert timeline.add(b, step=8, now=11)  # the next query, 3 steps late
+    action, weights = timeline.action(11)
+    reference = ChunkExecutor(cfg)  # the same two chunks added on time
+    for t in range(12):
+        if t in (0, 8):
+            reference.add_chunk(a if t == 0 else b)
+        expected = reference.step()
+    assert [age for age, _ in weights] == [11, 3] and weights[1][1] > weights[0][1]  # newer weighs more
+    np.testing.assert_allclose(action, expected, rtol=1e-6)
+    for t in range(12, 24):
+        timeline.action(t)
+    with pytest.raises(LateChunk, match="no chunk covers step 24"):
+        timeline.action(24)
+    with pytest.raises(ValueError, match="arrived after"):
+        timeline.add(a, step=8, now=24)
+
+
+def test_cameras_are_named_for_the_policy():
+    assert cameras_of(DeployConfig(robot="piper-sim"), ("front", "wrist")) == {"front": "render", "wrist": "render"}
+    real = DeployConfig(robot="piper", camera=("front=0", "wrist=/dev/video2"))
+    assert cameras_of(real, ("front", "wrist")) == {"front": "0", "wrist": "/dev/video2"}
+    with pytest.raises(ValueError, match="policy's cameras are"):
+        cameras_of(DeployConfig(robot="piper", camera=("front=0",)), ("front", "wrist"))
+    with pytest.raises(ValueError, match="NAME=SOURCE"):
+        cameras_of(DeployConfig(robot="piper", camera=("front",)), ("front",))
+    with pytest.raises(ValueError, match="real cameras"):
+        cameras_of(DeployConfig(robot="piper", camera=("front=render",)), ("front",))
+
+
+@pytest.mark.slow
+def test_deploy_loop_on_the_simulated_arm_logs_everything(tmp_path, checkpoint):
+    summary = deploy(config(tmp_path, checkpoint))
+    assert summary["stop_reason"] == "duration 3 s reached" and summary["arm_mode"] == "held"
+    m, meta = read_log(tmp_path / "run.mcap")
+    # states
+    states = m["/piper/joint_state"]
+    assert len(states) > 50 and len(m["/tf"]) > 50
+    q = np.array([s["position"][:6] for s in states])
+    assert np.abs(q[-1] - q[0]).max() > 0.01  # the policy moved the arm
+    # commands, raw and safe, through the safety layer
+    commands = m["/piper/command"]
+    assert len(commands) >= 10 and all(len(c["raw"]) == len(c["safe"]) == 6 for c in commands)
+    actions = m["/deltawam/action"]
+    steps = [a["step"] for a in actions]
+    assert steps == list(range(steps[0], steps[0] + len(steps))) and len(steps) >= 20  # every step, no stop-and-go
+    assert all(a["sent"] for a in actions)
+    lo, hi = Q0 - 0.25 - 1e-4, Q0 + 0.25 + 1e-4  # the executor clips to the demonstrations' range (min-max units)
+    assert all(np.all(np.asarray(a["joints_raw"]) >= lo) and np.all(np.asarray(a["joints_raw"]) <= hi) for a in actions)
+    assert any(c["kind"] == "step" for a in actions for c in a["clamps"])  # the slew limit at work, logged
+    assert any(len(a["chunk_ages"]) == 2 for a in actions)  # overlapping chunks ensembled
+    for a, w in ((a, a["chunk_weights"]) for a in actions):
+        assert abs(sum(w) - 1.0) < 1e-5 and len(w) == len(a["chunk_ages"])
+    # camera frames
+    for cam in ("front", "wrist"):
+        frames = m[f"/camera/{cam}/compressed"]
+        assert len(frames) >= 10 and frames[0]["format"] == "jpeg"
+        assert len(m[f"/deltawam/observation/{cam}/compressed"]) >= 2
+    # per-query latency
+    queries = m["/deltawam/query"]
+    assert len(queries) >= 3 and [q["query"] for q in queries] == list(range(len(queries)))
+    assert all(q["latency_s"] >= q["compute_s"] > 0 and q["ready_step"] >= q["step"] for q in queries)
+    assert {"backbone", "encoder", "world", "memory", "dit"} <= set(queries[0]["stages_s"])
+    assert np.asarray(queries[0]["chunk"]).shape == (16, 7)
+    # predicted futures as pictures: 2 camera rows; camera, now and 6 future steps
+    pictures = m["/deltawam/future/compressed"]
+    assert len(pictures) == len(queries)
+    image = cv2.imdecode(np.frombuffer(base64.b64decode(pictures[-1]["data"]), np.uint8), cv2.IMREAD_COLOR)
+    assert image.shape[0] > 2 * 128 and image.shape[1] > 8 * 128 and image.std() > 10
+    assert "deploy stopped: duration 3 s reached" in logs(m)
+    assert "piper" in meta and json.loads(meta["deltawam"]["deploy_config"])["hz"] == 10.0
+
+
+@pytest.mark.parametrize(
+    "fault, reason, raises",
+    [
+        (lambda: __import__("time").sleep(2.5), "late chunk: no chunk covers step", False),
+        (lambda: (_ for _ in ()).throw(RuntimeError("simulated inference fault")), "inference failed: Runtime", True),
+    ],
+    ids=["late-chunk", "exception"],
+)
+def test_a_late_chunk_or_an_exception_holds_the_arm_with_the_reason_logged(tmp_path, checkpoint, fault, reason,
+                                                                          raises):  # fmt: skip
+    policy = FaultyPolicy(DeltaWAM.from_pretrained(checkpoint), fault, at=2)
+    cfg = config(tmp_path, checkpoint, duration_s=8.0)
+    if raises:  # after the arm is held and the reason logged
+        with pytest.raises(RuntimeError, match="simulated inference fault"):
+            deploy(cfg, policy)
+    else:
+        summary = deploy(cfg, policy)
+        assert summary["stop_reason"].startswith(reason) and summary["arm_mode"] == "held"
+        assert summary["wall_s"] < 6.0  # stopped at the late chunk, not at the end of the duration
+    m, _ = read_log(tmp_path / "run.mcap")
+    text = logs(m)
+    assert f"held: deploy stopped: {reason}" in text and f"deploy stopped: {reason}" in text
+    last_action = m["/deltawam/action"][-1]["step"]
+    assert all(q["step"] <= last_action for q in m["/deltawam/query"])  # nothing sent after the stop
+
+
+def test_dry_run_sends_no_motion_frames_and_ctrl_c_stops_it(tmp_path, checkpoint):
+    policy = FaultyPolicy(DeltaWAM.from_pretrained(checkpoint), _thread.interrupt_main, at=3)  # Ctrl-C mid-run
+    summary = deploy(config(tmp_path, checkpoint, dry_run=True, duration_s=20.0), policy)
+    assert summary["stop_reason"] == "interrupted (Ctrl-C)" and summary["dry_run"]
+    assert summary["arm_mode"] == "connected"  # never enabled
+    m, _ = read_log(tmp_path / "run.mcap")
+    assert len(m["/piper/can/rx"]) > 1000  # the bus was recorded all along
+    sent = {frame["id"] for frame in m.get("/piper/can/tx", [])}  # (the connect-time queries precede the log)
+    assert not sent & MOTION_IDS, sorted(map(hex, sent))
+    q = np.array([s["position"][:6] for s in m["/piper/joint_state"]])
+    assert np.abs(q - q[0]).max() < 1e-3  # the arm did not move (encoder noise only)
+    assert "/piper/command" not in m
+    actions = m["/deltawam/action"]
+    assert len(actions) >= 10 and not any(a["sent"] for a in actions)
+    assert any(a["joints_raw"] != a["joints_safe"] for a in actions)  # the safety filter's targets, computed
+    assert "dry run: actions are computed and logged, nothing is sent" in logs(m)
+    assert "deploy stopped: interrupted (Ctrl-C)" in logs(m)

@@ -1,0 +1,112 @@
+"""`deltawam eval`: a tiny random-weight checkpoint (A's save_pretrained) through deltawam_envs' runner, on the
+built-in task and on LIBERO; task selection for the protocols, ablation flags, per-episode seeding, resume."""
+
+import json
+import pickle
+
+import numpy as np
+import pytest
+import torch
+from deltawam import cli
+from deltawam.config import WAMConfig
+from deltawam.evaluate import CheckpointPolicy, EvalConfig, evaluate, task_names
+from deltawam.model import DeltaWAM
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    torch.set_num_threads(1)  # a shared CPU: threads only fight
+    model = DeltaWAM(WAMConfig.tiny())  # agentview + eye_in_hand, 9-d state, 7-d actions, 20 Hz, 64 px
+    model.set_stats({"observation.state": {"mean": [0.0] * 9, "std": [1.0] * 9},
+                     "action": {"min": [-1.0] * 7, "max": [1.0] * 7}})  # fmt: skip
+    return str(model.save_pretrained(tmp_path_factory.mktemp("ckpt") / "model"))
+
+
+def test_protocol_options_choose_the_tasks():
+    assert task_names(EvalConfig(suite=("libero_spatial",))) == ["libero_spatial"]
+    assert task_names(EvalConfig(suite=("libero_goal",), task=("0", "3"))) == ["libero_goal:0", "libero_goal:3"]
+    assert task_names(EvalConfig(suite=("all",), pro="task")) == [
+        "libero_spatial_task", "libero_object_task", "libero_goal_task", "libero_10_task"]  # fmt: skip
+    assert task_names(EvalConfig(suite=("libero_10",), pro="position")) == ["libero_10_swap"]
+    assert task_names(EvalConfig(plus="camera")) == ["libero_plus:camera"]
+    assert task_names(EvalConfig(env="builtin")) == ["builtin"]
+    with pytest.raises(ValueError, match="LIBERO-Pro perturbs"):
+        task_names(EvalConfig(suite=("libero_90",), pro="task"))
+    with pytest.raises(ValueError, match="cannot be combined"):
+        task_names(EvalConfig(pro="task", plus="light"))
+    with pytest.raises(ValueError, match="--perturbation with --env builtin"):
+        task_names(EvalConfig(env="builtin", pro="object"))
+
+
+def test_ablation_flags_reach_the_model_and_bad_ones_fail_early(checkpoint, tmp_path):
+    ablated = CheckpointPolicy(checkpoint, conditioning="current_dino", future_steps=0, device="cpu").policy
+    assert ablated.model.config.conditioning == "current_dino" and not ablated.model.uses_future
+    two = CheckpointPolicy(checkpoint, future_steps=2, device="cpu").policy
+    assert two.model.config.future_steps == 2 and two.model.uses_future
+    base = dict(checkpoint=checkpoint, env="builtin", trials=1, workers=0, device="cpu", out_dir=str(tmp_path))
+    with pytest.raises(ValueError, match="needs a policy trained with it"):
+        evaluate(EvalConfig(**base, conditioning="decoded_future_dino"))
+    with pytest.raises(ValueError, match="0..6"):
+        evaluate(EvalConfig(**base, future_steps=7))
+    with pytest.raises(ValueError, match="--checkpoint is required"):
+        evaluate(EvalConfig(env="builtin"))
+
+
+def test_sampling_noise_is_fixed_by_the_episode_not_the_worker(checkpoint):
+    rng = np.random.default_rng(0)
+    obs = {v: rng.integers(0, 255, (64, 64, 3), dtype=np.uint8) for v in ("agentview", "eye_in_hand")}
+    obs |= {"state": rng.normal(size=9).astype(np.float32), "instruction": "put the yellow block on the red pad"}
+    a, b = CheckpointPolicy(checkpoint, device="cpu"), CheckpointPolicy(checkpoint, device="cpu")
+    b.reset("warm up another episode first")  # a worker that ran another episode before
+    b.act(obs)
+    for p in (a, b):
+        p.reset(obs["instruction"])
+    first = a.act(obs)
+    np.testing.assert_array_equal(first, b.act(obs))
+    other = dict(obs, state=obs["state"] + 1.0)
+    a.reset(obs["instruction"])
+    assert not np.array_equal(a.act(other), first)  # another episode start, other noise (and another state)
+    assert first.shape == (7,) and np.all(np.abs(first[:6]) <= 1.0) and abs(first[6]) == 1.0
+
+
+def test_what_travels_to_a_worker_is_the_settings_not_the_model(checkpoint):
+    policy = CheckpointPolicy(checkpoint, conditioning="current_dino", future_steps=3, device="cpu", seed=5)
+    assert policy.policy is not None  # loaded here
+    copy = pickle.loads(pickle.dumps(policy))  # what a spawned evaluation worker receives
+    assert copy._policy is None and (copy.checkpoint, copy.conditioning, copy.future_steps, copy.seed) == (
+        checkpoint, "current_dino", 3, 5)  # fmt: skip
+    assert copy.policy.model.config.future_steps == 3  # and loads itself there
+
+
+def test_builtin_eval_then_resumes_and_refuses_another_policy(checkpoint, tmp_path):
+    out = tmp_path / "builtin"
+    summary = evaluate(EvalConfig(checkpoint=checkpoint, env="builtin", trials=2, seeds=(0,), workers=0,
+                                  max_steps=12, device="cpu", out_dir=str(out)))  # fmt: skip
+    task = summary["tasks"]["builtin:pick_place"]
+    assert task["episodes"] == 2 and task["errors"] == 0
+    records = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
+    assert [r["status"] for r in records] == ["ok", "ok"], records
+    assert all(1 <= r["steps"] <= 12 for r in records)
+    assert (out / "summary.md").read_text().startswith("| task |") and (out / "summary.json").is_file()
+    assert any(p.suffix == ".mp4" and p.stat().st_size > 0 for p in (out / "videos").iterdir())
+    run = json.loads((out / "deltawam_eval.json").read_text())
+    assert run["model_config"]["cameras"] == ["agentview", "eye_in_hand"] and len(run["sha256"]) == 64
+    # the same command through the CLI resumes: both episodes are already there
+    argv = ["eval", "--checkpoint", checkpoint, "--env", "builtin", "--trials", "2", "--seeds", "0", "--workers", "0",
+            "--max-steps", "12", "--device", "cpu", "--out-dir", str(out)]  # fmt: skip
+    cli.main(argv)
+    assert len((out / "episodes.jsonl").read_text().splitlines()) == 2
+    with pytest.raises(ValueError, match="another policy.*future_steps: 6 -> 2"):  # an ablation needs its own folder
+        cli.main([*argv, "--future-steps", "2"])
+
+
+@pytest.mark.slow
+def test_libero_eval_one_short_trial(checkpoint, tmp_path):
+    summary = evaluate(EvalConfig(checkpoint=checkpoint, env="libero", suite=("libero_spatial",), task=("0",),
+                                  trials=1, seeds=(7,), workers=0, max_steps=3, videos_per_task=0, device="cpu",
+                                  conditioning="current_dino", out_dir=str(tmp_path)))  # fmt: skip
+    row = summary["tasks"]["libero_spatial:0"]
+    assert row["episodes"] == 1 and row["errors"] == 0 and "black bowl" in row["instruction"]
+    (record,) = [json.loads(line) for line in (tmp_path / "episodes.jsonl").read_text().splitlines()]
+    assert record["status"] == "ok" and record["steps"] == 3 and record["success"] is False
+    assert summary["suites"]["libero_spatial"]["episodes"] == 1
