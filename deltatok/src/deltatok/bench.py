@@ -10,6 +10,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import torch
+from torch.utils import flop_counter
 from torch.utils.flop_counter import FlopCounterMode
 from tqdm import tqdm
 
@@ -57,7 +58,21 @@ def median_seconds(fn: Callable[[], object], warmup: int, repeats: int, device: 
     return statistics.median(timed() for _ in range(repeats))
 
 
+def register_cpu_attention_flops() -> None:
+    """`FlopCounterMode` has formulas for the CUDA attention kernels only: without this, attention on the CPU counts
+    zero. Registers the same formula for the CPU kernel (once)."""
+    op = getattr(torch.ops.aten, "_scaled_dot_product_flash_attention_for_cpu", None)
+    if op is None or op in flop_counter.flop_registry:
+        return
+
+    @flop_counter.register_flop_formula(op)
+    def _cpu_sdpa(query_shape, key_shape, value_shape, *args, out_shape=None, **kwargs):
+        return flop_counter.sdpa_flop_count(query_shape, key_shape, value_shape)
+
+
 def count_flops(fn: Callable[[], object]) -> int:
+    """FLOPs of one call of `fn` (matrix products, convolutions and attention; 2 per multiply-add)."""
+    register_cpu_attention_flops()
     with FlopCounterMode(display=False) as counter:
         fn()
     return counter.get_total_flops()
