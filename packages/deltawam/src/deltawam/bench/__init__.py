@@ -1,0 +1,134 @@
+"""`deltawam bench`: what one chunk query of the DeltaWAM policy costs, per stage, on the machine it runs on.
+
+Protocol (the README's "Speed and memory" states it with the figures):
+- model: the chosen preset with random weights (no download), batch 1, one sample of the future, `flow_steps` Euler
+  steps; the text tokens are random tensors of the text encoder's width (T5 runs once per episode, outside the timer);
+- one case = one precision (fp32; bf16 = bf16-resident weights under bf16 autocast) x one mode (eager; compile =
+  `torch.compile` of every stage, default mode, its first call reported as `first_ms`), each in a fresh process;
+- timed: each stage alone on the outputs of the stages before it, and the whole query (host uint8 frames in, chunk on
+  the host out; see `deltawam.bench.query` for what is inside and outside the timer); `warmup` untimed calls, then
+  `repeats` timed ones, synchronised before and after each on CUDA, `time.perf_counter`; median, p90, mean, std;
+- FLOPs: `torch.utils.flop_counter.FlopCounterMode` over one eager call of each stage and of the whole query (which
+  must equal their sum), beside a count by hand from the architectures (`deltawam.bench.flops`);
+- floor: the query's counted FLOPs at the rate of an n^3 matrix product in the same precision, measured in the same
+  process before and after the case (the better of the two);
+- peak memory: CUDA `torch.cuda.max_memory_allocated` over one query (weights included); CPU the growth of the
+  process's peak resident set over one query (VmHWM after clear_refs) on top of the resident weights.
+"""
+
+import dataclasses
+import datetime
+import json
+import multiprocessing as mp
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+from action_dit.bench import machine_info
+from deltatok.hub import atomic_write
+
+from deltawam.bench.case import MODES, PRECISIONS, run_case
+from deltawam.bench.report import markdown, summary
+from deltawam.config import WAMConfig
+
+
+@dataclass
+class BenchConfig:
+    model: WAMConfig = field(default_factory=WAMConfig.paper_offline)
+    # fp32; bf16 (autocast over fp32 weights); bf16-weights (bf16-resident weights + autocast, CUDA only).
+    # Default: fp32 and bf16, and bf16-weights on CUDA.
+    precisions: list[str] | None = None
+    modes: list[str] = field(default_factory=lambda: ["eager", "compile"])  # eager, compile
+    device: str = "auto"  # auto (cuda when there is one), cpu, cuda, cuda:1
+    warmup: int | None = None  # untimed calls per stage; default 5 on CUDA, 1 on CPU
+    repeats: int | None = None  # timed calls per stage; default 20 on CUDA, 3 on CPU
+    text_tokens: int = 16  # length of the (cached) encoded instruction
+    matmul_size: int = 2048  # n of the n^3 matrix product that gives the machine's rate
+    threads: int | None = None  # torch CPU threads (default: torch's)
+    seed: int = 0
+    out: str = "runs/bench"  # bench.json (every record, the machine, the configs) and bench.md (the tables)
+
+    @classmethod
+    def paper(cls) -> "BenchConfig":
+        return cls()
+
+    @classmethod
+    def tiny(cls) -> "BenchConfig":
+        """Seconds, not minutes: checks that the benchmark runs end to end, measures nothing worth reporting."""
+        return cls(model=WAMConfig.tiny(), modes=["eager"], warmup=1, repeats=2, matmul_size=128)
+
+    def resolved_device(self) -> str:
+        if self.device == "auto":
+            return "cuda" if torch.cuda.is_available() else "cpu"
+        return self.device
+
+    def resolved_precisions(self) -> list[str]:
+        if self.precisions is not None:
+            return list(self.precisions)
+        return ["fp32", "bf16"] + (["bf16-weights"] if self.resolved_device().startswith("cuda") else [])
+
+    def resolved_counts(self, device: torch.device) -> tuple[int, int]:
+        cuda = device.type == "cuda"
+        warmup = self.warmup if self.warmup is not None else (5 if cuda else 1)
+        repeats = self.repeats if self.repeats is not None else (20 if cuda else 3)
+        return warmup, repeats
+
+    def check(self) -> None:
+        device = self.resolved_device()
+        for p in self.resolved_precisions():
+            if p not in PRECISIONS:
+                raise ValueError(f"unknown precision {p!r}; choose from {list(PRECISIONS)}")
+            if PRECISIONS[p][0] != torch.float32 and not device.startswith("cuda"):
+                raise ValueError(f"precision {p!r} needs --device cuda (bf16-resident weights); on the CPU use bf16")
+        for m in self.modes:
+            if m not in MODES:
+                raise ValueError(f"unknown mode {m!r}; choose from {list(MODES)}")
+        if not self.resolved_precisions() or not self.modes:
+            raise ValueError("give at least one precision and one mode")
+        if device.startswith("cuda") and not torch.cuda.is_available():
+            raise ValueError(f"device {device!r} asked for, but torch sees no CUDA device on this machine")
+        if (self.warmup is not None and self.warmup < 0) or (self.repeats is not None and self.repeats < 1):
+            raise ValueError("warmup must be >= 0 and repeats >= 1")
+
+
+def bench(config: BenchConfig) -> dict:
+    """Runs every (precision, mode) case in a fresh process, then writes `<out>/bench.json` and `<out>/bench.md` and
+    prints the tables. A failed case is recorded with its error; the others still run; the command then fails."""
+    config.check()
+    config = dataclasses.replace(config, device=config.resolved_device(), precisions=config.resolved_precisions())
+    out = Path(config.out)
+    (out / "cases").mkdir(parents=True, exist_ok=True)
+    ctx = mp.get_context("spawn")
+    records = []
+    for precision in config.precisions:
+        for mode in config.modes:
+            path = out / "cases" / f"{precision}-{mode}.json"
+            print(f"== case {precision} {mode} ({config.device}), fresh process", flush=True)
+            proc = ctx.Process(target=run_case, args=(config, precision, mode, str(path)))
+            proc.start()
+            proc.join()
+            if path.exists():
+                record = json.loads(path.read_text())
+            else:
+                record = {
+                    "precision": precision,
+                    "mode": mode,
+                    "error": f"the case process died (exit {proc.exitcode})",
+                }
+            records.append(record)
+    result = {
+        "command": "deltawam bench",
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "machine": machine_info(torch.device(config.device)),
+        "config": dataclasses.asdict(config),
+        "cases": records,
+        "summary": summary(records),
+    }
+    text = markdown(result)
+    atomic_write(out / "bench.json", lambda tmp: Path(tmp).write_text(json.dumps(result, indent=2) + "\n"))
+    atomic_write(out / "bench.md", lambda tmp: Path(tmp).write_text(text + "\n"))
+    print(text)
+    failed = [f"{r['precision']} {r['mode']}: {r['error']}" for r in records if "error" in r]
+    if failed:
+        raise SystemExit("deltawam bench: cases failed (details in bench.json):\n  " + "\n  ".join(failed))
+    return result
