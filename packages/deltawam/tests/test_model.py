@@ -250,7 +250,8 @@ def test_save_load_round_trip_gives_identical_chunks(tmp_path):
     )
     before = query(model, b=2, seed=5)
     folder = model.save_pretrained(tmp_path / "policy")
-    assert {p.name for p in folder.iterdir()} == {"config.json", "model.safetensors", "stats.json", "versions.json"}
+    names = {"config.json", "model.safetensors", "stats.json", "versions.json", "tokenizer"}  # random tokenizer: kept
+    assert {p.name for p in folder.iterdir()} == names
     again = DeltaWAM.from_pretrained(folder)
     assert torch.equal(query(again, b=2, seed=5), before)
     assert again.normalizer.stats() == model.normalizer.stats()

@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -105,11 +106,16 @@ def test_both_stages_then_the_policy_acts_in_the_built_in_task(dataset, tmp_path
     trained_world = load_file(world / "model.safetensors")
 
     folder = policy_stage.train(policy_run(dataset, tmp_path / "policy", 2, world=str(world)))
-    model = DeltaWAM.from_pretrained(folder)
-    # stage 2 kept stage 1's DeltaWorld exactly (frozen) and read the tokenizer stage 1 saved
-    for k, v in trained_world.items():
+    saved = json.loads((folder / "config.json").read_text())
+    assert saved["tokenizer"] == str(tmp_path / "world" / "tokenizer")  # stage 2 read the tokenizer stage 1 saved
+    assert saved["text"]["model"] == "tiny-random-t5"  # not this machine's cache path
+    # the checkpoint is self-contained: it loads with stage 1's folder gone
+    moved = tmp_path / "elsewhere" / "policy"
+    shutil.copytree(folder, moved)
+    shutil.rmtree(tmp_path / "world")
+    model = DeltaWAM.from_pretrained(moved)
+    for k, v in trained_world.items():  # stage 2 kept stage 1's DeltaWorld exactly (frozen)
         assert torch.equal(model.world.state_dict()[k], v), k
-    assert model.config.tokenizer == str(tmp_path / "world" / "tokenizer")
 
     policy = OnlinePolicy(model)
     queried = []

@@ -48,6 +48,7 @@ from deltatok import BackboneConfig, DeltaTok, DeltaTokConfig, DinoBackbone
 from deltawam.config import CONDITIONINGS, TINY_TEXT, WAMConfig
 
 CONFIG_NAME, WEIGHTS_NAME, STATS_NAME, VERSIONS_NAME = "config.json", "model.safetensors", "stats.json", "versions.json"
+TOKENIZER_DIR = "tokenizer"  # a checkpoint's own copy of a tokenizer that has no hub id (random or a local folder)
 SAVED_PREFIXES = ("world.", "dit.", "history_gate", "normalizer.")  # what a checkpoint holds: every trained part
 # Fields that only change how the trained model is used, so from_pretrained(..., field=value) may set them.
 RUNTIME_FIELDS = ("conditioning", "future_steps", "flow_steps", "execute", "ensemble_decay", "ensemble")
@@ -508,7 +509,8 @@ class DeltaWAM(nn.Module):
 
     def save_pretrained(self, folder: str | Path) -> Path:
         """config.json (resolved) + model.safetensors (DeltaWorld, DiT, gate, statistics) + stats.json +
-        versions.json, written into a temporary folder that replaces `folder` whole."""
+        versions.json (+ tokenizer/ when the tokenizer has no hub id: random, or a local folder), written into a
+        temporary folder that replaces `folder` whole."""
         folder = Path(folder)
         folder.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}."))
@@ -518,6 +520,8 @@ class DeltaWAM(nn.Module):
             self.config.save(tmp / CONFIG_NAME)
             (tmp / STATS_NAME).write_text(json.dumps(self.normalizer.stats(), indent=2) + "\n")
             (tmp / VERSIONS_NAME).write_text(json.dumps(versions(), indent=2) + "\n")
+            if not self.config.tokenizer or Path(self.config.tokenizer).exists():  # no hub id: keep a copy
+                self.tokenizer.save_pretrained(tmp / TOKENIZER_DIR)
             old = None
             if folder.exists():
                 old = folder.parent / f".{folder.name}.old-{os.getpid()}"
@@ -551,6 +555,9 @@ class DeltaWAM(nn.Module):
         future_steps, flow_steps, execute, ensemble_decay, ensemble) or any other WAMConfig field that leaves the
         trained weights' shapes as they are (e.g. backbone=BackboneConfig(...) pointing at a local copy)."""
         config = WAMConfig.load(resolve_file(name_or_path, CONFIG_NAME))
+        bundled = bundled_tokenizer(name_or_path)
+        if bundled is not None:
+            config = dataclasses.replace(config, tokenizer=bundled)
         runtime = {k: overrides.pop(k) for k in list(overrides) if k in RUNTIME_FIELDS}
         if overrides:
             config = dataclasses.replace(config, **overrides)
@@ -560,6 +567,14 @@ class DeltaWAM(nn.Module):
         if runtime:
             model.configure(**runtime)
         return model.to(device).eval()
+
+
+def bundled_tokenizer(name_or_path: str | Path) -> str | None:
+    """The checkpoint's own tokenizer folder, where save_pretrained kept one (a folder, or a hub repo's subfolder)."""
+    try:
+        return str(resolve_file(name_or_path, f"{TOKENIZER_DIR}/{WEIGHTS_NAME}").parent)
+    except (OSError, FileNotFoundError):
+        return None
 
 
 def config_from_world(config: WAMConfig, world: str) -> WAMConfig:
@@ -579,7 +594,10 @@ def config_from_world(config: WAMConfig, world: str) -> WAMConfig:
         if tok_config.is_file():
             changes["tokenizer_config"] = DeltaTokConfig.load(tok_config)
     if "text" in pipeline:
-        changes["text"] = TextEncoderConfig.from_dict(pipeline["text"])
+        text = TextEncoderConfig.from_dict(pipeline["text"])
+        if text.model and Path(text.model) == tiny_text_folder(changes["world_config"].text_dim):
+            text = dataclasses.replace(text, model=TINY_TEXT)  # rebuilt anywhere, never a machine's path
+        changes["text"] = text
     if "resolution" in pipeline:
         changes["resolution"] = int(pipeline["resolution"])
     return dataclasses.replace(config, **changes)
