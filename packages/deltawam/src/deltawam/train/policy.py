@@ -183,9 +183,11 @@ def train(config: PolicyStageConfig) -> Path:
     saved = TrainedParts(model)
     start = checkpoints.load(saved, optimizer, scheduler)["step"] if config.resume else 0
     net: nn.Module = model
-    if procs.world_size > 1:  # parts a conditioning mode leaves unused get no gradient: tell DDP
+    if procs.world_size > 1:
+        # a conditioning mode without the predicted tokens leaves the `summary` memory part without a gradient
+        unused = wam.conditioning != "delta_tokens" or wam.future_steps == 0
         ids = [procs.device.index] if procs.device.type == "cuda" else None
-        net = nn.parallel.DistributedDataParallel(model, device_ids=ids, find_unused_parameters=True)
+        net = nn.parallel.DistributedDataParallel(model, device_ids=ids, find_unused_parameters=unused)
 
     micro = config.batch_size * config.grad_accum
     length = config.steps * micro * procs.world_size
