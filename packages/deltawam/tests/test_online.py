@@ -117,10 +117,12 @@ def test_predict_chunk_is_reproducible_per_episode_and_in_dataset_units(model):
     b = episode_chunks(OnlinePolicy(model, seed=1))
     assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
     assert a[0].shape == (c.horizon, c.action_dim)
-    raw = OnlinePolicy(model, seed=1)
+    raw = OnlinePolicy(model, seed=1, decode_future=True)
     raw.reset("open the drawer")
     raw.observe(observation(c, 0))
     norm = raw.query()
+    shape = (c.future_steps, c.num_views, c.num_patches, c.backbone.hidden_size)
+    assert raw.last_query["future_features"].shape == shape  # decoded future maps, for pictures
     assert np.allclose(model.unnormalize_actions(norm).numpy(), a[0], atol=1e-6)
     assert raw.last_query["future_tokens"].shape == (c.future_steps, c.num_views, c.world_config.token_dim)
     assert {"backbone", "encoder", "world", "dit"} <= set(raw.last_query["latency_s"])

@@ -25,7 +25,9 @@ from deltawam.model import DeltaWAM, fit_resolution
 
 class OnlinePolicy:
     """`reset(instruction)`, then `select_action(observation)` (alias `act`) once per control step. Deploy-style use:
-    `observe` + `predict_chunk` + `record_executed`. Picklable (for `deltawam_envs.evaluate` workers)."""
+    `observe(observation)` once per control step (at `config.fps`: the buffers count strides in observed frames),
+    `predict_chunk()` when a chunk is due, `record_executed(action)` for each executed action. Picklable (for
+    `deltawam_envs.evaluate` workers)."""
 
     def __init__(self, model: DeltaWAM, seed: int = 0, decode_future: bool = False):
         self.model = model.eval()
