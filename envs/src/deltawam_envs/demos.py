@@ -97,17 +97,22 @@ def write_hdf5(path: str | Path, episodes, suite: str = BUILTIN, task: str = "pi
 
 @dataclass
 class HDF5Replay:
-    """Iterate the successful replays of ``path`` at ``resolution``; ``failed`` lists (demo, reason) afterwards."""
+    """Iterate the successful replays of ``path`` at ``resolution``; ``failed`` lists (demo, reason) afterwards.
+    Demos named in ``skip`` (e.g. those a resumed conversion already has) are not replayed."""
 
     path: str | Path
     resolution: int = DEFAULT_RESOLUTION
     failed: list = field(default_factory=list)
+    skip: tuple[str, ...] = ()
 
     def __iter__(self) -> Iterator[Episode]:
         with h5py.File(self.path, "r") as f:
             data = f["data"]
             ref = _task_of(data.attrs)
             names = sorted(data.keys(), key=lambda k: int(k.split("_")[-1]))
+            names = [n for n in names if n not in set(self.skip)]
+            if not names:
+                return
             # Replays start from the recorded state: no settle steps, and room for the whole recording.
             longest = max(len(data[n]["actions"]) for n in names)
             env = make_env(ref, EnvConfig(self.resolution, max_steps=longest, settle_steps=0))
