@@ -10,9 +10,23 @@ import textwrap
 import numpy as np
 import pytest
 from deltawam.data.record import RecordConfig, record
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-pytest.importorskip("lerobot.datasets.lerobot_dataset")
-from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
+
+def killed_after(episodes: int, call: str) -> subprocess.CompletedProcess:
+    """Run the Python statement `call` in a fresh process that SIGKILLs itself right after its `episodes`-th episode is
+    saved (no cleanup of any kind runs: the state a crash or an OOM kill leaves)."""
+    script = textwrap.dedent(f"""
+        import os, signal
+        from deltawam.data.writer import EpisodeWriter
+        add = EpisodeWriter.add
+        def add_then_die(self, *args, **kwargs):
+            add(self, *args, **kwargs)
+            if len(self.done) + len(self._pending) == {episodes}:
+                os.kill(os.getpid(), signal.SIGKILL)
+        EpisodeWriter.add = add_then_die
+    """)
+    return subprocess.run([sys.executable, "-c", script + call], capture_output=True, text=True, timeout=600)
 
 
 def actions_of(ds: LeRobotDataset) -> list[np.ndarray]:
@@ -25,19 +39,7 @@ def test_record_killed_mid_session_keeps_committed_episodes_and_resumes(tmp_path
     out = tmp_path / "builtin"
     config = RecordConfig(episodes=4, resolution=32, out=str(out), commit_every=2, seed=3)
     # a run that is SIGKILLed after its third episode is saved (one commit of 2 done, the second session open)
-    script = textwrap.dedent(f"""
-        import os, signal
-        import deltawam.data.record as rec
-        from deltawam.data.writer import EpisodeWriter
-        add = EpisodeWriter.add
-        def add_then_die(self, *a, **k):
-            add(self, *a, **k)
-            if len(self.done) + len(self._pending) == 3:
-                os.kill(os.getpid(), signal.SIGKILL)
-        EpisodeWriter.add = add_then_die
-        rec.record(rec.RecordConfig(episodes=4, resolution=32, out={str(out)!r}, commit_every=2, seed=3))
-    """)
-    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    proc = killed_after(3, f"from deltawam.data.record import *; record({config!r})")
     assert proc.returncode == -signal.SIGKILL, proc.stderr[-2000:]
     journal = json.loads((out / ".deltawam" / "journal.json").read_text())
     assert journal["done"] == ["expert seed 3", "expert seed 4"]

@@ -76,6 +76,7 @@ class EpisodeWriter:
     _dataset: object = field(default=None, init=False)
     _pending: list[str] = field(default_factory=list, init=False)
     _saving: bool = field(default=False, init=False)
+    _committed_notes: dict = field(default_factory=dict, init=False)
 
     def __post_init__(self):
         self.root = Path(self.root)
@@ -91,6 +92,7 @@ class EpisodeWriter:
                     f"{_jsonable(self.settings)} at {self.fps} fps: use another output folder or the same settings"
                 )
             self.done, self.notes, self._features = state["done"], state["notes"], state["features"]
+            self._committed_notes = json.loads(json.dumps(self.notes))
             self._rollback(state)
         elif self.root.exists() and any(self.root.iterdir()):
             raise FileExistsError(
@@ -125,8 +127,9 @@ class EpisodeWriter:
             raise RuntimeError(f"{self.root}: committed files are missing {missing} or were changed {changed}")
 
     def _commit(self) -> None:
-        self._dataset.finalize()
-        self._dataset = None
+        if self._dataset is not None:
+            self._dataset.finalize()
+            self._dataset = None
         self.done += self._pending
         self._pending = []
         committed = self.root / JOURNAL_DIR / "committed"
@@ -137,6 +140,7 @@ class EpisodeWriter:
         state = {"fps": self.fps, "settings": _jsonable(self.settings), "features": self._features,
                  "done": self.done, "notes": self.notes, "files": self._files()}  # fmt: skip
         atomic_write(self.root / JOURNAL_DIR / JOURNAL, lambda p: Path(p).write_text(json.dumps(state, indent=1)))
+        self._committed_notes = json.loads(json.dumps(self.notes))
 
     # -- writing ------------------------------------------------------------------------------------------------------
     def _open(self, features: dict):
@@ -176,6 +180,8 @@ class EpisodeWriter:
         """Commit the episodes saved since the last commit (`finalize()` of the session)."""
         if self._dataset is not None:
             self._dataset.clear_episode_buffer()  # a partly added episode is dropped
+            self._commit()
+        elif json.loads(json.dumps(self.notes)) != self._committed_notes:  # e.g. failures found after the last commit
             self._commit()
 
     def __enter__(self):
