@@ -1,7 +1,8 @@
 """`deltawam deploy` against robot-piper's simulated arm (its CAN protocol on a private python-can virtual bus) with
 camera frames rendered from the arm's measured state: the whole loop for a few seconds, then the MCAP log is read
-back. A tiny random-weight PiPER checkpoint (front/wrist cameras, 7-d state and action) at 10 Hz, so that a query on
-this shared CPU (tens of ms, up to a few hundred under load) stays well inside the chunk overlap."""
+back. A tiny random-weight PiPER checkpoint (front/wrist cameras, 7-d state and action) at 5 Hz with a query every 2
+steps, so that a query on this shared CPU (tens of ms; seconds when other jobs starve the process) has 2.8 s before
+its chunk is late: the tests check what the loop does and logs, not the speed of a loaded CPU."""
 
 import _thread
 import base64
@@ -26,7 +27,7 @@ MOTION_IDS = {0x150, 0x151, 0x155, 0x156, 0x157, 0x159, 0x471}  # e-stop/resume,
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory):
     torch.set_num_threads(1)
-    config = WAMConfig.tiny().replace(cameras=("front", "wrist"), state_dim=7, action_dim=7, fps=10.0)
+    config = WAMConfig.tiny().replace(cameras=("front", "wrist"), state_dim=7, action_dim=7, fps=5.0, execute=2)
     model = DeltaWAM(config)
     model.set_stats({"observation.state": {"mean": [*Q0, 0.03], "std": [0.3] * 6 + [0.02]},
                      "action": {"min": [*(Q0 - 0.25), 0.0], "max": [*(Q0 + 0.25), 0.07]}})  # fmt: skip
@@ -34,8 +35,19 @@ def checkpoint(tmp_path_factory):
 
 
 def config(tmp_path, checkpoint, **changes) -> DeployConfig:
-    base = dict(checkpoint=checkpoint, robot="piper-sim", hz=10.0, duration_s=3.0, device="cpu", camera_width=160,
-                camera_height=120, log=str(tmp_path / "run.mcap"), max_speed_rad_s=2.0)  # fmt: skip
+    # feedback_timeout_s: the simulated arm shares a loaded 2-core CPU with everything else, so its feedback lags
+    base = dict(
+        checkpoint=checkpoint,
+        robot="piper-sim",
+        hz=5.0,
+        duration_s=4.0,
+        device="cpu",
+        camera_width=160,
+        camera_height=120,
+        log=str(tmp_path / "run.mcap"),
+        max_speed_rad_s=2.0,
+        feedback_timeout_s=0.3,
+    )
     return DeployConfig(**{**base, **changes})
 
 
@@ -112,7 +124,7 @@ def test_cameras_are_named_for_the_policy():
 @pytest.mark.slow
 def test_deploy_loop_on_the_simulated_arm_logs_everything(tmp_path, checkpoint):
     summary = deploy(config(tmp_path, checkpoint))
-    assert summary["stop_reason"] == "duration 3 s reached" and summary["arm_mode"] == "held"
+    assert summary["stop_reason"] == "duration 4 s reached" and summary["arm_mode"] == "held"
     m, meta = read_log(tmp_path / "run.mcap")
     # states
     states = m["/piper/joint_state"]
@@ -124,12 +136,12 @@ def test_deploy_loop_on_the_simulated_arm_logs_everything(tmp_path, checkpoint):
     assert len(commands) >= 10 and all(len(c["raw"]) == len(c["safe"]) == 6 for c in commands)
     actions = m["/deltawam/action"]
     steps = [a["step"] for a in actions]
-    assert steps == list(range(steps[0], steps[0] + len(steps))) and len(steps) >= 20  # every step, no stop-and-go
+    assert steps == list(range(steps[0], steps[0] + len(steps))) and len(steps) >= 15  # every step, no stop-and-go
     assert all(a["sent"] for a in actions)
     lo, hi = Q0 - 0.25 - 1e-4, Q0 + 0.25 + 1e-4  # the executor clips to the demonstrations' range (min-max units)
     assert all(np.all(np.asarray(a["joints_raw"]) >= lo) and np.all(np.asarray(a["joints_raw"]) <= hi) for a in actions)
     assert any(c["kind"] == "step" for a in actions for c in a["clamps"])  # the slew limit at work, logged
-    assert any(len(a["chunk_ages"]) == 2 for a in actions)  # overlapping chunks ensembled
+    assert any(len(a["chunk_ages"]) >= 2 for a in actions)  # overlapping chunks ensembled
     for a, w in ((a, a["chunk_weights"]) for a in actions):
         assert abs(sum(w) - 1.0) < 1e-5 and len(w) == len(a["chunk_ages"])
     # camera frames
@@ -140,7 +152,8 @@ def test_deploy_loop_on_the_simulated_arm_logs_everything(tmp_path, checkpoint):
     # per-query latency
     queries = m["/deltawam/query"]
     assert len(queries) >= 3 and [q["query"] for q in queries] == list(range(len(queries)))
-    assert all(q["latency_s"] >= q["compute_s"] > 0 and q["ready_step"] >= q["step"] for q in queries)
+    for q in queries:  # latency runs from the capture of the observation the chunk was predicted from
+        assert q["latency_s"] >= q["query_s"] > 0 and q["observe_s"] > 0 and q["ready_step"] >= q["step"]
     assert {"backbone", "encoder", "world", "memory", "dit"} <= set(queries[0]["stages_s"])
     assert np.asarray(queries[0]["chunk"]).shape == (16, 7)
     # predicted futures as pictures: 2 camera rows; camera, now and 6 future steps
@@ -148,38 +161,44 @@ def test_deploy_loop_on_the_simulated_arm_logs_everything(tmp_path, checkpoint):
     assert len(pictures) == len(queries)
     image = cv2.imdecode(np.frombuffer(base64.b64decode(pictures[-1]["data"]), np.uint8), cv2.IMREAD_COLOR)
     assert image.shape[0] > 2 * 128 and image.shape[1] > 8 * 128 and image.std() > 10
-    assert "deploy stopped: duration 3 s reached" in logs(m)
-    assert "piper" in meta and json.loads(meta["deltawam"]["deploy_config"])["hz"] == 10.0
+    assert "deploy stopped: duration 4 s reached" in logs(m)
+    assert "piper" in meta and json.loads(meta["deltawam"]["deploy_config"])["hz"] == 5.0
+
+
+def _raise():
+    raise RuntimeError("simulated inference fault")
 
 
 @pytest.mark.parametrize(
-    "fault, reason, raises",
+    "fault, at, reason, raises",
     [
-        (lambda: __import__("time").sleep(2.5), "late chunk: no chunk covers step", False),
-        (lambda: (_ for _ in ()).throw(RuntimeError("simulated inference fault")), "inference failed: Runtime", True),
+        (lambda: __import__("time").sleep(4.0), 2, "late chunk: no chunk covers step", False),
+        (_raise, 2, "inference failed: RuntimeError: simulated inference fault", True),
+        (_raise, 0, "deploy failed: RuntimeError: simulated inference fault", True),  # in the warm-up query
     ],
-    ids=["late-chunk", "exception"],
+    ids=["late-chunk", "exception", "exception-at-start"],
 )
-def test_a_late_chunk_or_an_exception_holds_the_arm_with_the_reason_logged(tmp_path, checkpoint, fault, reason,
+def test_a_late_chunk_or_an_exception_holds_the_arm_with_the_reason_logged(tmp_path, checkpoint, fault, at, reason,
                                                                           raises):  # fmt: skip
-    policy = FaultyPolicy(DeltaWAM.from_pretrained(checkpoint), fault, at=2)
-    cfg = config(tmp_path, checkpoint, duration_s=8.0)
+    policy = FaultyPolicy(DeltaWAM.from_pretrained(checkpoint), fault, at=at)
+    cfg = config(tmp_path, checkpoint, duration_s=12.0)
     if raises:  # after the arm is held and the reason logged
         with pytest.raises(RuntimeError, match="simulated inference fault"):
             deploy(cfg, policy)
     else:
         summary = deploy(cfg, policy)
         assert summary["stop_reason"].startswith(reason) and summary["arm_mode"] == "held"
-        assert summary["wall_s"] < 6.0  # stopped at the late chunk, not at the end of the duration
+        assert summary["wall_s"] < 10.0  # stopped at the late chunk, not at the end of the duration
     m, _ = read_log(tmp_path / "run.mcap")
     text = logs(m)
     assert f"held: deploy stopped: {reason}" in text and f"deploy stopped: {reason}" in text
-    last_action = m["/deltawam/action"][-1]["step"]
-    assert all(q["step"] <= last_action for q in m["/deltawam/query"])  # nothing sent after the stop
+    if at:
+        last_action = m["/deltawam/action"][-1]["step"]
+        assert all(q["step"] <= last_action for q in m["/deltawam/query"])  # no query after the stop
 
 
 def test_dry_run_sends_no_motion_frames_and_ctrl_c_stops_it(tmp_path, checkpoint):
-    policy = FaultyPolicy(DeltaWAM.from_pretrained(checkpoint), _thread.interrupt_main, at=3)  # Ctrl-C mid-run
+    policy = FaultyPolicy(DeltaWAM.from_pretrained(checkpoint), _thread.interrupt_main, at=5)  # Ctrl-C mid-run
     summary = deploy(config(tmp_path, checkpoint, dry_run=True, duration_s=20.0), policy)
     assert summary["stop_reason"] == "interrupted (Ctrl-C)" and summary["dry_run"]
     assert summary["arm_mode"] == "connected"  # never enabled
@@ -191,7 +210,7 @@ def test_dry_run_sends_no_motion_frames_and_ctrl_c_stops_it(tmp_path, checkpoint
     assert np.abs(q - q[0]).max() < 1e-3  # the arm did not move (encoder noise only)
     assert "/piper/command" not in m
     actions = m["/deltawam/action"]
-    assert len(actions) >= 10 and not any(a["sent"] for a in actions)
+    assert len(actions) >= 6 and not any(a["sent"] for a in actions)
     assert any(a["joints_raw"] != a["joints_safe"] for a in actions)  # the safety filter's targets, computed
     assert "dry run: actions are computed and logged, nothing is sent" in logs(m)
     assert "deploy stopped: interrupted (Ctrl-C)" in logs(m)

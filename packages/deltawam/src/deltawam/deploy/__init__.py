@@ -42,6 +42,7 @@ class DeployConfig:
     speed_pct: int = 50  # firmware speed once enabled
     max_speed_rad_s: float = 1.0  # per joint, enforced by the safety layer on the stream of targets
     gripper_effort_nm: float = 1.0
+    feedback_timeout_s: float = 0.05  # joint feedback older than this: the safety layer holds and refuses commands
     first_chunk_timeout_s: float = 30.0
     pictures_every: int = 1  # log the predicted future as a picture every N queries; 0: never
     state_hz: float = 50.0  # joint state / TF samples in the log

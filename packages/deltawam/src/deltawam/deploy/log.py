@@ -2,7 +2,7 @@
 topics, and each query's predicted future as pictures.
 
 - `/deltawam/query` (`deltawam.Query`), per query: the control step of its observation, the step the chunk was ready
-  at, the latency (capture to chunk) and the compute per stage, the chunk in dataset units;
+  at, the latency (capture to chunk), the query's and the observing's compute, per stage, the chunk in dataset units;
 - `/deltawam/action` (`deltawam.Action`), per control step: the ensembled policy action, the raw and the safe joint
   and gripper targets with the clamps, the ages and weights of the chunks in the ensemble, whether it was sent;
 - `/deltawam/future/compressed` (`foxglove.CompressedImage`), per query: a row per camera with the model's input
@@ -33,7 +33,8 @@ DEPLOY_SCHEMAS: dict[str, dict] = {
             "step": {"type": "integer", "description": "control step of the observation the chunk was predicted from"},
             "ready_step": {"type": "integer", "description": "control step at which the chunk was ready"},
             "latency_s": {"type": "number", "description": "capture of the observation to chunk ready"},
-            "compute_s": {"type": "number", "description": "policy compute of this query (observe + predict)"},
+            "query_s": {"type": "number", "description": "the query itself: context, world, memory, DiT"},
+            "observe_s": {"type": "number", "description": "observing the frames since the last query"},
             "stages_s": {"type": "object", "description": "per stage: backbone, encoder, context, world, memory, dit"},
             "chunk": {"type": "array", "items": NUMBERS, "description": "(H, A), dataset units"},
         },

@@ -8,9 +8,10 @@ step, and the arm moves without stopping at chunk boundaries.
 
 Inference thread: feeds every step's observation to the policy in order (one backbone + encoder pass per frame, so the
 context frames keep their spacing even when a query took several steps), records the action executed at the step
-before, and queries once `execute` steps have passed since its last query, always on the newest observation (if
-several are waiting, it catches up first). Each chunk carries the step of its observation; the timeline places it
-there.
+before, and queries once `execute` steps have passed since its last query; if observations are waiting when a query
+is due, it observes them first and queries on the newest. Each chunk carries the step of its observation; the
+timeline places it there. The policy must keep up with the rate: a query whose chunk no longer covers the current
+step is a late chunk.
 
 Stopping: the end of `duration_s`, Ctrl-C, an exception in either thread (the policy, the safety layer refusing a
 command, the cameras), or a late chunk (a step no chunk covers) ends the loop; the arm is then held at its last safe
@@ -19,6 +20,7 @@ target (`SafeArm.hold`, never disabled) and the reason is logged on /log.
 
 from __future__ import annotations
 
+import copy
 import queue
 import threading
 import time
@@ -31,6 +33,19 @@ import torch
 from .arm import PiperIO
 from .log import DeployRecorder, FuturePictures
 from .timeline import ChunkTimeline, LateChunk
+
+
+class ToUnits:
+    """Normalised actions -> dataset units through a CPU copy of the policy's normaliser (so the control thread never
+    waits on the accelerator)."""
+
+    def __init__(self, normalizer: torch.nn.Module):
+        self.normalizer = copy.deepcopy(normalizer).cpu()
+
+    @torch.no_grad()
+    def __call__(self, normalised: np.ndarray) -> np.ndarray:
+        actions = torch.from_numpy(np.asarray(normalised, dtype=np.float32))
+        return self.normalizer.unnormalize_actions(actions).numpy()
 
 
 @dataclass
@@ -69,7 +84,9 @@ class InferenceWorker(threading.Thread):
         self.inbox: queue.Queue[StepRecord] = queue.Queue()
         self.outbox: queue.Queue[Chunk] = queue.Queue()
         self.execute = policy.model.config.execute
+        self.to_units = ToUnits(policy.model.normalizer)
         self.queries = 0
+        self.observe_s = 0.0  # observing (backbone + encoder per frame) since the last query
         self.latencies: list[float] = []
 
     def run(self) -> None:
@@ -77,6 +94,11 @@ class InferenceWorker(threading.Thread):
             self._loop()
         except BaseException as e:  # the control thread holds the arm and reports it
             self.stop.set(f"inference failed: {type(e).__name__}: {e}\n{traceback.format_exc(limit=6)}", "error", e)
+
+    def _observe(self, rec: StepRecord) -> None:
+        if rec.executed is not None:
+            self.policy.record_executed(rec.executed)
+        self.policy.observe(rec.observation)
 
     def _loop(self) -> None:
         next_query = None
@@ -86,26 +108,32 @@ class InferenceWorker(threading.Thread):
             except queue.Empty:
                 continue
             tick = time.perf_counter()
-            if rec.executed is not None:
-                self.policy.record_executed(rec.executed)
-            self.policy.observe(rec.observation)
+            self._observe(rec)
+            self.observe_s += time.perf_counter() - tick
             if next_query is None:
                 next_query = rec.step
-            if rec.step < next_query or not self.inbox.empty():
-                continue  # not due yet, or newer observations are waiting: catch up first
+            if rec.step < next_query:
+                continue
+            tick = time.perf_counter()
+            for _ in range(self.inbox.qsize()):  # due: catch up to the newest observation waiting now, then query
+                rec = self.inbox.get_nowait()
+                self._observe(rec)
+            tock = time.perf_counter()
+            self.observe_s += tock - tick
             chunk = self.policy.query().float().cpu().numpy()  # normalised (H, A)
-            compute_s = time.perf_counter() - tick
+            query_s = time.perf_counter() - tock
             self.outbox.put(Chunk(rec.step, chunk))
             ready_ns = time.time_ns()
             next_query = rec.step + self.execute
-            self._log(rec, chunk, compute_s, ready_ns)
+            self._log(rec, chunk, query_s, ready_ns)
+            self.observe_s = 0.0
             self.queries += 1
 
-    def _log(self, rec: StepRecord, chunk: np.ndarray, compute_s: float, ready_ns: int) -> None:
+    def _log(self, rec: StepRecord, chunk: np.ndarray, query_s: float, ready_ns: int) -> None:
         q = self.policy.last_query
         latency = (ready_ns - rec.t_ns) / 1e9
         self.latencies.append(latency)
-        units = self.policy.model.unnormalize_actions(torch.from_numpy(chunk)).cpu().numpy()
+        units = self.to_units(chunk)
         self.recorder.message(
             "/deltawam/query",
             "deltawam.Query",
@@ -114,7 +142,8 @@ class InferenceWorker(threading.Thread):
                 "step": rec.step,
                 "ready_step": int(self.current_step()),
                 "latency_s": latency,
-                "compute_s": compute_s,
+                "query_s": query_s,
+                "observe_s": self.observe_s,
                 "stages_s": {k: float(v) for k, v in q.get("latency_s", {}).items()},
                 "chunk": units.tolist(),
             },
@@ -133,7 +162,7 @@ class InferenceWorker(threading.Thread):
 
 
 def control_loop(io: PiperIO, timeline: ChunkTimeline, worker: InferenceWorker, recorder: DeployRecorder,
-                 policy, instruction: str, hz: float, duration_s: float, first_chunk_timeout_s: float, stop: Stop,
+                 instruction: str, hz: float, duration_s: float, first_chunk_timeout_s: float, stop: Stop,
                  step_counter: list[int]) -> dict:  # fmt: skip
     """Runs until `stop` is set (it sets it itself at the end of `duration_s`, on a late chunk or an error)."""
     period = 1.0 / hz
@@ -174,7 +203,7 @@ def control_loop(io: PiperIO, timeline: ChunkTimeline, worker: InferenceWorker, 
                 except LateChunk as e:
                     stop.set(f"late chunk: {e}", "error")
                     break
-                action = policy.model.unnormalize_actions(torch.from_numpy(normalised)).cpu().numpy()
+                action = worker.to_units(normalised)
                 sent = io.send(action, time.monotonic())
                 executed = sent.action()
                 counts["actions"] += 1

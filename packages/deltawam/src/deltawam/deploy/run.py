@@ -15,7 +15,7 @@ from robot_piper.cameras import CameraConfig, CameraRig, OpenCVCamera
 from robot_piper.driver import BusConfig
 from robot_piper.kinematics import PiperKinematics
 from robot_piper.recording import SessionRecording
-from robot_piper.safety import SafetyConfig
+from robot_piper.safety import ArmMode, SafetyConfig
 from robot_piper.session import ArmConfig, ArmSession
 
 from . import DeployConfig, cameras_of
@@ -94,7 +94,11 @@ def run(config: DeployConfig, policy=None) -> dict:
     arm_config = ArmConfig(
         robot=config.robot,
         bus=BusConfig(config.interface, config.channel),
-        safety=SafetyConfig(speed_pct=config.speed_pct, max_speed_rad_s=config.max_speed_rad_s),
+        safety=SafetyConfig(
+            speed_pct=config.speed_pct,
+            max_speed_rad_s=config.max_speed_rad_s,
+            feedback_timeout_s=config.feedback_timeout_s,
+        ),
     )
     stop = Stop()
     summary: dict = {"log": str(log_path), "dry_run": config.dry_run}
@@ -104,46 +108,23 @@ def run(config: DeployConfig, policy=None) -> dict:
                                                                     config.state_hz):  # fmt: skip
             meta = {"deploy_config": asdict(config), "model_config": mc.to_dict(), "checkpoint": config.checkpoint}
             rec.metadata("deltawam", {k: json.dumps(v) for k, v in meta.items()})
-            _wait_for_frames(rig, mc.cameras)
-            io = PiperIO(session.arm, rig, mc.cameras, mc.resolution, config.dry_run, config.gripper_effort_nm)
-            if config.dry_run:
-                rec.log("info", "dry run: actions are computed and logged, nothing is sent", "deltawam.deploy")
-            else:
-                session.arm.enable()  # anti-lunge: 1 % speed, target pinned to the measured position
-            tick = time.perf_counter()  # warm-up query (first-call allocations, kernel selection), then a clean start
-            policy.reset(config.instruction)
-            policy.predict_chunk(io.observation(config.instruction))
-            rec.log("info", f"warm-up query {time.perf_counter() - tick:.3f} s", "deltawam.deploy")
-            policy.reset(config.instruction)
-            step = [0]
-            pictures = FuturePictures(mc.cameras, mc.dt) if config.pictures_every > 0 else None
-            worker = InferenceWorker(policy, rec, pictures, max(config.pictures_every, 1), lambda: step[0], stop)
-            timeline = ChunkTimeline(policy.executor.config)
             counts: dict = {}
-
-            def control() -> None:
-                counts.update(control_loop(io, timeline, worker, rec, policy, config.instruction, config.hz,
-                                           config.duration_s, config.first_chunk_timeout_s, stop, step))  # fmt: skip
-
-            worker.start()
-            thread = threading.Thread(target=control, name="deltawam-control", daemon=True)
-            thread.start()
+            worker = None
             try:
-                while thread.is_alive():
-                    thread.join(0.1)
-            except KeyboardInterrupt:
+                worker = _run_threads(config, policy, session, rig, rec, stop, counts)
+            except KeyboardInterrupt:  # during set-up, or a second Ctrl-C
                 stop.set("interrupted (Ctrl-C)", "warning")
-                thread.join()
-            stop.set("stopped")  # no-op when a reason is already set; releases the inference thread
-            worker.join(timeout=30.0)
-            reason = stop.reason.splitlines()[0] if stop.reason else "stopped"
-            if not config.dry_run:
-                session.arm.hold(f"deploy stopped: {reason}", stop.level)
+            except BaseException as e:  # set-up failed (cameras, enable, the warm-up query)
+                stop.set(f"deploy failed: {type(e).__name__}: {e}", "error", e)
+            stop.set("stopped")  # no-op when a reason is already set
+            reason = stop.reason.splitlines()[0]
+            if not config.dry_run and session.arm.mode != ArmMode.CONNECTED:
+                session.arm.hold(f"deploy stopped: {reason}", stop.level)  # never disabled: a raised arm would fall
             rec.log(stop.level, f"deploy stopped: {stop.reason}", "deltawam.deploy")
             summary |= {
                 "stop_reason": reason,
-                "queries": worker.queries,
-                "latency_s": _percentiles(worker.latencies),
+                "queries": worker.queries if worker else 0,
+                "latency_s": _percentiles(worker.latencies if worker else []),
                 **counts,
                 "arm_mode": session.arm.mode.value,
             }
@@ -152,3 +133,41 @@ def run(config: DeployConfig, policy=None) -> dict:
     if stop.error is not None:
         raise stop.error
     return summary
+
+
+def _run_threads(config: DeployConfig, policy, session: ArmSession, rig: CameraRig, rec: DeployRecorder, stop: Stop,
+                 counts: dict) -> InferenceWorker:  # fmt: skip
+    mc = policy.model.config
+    _wait_for_frames(rig, mc.cameras)
+    io = PiperIO(session.arm, rig, mc.cameras, mc.resolution, config.dry_run, config.gripper_effort_nm)
+    if config.dry_run:
+        rec.log("info", "dry run: actions are computed and logged, nothing is sent", "deltawam.deploy")
+    else:
+        session.arm.enable()  # anti-lunge: 1 % speed, target pinned to the measured position
+    tick = time.perf_counter()  # a warm-up query (first-call allocations, kernel choice), then a clean start
+    policy.reset(config.instruction)
+    policy.predict_chunk(io.observation(config.instruction))
+    rec.log("info", f"warm-up query {time.perf_counter() - tick:.3f} s", "deltawam.deploy")
+    policy.reset(config.instruction)
+    step = [0]
+    pictures = FuturePictures(mc.cameras, mc.dt) if config.pictures_every > 0 else None
+    worker = InferenceWorker(policy, rec, pictures, max(config.pictures_every, 1), lambda: step[0], stop)
+    timeline = ChunkTimeline(policy.executor.config)
+
+    def control() -> None:
+        counts.update(control_loop(io, timeline, worker, rec, config.instruction, config.hz,
+                                   config.duration_s, config.first_chunk_timeout_s, stop, step))  # fmt: skip
+
+    worker.start()
+    thread = threading.Thread(target=control, name="deltawam-control", daemon=True)
+    thread.start()
+    try:
+        while thread.is_alive():
+            thread.join(0.1)
+    except KeyboardInterrupt:
+        stop.set("interrupted (Ctrl-C)", "warning")
+        thread.join()
+    finally:
+        stop.set("stopped")  # releases the inference thread
+        worker.join(timeout=30.0)
+    return worker
