@@ -1,8 +1,8 @@
 """`deltawam deploy` against robot-piper's simulated arm (its CAN protocol on a private python-can virtual bus) with
 camera frames rendered from the arm's measured state: the whole loop for a few seconds, then the MCAP log is read
-back. A tiny random-weight PiPER checkpoint (front/wrist cameras, 7-d state and action) at 5 Hz with a query every 2
-steps, so that a query on this shared CPU (tens of ms; seconds when other jobs starve the process) has 2.8 s before
-its chunk is late: the tests check what the loop does and logs, not the speed of a loaded CPU."""
+back. A tiny random-weight PiPER checkpoint (front/wrist cameras, 7-d state and action) at 5 Hz with 24-step chunks
+and a query every 2 steps, so that a query on this shared CPU (tens of ms; seconds when other jobs starve the process)
+has 4.4 s before its chunk is late: the tests check what the loop does and logs, not the speed of a loaded CPU."""
 
 import _thread
 import base64
@@ -27,7 +27,8 @@ MOTION_IDS = {0x150, 0x151, 0x155, 0x156, 0x157, 0x159, 0x471}  # e-stop/resume,
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory):
     torch.set_num_threads(1)
-    config = WAMConfig.tiny().replace(cameras=("front", "wrist"), state_dim=7, action_dim=7, fps=5.0, execute=2)
+    piper = dict(cameras=("front", "wrist"), state_dim=7, action_dim=7, fps=5.0, execute=2, horizon=24)
+    config = WAMConfig.tiny().replace(**piper)
     model = DeltaWAM(config)
     model.set_stats({"observation.state": {"mean": [*Q0, 0.03], "std": [0.3] * 6 + [0.02]},
                      "action": {"min": [*(Q0 - 0.25), 0.0], "max": [*(Q0 + 0.25), 0.07]}})  # fmt: skip
@@ -155,7 +156,7 @@ def test_deploy_loop_on_the_simulated_arm_logs_everything(tmp_path, checkpoint):
     for q in queries:  # latency runs from the capture of the observation the chunk was predicted from
         assert q["latency_s"] >= q["query_s"] > 0 and q["observe_s"] > 0 and q["ready_step"] >= q["step"]
     assert {"backbone", "encoder", "world", "memory", "dit"} <= set(queries[0]["stages_s"])
-    assert np.asarray(queries[0]["chunk"]).shape == (16, 7)
+    assert np.asarray(queries[0]["chunk"]).shape == (24, 7)
     # predicted futures as pictures: 2 camera rows; camera, now and 6 future steps
     pictures = m["/deltawam/future/compressed"]
     assert len(pictures) == len(queries)
@@ -172,7 +173,7 @@ def _raise():
 @pytest.mark.parametrize(
     "fault, at, reason, raises",
     [
-        (lambda: __import__("time").sleep(4.0), 2, "late chunk: no chunk covers step", False),
+        (lambda: __import__("time").sleep(6.0), 2, "late chunk: no chunk covers step", False),
         (_raise, 2, "inference failed: RuntimeError: simulated inference fault", True),
         (_raise, 0, "deploy failed: RuntimeError: simulated inference fault", True),  # in the warm-up query
     ],
@@ -181,14 +182,14 @@ def _raise():
 def test_a_late_chunk_or_an_exception_holds_the_arm_with_the_reason_logged(tmp_path, checkpoint, fault, at, reason,
                                                                           raises):  # fmt: skip
     policy = FaultyPolicy(DeltaWAM.from_pretrained(checkpoint), fault, at=at)
-    cfg = config(tmp_path, checkpoint, duration_s=12.0)
+    cfg = config(tmp_path, checkpoint, duration_s=20.0)
     if raises:  # after the arm is held and the reason logged
         with pytest.raises(RuntimeError, match="simulated inference fault"):
             deploy(cfg, policy)
     else:
         summary = deploy(cfg, policy)
         assert summary["stop_reason"].startswith(reason) and summary["arm_mode"] == "held"
-        assert summary["wall_s"] < 10.0  # stopped at the late chunk, not at the end of the duration
+        assert summary["wall_s"] < 15.0  # stopped at the late chunk, not at the end of the duration
     m, _ = read_log(tmp_path / "run.mcap")
     text = logs(m)
     assert f"held: deploy stopped: {reason}" in text and f"deploy stopped: {reason}" in text
