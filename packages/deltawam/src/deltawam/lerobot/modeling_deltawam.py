@@ -1,0 +1,141 @@
+"""`DeltaWAMPolicy`: DeltaWAM behind LeRobot's policy API (`lerobot-train --policy.type=deltawam`, `lerobot-eval`).
+
+- `forward(batch)`: the LeRobot batch (frames at the layout's offsets, actions -K..H-1, `*_is_pad`, `task`) goes
+  through `deltawam.data.from_lerobot`, the conversion the non-LeRobot training uses too, into `DeltaWAM.loss`
+  (stage 2: DeltaWorld frozen, the oracle/random branch of `num_rollouts`, flow matching on the chunk).
+- `select_action(batch)`: one frame per call, as `lerobot-eval` feeds it. Each environment of the batch has its own
+  `deltawam.online.OnlinePolicy` (ring buffers of DINO maps and delta tokens, the executed-action history, a query
+  every `n_action_steps`, ensembled chunks); `reset()` drops them all. Actions come out in dataset units.
+- `predict_action_chunk(batch)`: observes the batch's frame into the same buffers and returns the whole chunk.
+- Saving keeps the trained parts only (DeltaWorld, the DiT, the history gate, the normalisation statistics); the
+  frozen backbone, tokenizer and text encoder are rebuilt from their sources in the config.
+"""
+
+import inspect
+
+import numpy as np
+import torch
+from lerobot.policies.pretrained import PreTrainedPolicy
+from safetensors.torch import load_file, save_file
+
+from deltawam.data.layout import IMAGE_PREFIX, SampleLayout, from_lerobot, to_uint8
+from deltawam.lerobot.configuration_deltawam import DeltaWAMConfig
+from deltawam.model import DeltaWAM, fit_resolution
+from deltawam.online import OnlinePolicy
+
+WEIGHTS = "model.safetensors"
+PREFIX = "model."
+
+
+class DeltaWAMPolicy(PreTrainedPolicy):
+    config_class = DeltaWAMConfig
+    name = "deltawam"
+
+    def __init__(self, config: DeltaWAMConfig, dataset_stats: dict | None = None, dataset_meta=None, **kwargs):
+        super().__init__(config)
+        config.validate_features()
+        config.cameras = config.feature_cameras()  # saved resolved: the view order is part of the trained policy
+        wam = config.wam_config()
+        if dataset_meta is not None and abs(float(dataset_meta.fps) - wam.fps) > 1e-6:
+            raise ValueError(f"the dataset runs at {dataset_meta.fps} fps, the policy at {wam.fps}: strides are "
+                             "counted in control steps, so they must agree")  # fmt: skip
+        self.model = DeltaWAM(wam)
+        self.model.set_stage("policy")
+        if dataset_stats is not None:
+            self.model.set_stats(dataset_stats)
+        self.layout = SampleLayout.of(self.model.config)
+        self._online: list[OnlinePolicy] = []
+
+    # -- training ----------------------------------------------------------------------------------------------------
+    def get_optim_params(self) -> list[torch.nn.Parameter]:
+        return [p for p in self.parameters() if p.requires_grad]  # the DiT and the history gate
+
+    def policy_batch(self, batch: dict) -> dict:
+        out = from_lerobot(batch, self.layout)
+        out["frames_tv3hw"] = fit_resolution(out["frames_tv3hw"], self.model.config.resolution)
+        return out
+
+    def forward(self, batch: dict, reduction: str = "mean") -> tuple[torch.Tensor, dict]:
+        if reduction not in ("mean", "none"):
+            raise ValueError(f"reduction must be 'mean' or 'none', got {reduction!r}")
+        plan = self.policy_batch(batch)
+        args = (self.config.num_rollouts, self.config.p_oracle)
+        if reduction == "mean":
+            return self.model.loss(plan, *args)
+        if "reduction" in inspect.signature(self.model.loss).parameters:
+            return self.model.loss(plan, *args, reduction="none")
+        # DeltaWAM.loss reduces over the batch: one sample at a time gives each its own loss, (B,)
+        b = plan["state"].shape[0]
+        losses, metrics = [], {}
+        for i in range(b):
+            one = {k: (v[i : i + 1] if isinstance(v, torch.Tensor) else v[i : i + 1]) for k, v in plan.items()}
+            loss, metrics = self.model.loss(one, *args)
+            losses.append(loss)
+        return torch.stack(losses), metrics
+
+    # -- acting ------------------------------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """A new episode: every environment's buffers, history and chunk queue are dropped."""
+        self._online = []
+
+    def observations(self, batch: dict) -> list[dict]:
+        """One envs-convention observation per batch element from a LeRobot observation batch (one frame)."""
+        c = self.model.config
+        keys = [IMAGE_PREFIX + cam for cam in c.cameras]
+        missing = [k for k in keys if k not in batch]
+        if missing:
+            raise KeyError(
+                f"observation lacks {missing}; it has {sorted(batch)} (set --policy.cameras or --rename_map)"
+            )
+        images = {}
+        for cam, key in zip(c.cameras, keys, strict=True):
+            x = batch[key]
+            if x.dim() == 5:  # (B, T, 3, R, R): the current frame is the last one given
+                x = x[:, -1]
+            images[cam] = to_uint8(x).permute(0, 2, 3, 1).cpu().numpy()
+        state = batch["observation.state"]
+        state = (state[:, -1] if state.dim() == 3 else state).float().cpu().numpy()
+        b = state.shape[0]
+        task = batch.get("task", [""] * b)
+        task = [task] * b if isinstance(task, str) else list(task)
+        return [{**{cam: np.ascontiguousarray(images[cam][i]) for cam in c.cameras}, "state": state[i],
+                 "instruction": str(task[i])} for i in range(b)]  # fmt: skip
+
+    def _policies(self, observations: list[dict]) -> list[OnlinePolicy]:
+        if not self._online:
+            self._online = [OnlinePolicy(self.model, seed=i) for i in range(len(observations))]
+            for policy, obs in zip(self._online, observations, strict=True):
+                policy.reset(obs["instruction"])
+        elif len(self._online) != len(observations):
+            raise ValueError(f"batch of {len(observations)} observations, the episode started with "
+                             f"{len(self._online)}: call reset() between episodes")  # fmt: skip
+        return self._online
+
+    @torch.no_grad()
+    def select_action(self, batch: dict, **kwargs) -> torch.Tensor:
+        """(B, A) in dataset units: observe this frame, query every `n_action_steps` steps, ensemble."""
+        observations = self.observations(batch)
+        actions = [p.select_action(o) for p, o in zip(self._policies(observations), observations, strict=True)]
+        return torch.from_numpy(np.stack(actions)).to(batch["observation.state"].device)
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict, **kwargs) -> torch.Tensor:
+        """(B, H, A) in dataset units, after observing this frame (one sampled future per query)."""
+        observations = self.observations(batch)
+        chunks = [p.predict_chunk(o) for p, o in zip(self._policies(observations), observations, strict=True)]
+        return torch.from_numpy(np.stack(chunks)).to(batch["observation.state"].device)
+
+    # -- persistence ---------------------------------------------------------------------------------------------
+    def _save_pretrained(self, save_directory, state_dict=None) -> None:
+        self.config._save_pretrained(save_directory)
+        trained = {PREFIX + k: v.detach().contiguous().cpu() for k, v in self.model.trained_state().items()}
+        save_file(trained, str(save_directory / WEIGHTS), metadata={"format": "pt"})
+
+    @classmethod
+    def _load_as_safetensor(cls, model: "DeltaWAMPolicy", model_file: str, map_location: str, strict: bool):
+        state = load_file(model_file)
+        foreign = sorted(k for k in state if not k.startswith(PREFIX))
+        if foreign:
+            raise ValueError(f"{model_file} is not a DeltaWAMPolicy checkpoint (keys {foreign[:4]} ...)")
+        model.model.load_trained_state({k.removeprefix(PREFIX): v for k, v in state.items()}, model_file)
+        return model

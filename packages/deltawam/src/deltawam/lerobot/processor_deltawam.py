@@ -1,0 +1,18 @@
+"""`make_deltawam_pre_post_processors`: LeRobot's default pipeline (rename -> batch -> device -> normalise, and
+unnormalise -> cpu). The normalisation steps are identities under `DeltaWAMConfig.normalization_mapping`: the policy
+normalises inside with the statistics it was built with. Rename and device stay, as `lerobot-eval` overrides them."""
+
+from typing import Any
+
+import torch
+from lerobot.processor import PolicyAction, PolicyProcessorPipeline, make_default_pre_post_processors
+
+from deltawam.lerobot.configuration_deltawam import DeltaWAMConfig
+
+
+def make_deltawam_pre_post_processors(
+    config: DeltaWAMConfig, dataset_stats: dict[str, dict[str, torch.Tensor]] | None = None
+) -> tuple[
+    PolicyProcessorPipeline[dict[str, Any], dict[str, Any]], PolicyProcessorPipeline[PolicyAction, PolicyAction]
+]:
+    return make_default_pre_post_processors(config, dataset_stats)

@@ -1,0 +1,166 @@
+"""The LeRobot plugin through LeRobot's own factory: config registered as `deltawam`, policy and processors found by
+naming convention, a training step on a generated dataset loaded with LeRobot's delta timestamps, select_action with
+queues that reset() clears, and save/load."""
+
+import json
+import sys
+
+import numpy as np
+import pytest
+import torch
+from deltawam.data.synthetic import write_synthetic_dataset
+from deltawam.lerobot import DeltaWAMConfig, DeltaWAMPolicy
+from lerobot.configs import PreTrainedConfig
+from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
+from lerobot.datasets.factory import resolve_delta_timestamps
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+from lerobot.policies.factory import get_policy_class, make_policy, make_pre_post_processors
+from safetensors.torch import load_file
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    root = write_synthetic_dataset(tmp_path_factory.mktemp("lerobot") / "synthetic", episodes=2, length=40,
+                                   resolution=32)  # fmt: skip
+    return root, LeRobotDatasetMetadata("local/synthetic", root=root)
+
+
+def tiny_config(**kw) -> DeltaWAMConfig:
+    return DeltaWAMConfig(preset="tiny", device="cpu", push_to_hub=False, **kw)
+
+
+def test_registered_under_lerobot_naming():
+    assert PreTrainedConfig.get_choice_class("deltawam") is DeltaWAMConfig
+    assert get_policy_class("deltawam") is DeltaWAMPolicy
+    config = tiny_config()
+    assert config.observation_delta_indices == [-6, -4, -2, 0, 2, 4, 6, 8, 10, 12]
+    assert config.action_delta_indices == list(range(-8, 16))
+    assert config.wam_config().horizon == 16 and config.wam_config().resolution == 64
+    assert tiny_config(chunk_size=8, n_action_steps=4).action_delta_indices == list(range(-8, 8))
+    with pytest.raises(ValueError, match="preset"):
+        DeltaWAMConfig(preset="huge")
+
+
+def test_train_step_and_select_action_through_lerobot_factory(dataset, tmp_path):
+    root, meta = dataset
+    config = tiny_config()
+    policy = make_policy(config, ds_meta=meta)
+    assert isinstance(policy, DeltaWAMPolicy)
+    assert policy.model.config.cameras == ("agentview", "eye_in_hand") and policy.model.config.state_dim == 9
+    # the statistics come from the dataset and live in the model
+    torch.testing.assert_close(policy.model.normalizer.action_max, torch.as_tensor(meta.stats["action"]["max"]).float())
+    pre, post = make_pre_post_processors(config, dataset_stats=meta.stats)
+
+    # LeRobot's own delta timestamps: every observation.* key at the frame offsets (pitfall 5), actions -8..15
+    data = LeRobotDataset("local/synthetic", root=root, delta_timestamps=resolve_delta_timestamps(config, meta))
+    loader = torch.utils.data.DataLoader(data, batch_size=3, shuffle=True, generator=torch.Generator().manual_seed(0))
+    batch = pre(next(iter(loader)))
+    assert batch["observation.state"].shape == (3, 10, 9) and batch["action"].shape == (3, 24, 7)
+
+    policy.train()
+    optimizer = config.get_optimizer_preset().build(policy.get_optim_params())
+    frozen = {k: v.clone() for k, v in policy.model.backbone.state_dict().items()}
+    before = {k: v.clone() for k, v in policy.model.dit.state_dict().items()}
+    loss, metrics = policy.forward(batch)
+    assert loss.dim() == 0 and torch.isfinite(loss) and "flow_loss" in metrics
+    loss.backward()
+    optimizer.step()
+    assert any(not torch.equal(before[k], v) for k, v in policy.model.dit.state_dict().items())
+    assert all(torch.equal(frozen[k], v) for k, v in policy.model.backbone.state_dict().items())
+    per_sample, _ = policy.forward(batch, reduction="none")
+    assert per_sample.shape == (3,) and torch.isfinite(per_sample).all()
+
+    # acting: one frame per call (what lerobot-eval feeds), two environments
+    policy.eval()
+    frames = LeRobotDataset("local/synthetic", root=root)
+
+    def step(i):
+        items = [frames[i], frames[40 + i]]
+        obs = {k: torch.stack([it[k] for it in items]) for k in
+               ("observation.images.agentview", "observation.images.eye_in_hand", "observation.state")}  # fmt: skip
+        obs["task"] = [it["task"] for it in items]
+        return post(policy.select_action(pre(obs)))
+
+    policy.reset()
+    first = [step(i) for i in range(10)]
+    assert all(a.shape == (2, 7) and torch.isfinite(a).all() for a in first)
+    queries = [p.last_query["step"] for p in policy._online]
+    assert queries == [8, 8]  # queried at steps 0 and 8 (n_action_steps = 8), not every step
+    assert len(policy._online[0].executed) == 8  # the executed-action history is the last K = 8
+    gripper = torch.stack(first)[..., 6]
+    lo, hi = meta.stats["action"]["min"][6], meta.stats["action"]["max"][6]
+    assert (
+        torch.isclose(gripper, torch.tensor(float(lo)))
+        .logical_or(torch.isclose(gripper, torch.tensor(float(hi))))
+        .all()
+    )
+    policy.reset()
+    assert policy._online == []
+    again = [step(i) for i in range(10)]
+    for a, b in zip(first, again, strict=True):  # a fresh episode with the same seeds acts the same
+        torch.testing.assert_close(a, b)
+    policy.reset()
+    chunk = policy.predict_action_chunk(pre(pre_obs(frames)))
+    assert chunk.shape == (1, 16, 7) and torch.isfinite(chunk).all()
+
+    # save / load through LeRobot's from_pretrained: the trained parts and statistics come back
+    policy.save_pretrained(tmp_path / "ckpt")
+    pre.save_pretrained(tmp_path / "ckpt")
+    post.save_pretrained(tmp_path / "ckpt")
+    loaded = DeltaWAMPolicy.from_pretrained(tmp_path / "ckpt")
+    for k, v in policy.model.trained_state().items():
+        torch.testing.assert_close(loaded.model.trained_state()[k], v, msg=k)
+    # lerobot-eval always overrides the rename and device steps (pitfall 3): they must be there
+    overrides = {"device_processor": {"device": "cpu"}, "rename_observations_processor": {"rename_map": {}}}
+    pre2, _ = make_pre_post_processors(loaded.config, pretrained_path=str(tmp_path / "ckpt"),
+                                       preprocessor_overrides=overrides)  # fmt: skip
+    loaded.reset()
+    policy.reset()
+    obs = pre_obs(frames)
+    torch.testing.assert_close(loaded.select_action(pre2(obs)), policy.select_action(pre(obs)))
+
+
+def pre_obs(frames) -> dict:
+    item = frames[5]
+    obs = {k: item[k][None] for k in ("observation.images.agentview", "observation.images.eye_in_hand",
+                                      "observation.state")}  # fmt: skip
+    obs["task"] = [item["task"]]
+    return obs
+
+
+def test_lerobot_train_cli_drives_the_policy(dataset, tmp_path, monkeypatch):
+    """`lerobot-train --policy.type=deltawam --policy.discover_packages_path=deltawam.lerobot` (LeRobot's own entry
+    point, in this process), then its checkpoint loaded back the way lerobot-eval does (`--policy.path`)."""
+    from lerobot.scripts import lerobot_train
+
+    root, meta = dataset
+    run = tmp_path / "run"
+    argv = ["lerobot-train", "--policy.type=deltawam", "--policy.discover_packages_path=deltawam.lerobot",
+            "--policy.preset=tiny", "--policy.device=cpu", "--policy.push_to_hub=false", "--policy.n_action_steps=4",
+            "--dataset.repo_id=local/synthetic", f"--dataset.root={root}", "--steps=2", "--batch_size=2",
+            f"--output_dir={run}", "--num_workers=0", "--save_freq=2", "--log_freq=1",
+            "--wandb.enable=false"]  # fmt: skip
+    monkeypatch.setattr(sys, "argv", argv)
+    lerobot_train.main()
+    ckpt = run / "checkpoints" / "last" / "pretrained_model"
+    assert json.loads((ckpt.parent / "training_state" / "training_step.json").read_text())["step"] == 2
+    config = PreTrainedConfig.from_pretrained(ckpt)
+    assert isinstance(config, DeltaWAMConfig) and config.cameras == ["agentview", "eye_in_hand"]
+    config.pretrained_path = ckpt
+    policy = make_policy(config, ds_meta=meta)
+    saved = load_file(ckpt / "model.safetensors")
+    for k, v in policy.model.trained_state().items():
+        torch.testing.assert_close(v, saved["model." + k], msg=k)
+    pre, post = make_pre_post_processors(config, pretrained_path=str(ckpt),
+                                         preprocessor_overrides={"device_processor": {"device": "cpu"}})  # fmt: skip
+    policy.reset()
+    frames = LeRobotDataset("local/synthetic", root=root)
+    actions = [post(policy.select_action(pre(pre_obs(frames)))) for _ in range(5)]
+    assert all(a.shape == (1, 7) for a in actions) and policy._online[0].last_query["step"] == 4  # every 4 steps
+
+
+def test_wrong_features_are_refused(dataset):
+    _, meta = dataset
+    with pytest.raises(ValueError, match="cameras"):
+        make_policy(tiny_config(cameras=["front", "wrist"]), ds_meta=meta)
+    assert np.isfinite(meta.stats["action"]["max"]).all()
