@@ -13,6 +13,8 @@ import numpy as np
 import pytest
 import torch
 from action_dit import ChunkExecutor, ExecutorConfig
+from deltatok.commands import parse_command
+from deltawam import cli
 from deltawam.config import WAMConfig
 from deltawam.deploy import DeployConfig, cameras_of, deploy
 from deltawam.deploy.timeline import ChunkTimeline, LateChunk
@@ -111,6 +113,9 @@ def test_timeline_places_late_chunks_at_their_query_step():
 
 
 def test_cameras_are_named_for_the_policy():
+    parsed, _ = parse_command("deltawam", cli.resolve(["deploy"]), ["deploy", "--camera", "front=0", "--camera",
+                                                                     "wrist=2", "--hz", "30", "--dry-run"])  # fmt: skip
+    assert (parsed.robot, parsed.camera, parsed.hz, parsed.dry_run) == ("piper", ("front=0", "wrist=2"), 30.0, True)
     assert cameras_of(DeployConfig(robot="piper-sim"), ("front", "wrist")) == {"front": "render", "wrist": "render"}
     real = DeployConfig(robot="piper", camera=("front=0", "wrist=/dev/video2"))
     assert cameras_of(real, ("front", "wrist")) == {"front": "0", "wrist": "/dev/video2"}

@@ -49,8 +49,8 @@ class DeployConfig:
 
     @classmethod
     def paper(cls) -> DeployConfig:
-        """The paper's real-robot setup: the PiPER at 30 Hz, front + wrist cameras."""
-        return cls(robot="piper", camera=("front=0", "wrist=2"))
+        """The paper's real-robot setup: the PiPER over CAN at 30 Hz (give --camera front=DEV --camera wrist=DEV)."""
+        return cls(robot="piper")
 
     @classmethod
     def tiny(cls) -> DeployConfig:
