@@ -1,0 +1,98 @@
+"""`DemoConfig`: what `deltawam demo` records, trains and evaluates, with the default (`paper`, the one the README's
+first command runs) and `tiny` (the end-to-end test) presets."""
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Self
+
+from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
+
+from deltatok import BackboneConfig, DeltaTokConfig
+from deltawam.config import TINY_TEXT, WAMConfig
+
+
+def demo_model(resolution: int = 96) -> WAMConfig:
+    """The demo's policy: a randomly initialised DINOv3-architecture ViT (2 blocks, width 64: no pretrained weights can
+    be had offline), the tiny DeltaTok (trained by the demo), a tiny DeltaWorld (trained from scratch) and a small
+    Action DiT, both views at `resolution` px. The text encoder is the tiny random T5 with room for the whole
+    instruction: the built-in task's instructions take 19-32 tiny-BPE tokens and name the target colour near the end,
+    so a shorter limit would cut off the one word that says where the block goes."""
+    return WAMConfig(
+        backbone=BackboneConfig.tiny(),
+        tokenizer="",  # the demo sets its trained tokenizer here
+        tokenizer_config=DeltaTokConfig.tiny(),
+        world="",
+        world_config=DeltaWorldConfig.tiny(),
+        text=TextEncoderConfig(model=TINY_TEXT, max_length=48),
+        resolution=resolution,
+        dit_width=128,
+        dit_depth=3,
+        dit_heads=4,
+    )
+
+
+@dataclass
+class DemoConfig:
+    """`deltawam demo`: expert demonstrations -> DeltaTok -> DeltaWorld -> policy -> closed-loop evaluation -> report.
+    Every stage writes its own folder under `out` and is skipped on a rerun once finished (resumable)."""
+
+    out: str = "runs/demo"
+    model: WAMConfig = field(default_factory=demo_model)
+    # -- data: the built-in task's scripted expert (deltawam data record) ------------------------------------------
+    episodes: int = 100  # successful expert episodes to train on (seeds 0, 1, ...)
+    heldout_episodes: int = 10  # expert episodes for the prediction metrics, from `heldout_seed` on
+    heldout_seed: int = 100_000
+    # -- stage 0: DeltaTok (deltatok train) -------------------------------------------------------------------------
+    tokenizer_steps: int = 300
+    tokenizer_batch: int = 16
+    tokenizer_lr: float = 1e-3
+    # -- stage 1: DeltaWorld (deltawam train world) -----------------------------------------------------------------
+    world_steps: int = 300
+    world_batch: int = 16
+    world_candidates: int = 16  # Best-of-Many K
+    world_lr: float = 1e-3
+    # -- stage 2: the Action DiT (deltawam train policy) ------------------------------------------------------------
+    policy_steps: int = 1500
+    policy_batch: int = 32
+    policy_lr: float = 3e-4
+    policy_rollouts: int = 4  # DeltaWorld branches per sample
+    # -- closed-loop evaluation (deltawam eval / deltawam_envs.evaluate) ------------------------------------------
+    trials: int = 50  # episodes per policy
+    eval_seed: int = 7  # episodes are seeded from this (the training episodes use seeds 0 ... episodes-1)
+    workers: int = 0  # 0: episodes run in this process; n: n spawned worker processes
+    max_steps: int | None = None  # None: the task's limit (150 steps)
+    videos: int = 2  # rollout videos per policy
+    # -- the analysis of the paper (section 4): a separate, longer run -------------------------------------------
+    ablations: bool = False  # also: decoded-future-DINO policy, and the main policy at future steps `sweep`
+    sweep: tuple[int, ...] = (0, 2, 4, 6)
+    # -- machine --------------------------------------------------------------------------------------------------
+    device: str = "cpu"
+    threads: int = 0  # torch threads; 0: torch's default (one per core)
+    seed: int = 0
+
+    @classmethod
+    def paper(cls) -> Self:
+        """The default demo (the README's first command): at most 20 minutes on 2 CPU cores."""
+        return cls()
+
+    @classmethod
+    def tiny(cls) -> Self:
+        """A smoke run of every stage in about a minute (the end-to-end test): results mean nothing."""
+        return cls(
+            out="runs/demo-tiny",
+            model=dataclasses.replace(demo_model(32), dit_width=32, dit_depth=1, dit_heads=2),
+            episodes=3,
+            heldout_episodes=2,
+            tokenizer_steps=4,
+            tokenizer_batch=4,
+            world_steps=4,
+            world_batch=2,
+            world_candidates=2,
+            policy_steps=4,
+            policy_batch=4,
+            policy_rollouts=2,
+            trials=2,
+            max_steps=12,
+            videos=1,
+            sweep=(0, 6),
+        )

@@ -1,0 +1,248 @@
+"""The demo's report folder: `index.md` (the page), `results.json` (every figure on the page), `success.png`,
+`curves.png`, `prediction.png`, `future_steps.png` (with `--ablations`) and `videos/` (rollouts of each policy)."""
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+from deltatok.hub import atomic_write
+
+GOAL = 0.8  # the issue's goal: the DeltaWAM policy succeeds in at least 80% of episodes
+LABELS = {"expert": "scripted expert", "deltawam": "DeltaWAM (delta tokens)", "current-dino": "current DINO only",
+          "decoded-future-dino": "decoded future DINO"}  # fmt: skip
+
+
+def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95% Wilson score interval of a success rate."""
+    if n == 0:
+        return (math.nan, math.nan)
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def read_jsonl(path: Path) -> list[dict]:
+    if not path.is_file():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_success(policies: dict[str, dict], path: Path) -> None:
+    plt = _plt()
+    names = list(policies)
+    rates = [policies[n]["success_rate"] for n in names]
+    cis = [wilson(policies[n]["successes"], policies[n]["episodes"]) for n in names]
+    err = [
+        [r - lo for r, (lo, _) in zip(rates, cis, strict=True)],
+        [hi - r for r, (_, hi) in zip(rates, cis, strict=True)],
+    ]
+    fig, ax = plt.subplots(figsize=(1.6 + 1.5 * len(names), 3.4))
+    colors = ["0.55", "C0", "C1", "C2"][: len(names)]
+    ax.bar(range(len(names)), rates, yerr=err, capsize=4, color=colors)
+    for i, n in enumerate(names):
+        ax.text(i, rates[i] + 0.02, f"{policies[n]['successes']}/{policies[n]['episodes']}", ha="center", fontsize=8)
+    ax.axhline(GOAL, color="k", ls=":", lw=1, label=f"goal {GOAL:.0%}")
+    ax.set_xticks(range(len(names)), [LABELS.get(n, n).replace(" (", "\n(") for n in names], fontsize=8)
+    ax.set_ylim(0, 1.12)
+    ax.set_ylabel("success rate (95% Wilson interval)")
+    ax.set_title("built-in pick-and-place, closed loop", fontsize=10)
+    ax.legend(fontsize=8, loc="upper right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_curves(curves: dict[str, list[dict]], path: Path) -> None:
+    """One panel per training stage: the loss against the step (and the tokenizer's copy-previous baseline)."""
+    plt = _plt()
+    stages = [s for s in ("tokenizer", "world", "policy") if any(k.startswith(s) for k in curves)]
+    fig, axes = plt.subplots(1, max(1, len(stages)), figsize=(4.2 * max(1, len(stages)), 3.2))
+    axes = [axes] if len(stages) <= 1 else list(axes)
+    titles = {"tokenizer": "DeltaTok (log-cosh on DINO maps)", "world": "DeltaWorld (Best-of-Many smooth-L1)",
+              "policy": "Action DiT (flow matching)"}  # fmt: skip
+    for ax, stage in zip(axes, stages, strict=False):
+        for name, rows in curves.items():
+            if not name.startswith(stage):
+                continue
+            rows = [r for r in rows if "loss" in r and "step" in r]
+            label = name.split(":", 1)[1] if ":" in name else "loss"
+            ax.plot([r["step"] for r in rows], [r["loss"] for r in rows], label=label)
+            if stage == "tokenizer" and rows and "copy_prev" in rows[0]:
+                ax.plot([r["step"] for r in rows], [r["copy_prev"] for r in rows], "k--", label="copy previous")
+        ax.set_title(titles[stage], fontsize=9)
+        ax.set_xlabel("step")
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_future_steps(sweep: dict[int, dict], trained: int, path: Path) -> None:
+    """Success against the number of predicted future steps per view at test time (the paper's test-time ablation)."""
+    plt = _plt()
+    steps = sorted(sweep)
+    rates = [sweep[s]["success_rate"] for s in steps]
+    cis = [wilson(sweep[s]["successes"], sweep[s]["episodes"]) for s in steps]
+    fig, ax = plt.subplots(figsize=(4.4, 3.2))
+    ax.fill_between(steps, [c[0] for c in cis], [c[1] for c in cis], color="C0", alpha=0.15, label="95% interval")
+    ax.plot(steps, rates, "C0-o", label="built-in task")
+    ax.axvline(trained, color="k", ls="--", lw=1, label=f"trained ({trained} steps)")
+    ax.set_xticks(steps)
+    ax.set_xlabel("predicted future steps per view (test time)")
+    ax.set_ylabel("success rate")
+    ax.set_ylim(0, 1.05)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def copy_videos(eval_folder: Path, name: str, dest: Path) -> list[str]:
+    out = []
+    for i, video in enumerate(sorted((eval_folder / "videos").glob("*.mp4"))):
+        target = dest / f"{name}-{i}.mp4"
+        shutil.copyfile(video, target)
+        out.append(f"videos/{target.name}")
+    return out
+
+
+def prediction_table(summary: dict) -> list[str]:
+    horizons = summary["horizon"]
+    lines = ["| metric | method | " + " | ".join(f"+{h}" for h in horizons) + " |",
+             "|---|---|" + "---|" * len(horizons)]  # fmt: skip
+    names = {"copy_last": "copy last", "best_of_k": f"best of {summary['num_samples']}",
+             "mean_of_k": f"mean of {summary['num_samples']}", "per_sample": "one sample",
+             "decoded_gt_tokens": "true tokens, decoded"}  # fmt: skip
+    for metric in ("mse", "cosine"):
+        for method, values in summary[metric].items():
+            lines.append(f"| {metric} | {names.get(method, method)} | " + " | ".join(f"{v:.4f}" for v in values) + " |")
+    return lines
+
+
+def verdict(policies: dict[str, dict]) -> str:
+    ours = policies["deltawam"]
+    rate = ours["success_rate"]
+    lo, hi = wilson(ours["successes"], ours["episodes"])
+    reached = "reached" if rate >= GOAL else "**not reached**"
+    return (f"Goal ({GOAL:.0%} success for the DeltaWAM policy): {reached}: {ours['successes']}/{ours['episodes']} "
+            f"= {rate:.0%} (95% interval {lo:.0%}-{hi:.0%}).")  # fmt: skip
+
+
+def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: dict) -> Path:
+    """Gathers every stage's output into `paths.report`; returns the folder."""
+    report = paths.report
+    (report / "videos").mkdir(parents=True, exist_ok=True)
+    policies = {k: v["result"] for k, v in results.items() if isinstance(v, dict) and "result" in v
+                and not k.startswith("deltawam-f")}  # fmt: skip
+    sweep_results = {int(s): r["result"] for s, r in sweep.items()}
+    records = [(p, json.loads(p.read_text())) for p in paths.out.rglob("stage.json") if report not in p.parents]
+    records.sort(key=lambda pr: pr[1].get("finished_unix", 0.0))  # in the order they ran
+    stages = {str(p.parent.relative_to(paths.out)): round(r["wall_s"], 1) for p, r in records}
+
+    curves = {"tokenizer": read_jsonl(paths.tokenizer / "metrics.jsonl"),
+              "world": read_jsonl(paths.world / "metrics.jsonl")}  # fmt: skip
+    for variant in policies:
+        if variant != "expert":
+            curves[f"policy:{LABELS.get(variant, variant)}"] = read_jsonl(paths.policy(variant) / "metrics.jsonl")
+    plot_success(policies, report / "success.png")
+    plot_curves(curves, report / "curves.png")
+    pred = prediction["result"]
+    shutil.copyfile(paths.prediction / "metrics.png", report / "prediction.png")
+    if sweep_results:
+        plot_future_steps(sweep_results, results["sweep_trained_steps"], report / "future_steps.png")
+    videos = {name: copy_videos(paths.evaluation(name), name, report / "videos") for name in policies}
+
+    summary = {
+        "goal": GOAL,
+        "goal_reached": policies["deltawam"]["success_rate"] >= GOAL,
+        "success": {k: {**v, "wilson95": wilson(v["successes"], v["episodes"])} for k, v in policies.items()},
+        "future_steps_sweep": {str(k): v for k, v in sweep_results.items()},
+        "prediction": pred,
+        "stage_wall_s": stages,
+        "this_run": run,
+        "videos": videos,
+        "config": json.loads(json.dumps(cfg, default=lambda o: o.__dict__)),
+    }
+    atomic_write(report / "results.json", lambda p: Path(p).write_text(json.dumps(summary, indent=2) + "\n"))
+    page = render_page(cfg, policies, sweep_results, results.get("sweep_trained_steps"), pred, stages, run, videos)
+    atomic_write(report / "index.md", lambda p: Path(p).write_text(page))
+    return report
+
+
+def render_page(cfg, policies, sweep, trained, pred, stages, run, videos) -> str:
+    m = cfg.model
+    lines = ["# DeltaWAM demo: the built-in pick-and-place task", "",
+             verdict(policies), "",
+             "| policy | success | episodes | 95% interval | mean steps |", "|---|---|---|---|---|"]  # fmt: skip
+    for name, r in policies.items():
+        lo, hi = wilson(r["successes"], r["episodes"])
+        steps = f"{r['mean_steps']:.0f}" if r.get("mean_steps") is not None else "-"
+        lines.append(f"| {LABELS.get(name, name)} | {r['success_rate']:.0%} | {r['episodes']} | {lo:.0%}-{hi:.0%} "
+                     f"| {steps} |")  # fmt: skip
+    lines += ["", "![success rates](success.png)", ""]
+    lines += [
+        "## What ran",
+        "",
+        f"- {cfg.episodes} expert demonstrations (seeds {cfg.seed}..{cfg.seed + cfg.episodes - 1}) recorded as a "
+        f"LeRobot v3 dataset at {m.resolution} px, views {', '.join(m.cameras)}; evaluation episodes are seeded from "
+        f"{cfg.eval_seed} (other layouts than the training ones).",
+        f"- Backbone: a **randomly initialised** DINOv3-architecture ViT ({m.backbone.num_layers} blocks, width "
+        f"{m.backbone.hidden_size}, patch {m.backbone.patch_size}); no pretrained weights can be had offline, so the "
+        "features are random projections of the patches, frozen like the real backbone would be.",
+        f"- DeltaTok tiny ({cfg.tokenizer_steps} steps), DeltaWorld tiny from scratch ({cfg.world_steps} steps, "
+        f"Best-of-{cfg.world_candidates}), Action DiT {m.dit_depth} x {m.dit_width} ({cfg.policy_steps} steps, batch "
+        f"{cfg.policy_batch}, {cfg.policy_rollouts} DeltaWorld branches per sample). The current-DINO-only policy has "
+        "the same training and inference; it sees no predicted future.",
+        f"- Closed loop: {cfg.trials} episodes per policy, at most {cfg.max_steps or 150} steps, {m.execute} actions "
+        f"executed per chunk of {m.horizon}, {m.flow_steps} Euler steps.",
+        "",
+        "## Training curves",
+        "",
+        "![loss curves](curves.png)",
+        "",
+        "## Prediction quality against copy-last",
+        "",
+        f"DeltaWorld's forecasts on {pred['num_clips']} clips of held-out expert episodes (seeds from "
+        f"{cfg.heldout_seed}), decoded to DINO maps by DeltaTok, against copying the last context frame, per horizon "
+        f"(steps of {m.stride / m.fps:.1f} s).",
+        "",
+        *prediction_table(pred),
+        "",
+        "![prediction vs copy-last](prediction.png)",
+        "",
+    ]
+    if sweep:
+        lines += ["## Future steps at test time", "",
+                  f"The DeltaWAM policy (trained with {trained} future steps per view) evaluated with fewer predicted "
+                  "steps, as in the paper's test-time ablation (figure 'Training and Test Ablations' (b)).", "",
+                  "| future steps | success | episodes |", "|---|---|---|"]  # fmt: skip
+        for s in sorted(sweep):
+            lines.append(f"| {s} | {sweep[s]['success_rate']:.0%} | {sweep[s]['episodes']} |")
+        lines += ["", "![success vs future steps](future_steps.png)", ""]
+    lines += ["## Rollout videos", ""]
+    for name, files in videos.items():
+        links = ", ".join(f"[{Path(f).name}]({f})" for f in files) or "none"
+        lines.append(f"- {LABELS.get(name, name)}: {links}")
+    ms, me = run["machine_start"], run["machine_end"]
+    lines += ["", "## Time and machine", "",
+              f"This invocation: {run['wall_s'] / 60:.1f} min (finished stages are skipped on a rerun). Machine: "
+              f"{ms['cpu']}, {ms['cores']} cores, torch threads {ms['torch_threads']}; load average "
+              f"{ms['load_average'][0]:.1f} at the start, {me['load_average'][0]:.1f} at the end.", "",
+              "| stage folder | wall s (when it ran) |", "|---|---|"]  # fmt: skip
+    lines += [f"| {k} | {v:.0f} |" for k, v in stages.items()]
+    lines.append(f"| total | {sum(stages.values()):.0f} |")
+    return "\n".join(lines) + "\n"

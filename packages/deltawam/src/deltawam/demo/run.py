@@ -1,0 +1,294 @@
+"""`deltawam demo`: the main job on the built-in task, as a chain of the project's own commands.
+
+    record (deltawam data record)  ->  DeltaTok (deltatok train)  ->  DeltaWorld (deltawam train world)
+    ->  policy, and the current-DINO-only policy (deltawam train policy)  ->  closed loop (deltawam eval; the expert
+    through deltawam_envs.evaluate)  ->  prediction quality against copy-last (deltaworld eval)  ->  report
+
+Each stage writes its own folder under `out` and is skipped once finished (`stages.run_stage`); an interrupted stage
+resumes through its command's own resume (checkpoints, dataset journal, episode log). `--ablations` adds the paper's
+analysis (section 4): the decoded-future-DINO policy and the main policy at the future steps of `sweep`.
+"""
+
+import dataclasses
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import torch
+
+from deltawam.demo.config import DemoConfig
+from deltawam.demo.stages import finished, run_stage
+
+VARIANTS = {"deltawam": "delta_tokens", "current-dino": "current_dino", "decoded-future-dino": "decoded_future_dino"}
+
+
+class Paths:
+    def __init__(self, out: str | Path):
+        self.out = Path(out)
+        self.data = self.out / "data" / "train"
+        self.heldout = self.out / "data" / "heldout"
+        self.tokenizer = self.out / "tokenizer"
+        self.world = self.out / "world"
+        self.prediction = self.out / "prediction"
+        self.report = self.out / "report"
+
+    def policy(self, variant: str) -> Path:
+        return self.out / ("policy" if variant == "deltawam" else f"policy-{variant}")
+
+    def evaluation(self, name: str) -> Path:
+        return self.out / "eval" / name
+
+
+def checkpoint_of(folder: Path) -> Path | None:
+    latest = folder / "checkpoints" / "latest"
+    return latest if latest.exists() else None
+
+
+# -- stages ------------------------------------------------------------------------------------------------------
+def record_stage(cfg: DemoConfig, paths: Paths, heldout: bool) -> dict:
+    from deltawam.data.record import RecordConfig, record
+
+    folder = paths.heldout if heldout else paths.data
+    n, seed = (cfg.heldout_episodes, cfg.heldout_seed) if heldout else (cfg.episodes, cfg.seed)
+    rc = RecordConfig(episodes=n, out=str(folder), resolution=cfg.model.resolution, cameras=cfg.model.cameras,
+                      seed=seed, commit_every=max(1, min(25, n)))  # fmt: skip
+    settings = {"episodes": n, "seed": seed, "resolution": rc.resolution, "cameras": list(rc.cameras)}
+    return run_stage("record held-out" if heldout else "record", folder, settings, lambda: record(rc))
+
+
+def tokenizer_stage(cfg: DemoConfig, paths: Paths) -> Path:
+    from deltatok.data import PairConfig
+    from deltatok.train import TrainConfig
+    from deltatok.train import train as train_tokenizer
+
+    m = cfg.model
+    tc = TrainConfig(
+        data=PairConfig(
+            source=str(paths.data), resolution=m.resolution, crop_scale=(0.8, 1.0), flip=False, seed=cfg.seed
+        ),  # fmt: skip
+        backbone=m.backbone,
+        model=m.tokenizer_config,
+        out=str(paths.tokenizer),
+        steps=cfg.tokenizer_steps,
+        batch_size=cfg.tokenizer_batch,
+        lr=cfg.tokenizer_lr,
+        warmup_steps=min(50, max(1, cfg.tokenizer_steps // 10)),
+        grad_clip=1.0,
+        black_pair_prob=0.1,
+        bf16=False,
+        num_workers=0,
+        log_every=max(1, min(10, cfg.tokenizer_steps // 4)),
+        save_every=max(1, cfg.tokenizer_steps // 3),
+        resume=checkpoint_of(paths.tokenizer) is not None,
+        device=cfg.device,
+        seed=cfg.seed,
+    )
+    settings = {"steps": tc.steps, "batch": tc.batch_size, "lr": tc.lr, "backbone": dataclasses.asdict(m.backbone),
+                "tokenizer": m.tokenizer_config.to_dict(), "data": str(paths.data)}  # fmt: skip
+    run_stage("tokenizer", paths.tokenizer, settings, lambda: str(train_tokenizer(tc)))
+    return paths.tokenizer / "model"
+
+
+def world_stage(cfg: DemoConfig, paths: Paths, model) -> Path:
+    from deltawam.train.world import WorldStageConfig
+    from deltawam.train.world import train as train_world
+
+    wc = WorldStageConfig(
+        sources=[str(paths.data)],
+        model=model,
+        out=str(paths.world),
+        steps=cfg.world_steps,
+        batch_size=cfg.world_batch,
+        lr=cfg.world_lr,
+        weight_decay=0.01,
+        warmup_steps=min(50, max(1, cfg.world_steps // 10)),
+        num_candidates=cfg.world_candidates,
+        candidate_chunk=cfg.world_candidates,
+        fixed_stride=model.stride,  # the policy's clip spacing: context and future 0.1 s apart
+        augment=False,
+        cache=str(paths.out / "cache" / "world-tokens"),
+        bf16=False,
+        num_workers=0,
+        log_every=max(1, min(10, cfg.world_steps // 4)),
+        save_every=max(1, cfg.world_steps // 3),
+        resume=checkpoint_of(paths.world) is not None,
+        device=cfg.device,
+        seed=cfg.seed,
+    )
+    settings = {"steps": wc.steps, "batch": wc.batch_size, "lr": wc.lr, "candidates": wc.num_candidates,
+                "model": model.to_dict(), "data": str(paths.data)}  # fmt: skip
+    run_stage("world", paths.world, settings, lambda: str(train_world(wc)))
+    return paths.world / "model"
+
+
+def policy_stage(cfg: DemoConfig, paths: Paths, model, world: Path, variant: str) -> Path:
+    from deltawam.train.policy import PolicyStageConfig
+    from deltawam.train.policy import train as train_policy
+
+    folder = paths.policy(variant)
+    model = dataclasses.replace(model, conditioning=VARIANTS[variant])
+    pc = PolicyStageConfig(
+        sources=[str(paths.data)],
+        model=model,
+        world=str(world),
+        out=str(folder),
+        steps=cfg.policy_steps,
+        batch_size=cfg.policy_batch,
+        grad_accum=1,
+        lr=cfg.policy_lr,
+        warmup_steps=min(200, max(1, cfg.policy_steps // 10)),
+        num_rollouts=cfg.policy_rollouts,
+        cache=str(paths.out / "cache" / "policy-frames"),
+        bf16=False,
+        num_workers=0,
+        log_every=max(1, min(10, cfg.policy_steps // 4)),
+        save_every=max(1, cfg.policy_steps // 3),
+        resume=checkpoint_of(folder) is not None,
+        device=cfg.device,
+        seed=cfg.seed,
+    )
+    settings = {"steps": pc.steps, "batch": pc.batch_size, "lr": pc.lr, "rollouts": pc.num_rollouts,
+                "model": model.to_dict(), "world": str(world), "data": str(paths.data)}  # fmt: skip
+    run_stage(f"policy ({variant})", folder, settings, lambda: str(train_policy(pc)))
+    return folder / "model"
+
+
+def eval_settings(cfg: DemoConfig) -> dict:
+    return {"trials": cfg.trials, "seed": cfg.eval_seed, "max_steps": cfg.max_steps, "videos": cfg.videos,
+            "resolution": cfg.model.resolution}  # fmt: skip
+
+
+def expert_eval_stage(cfg: DemoConfig, paths: Paths) -> dict:
+    from deltawam_envs import PickPlaceExpert
+    from deltawam_envs import evaluate as envs_evaluate
+
+    folder = paths.evaluation("expert")
+
+    def work():
+        envs_evaluate(PickPlaceExpert(), "builtin", trials=cfg.trials, seeds=(cfg.eval_seed,),
+                                workers=cfg.workers, resolution=cfg.model.resolution, max_steps=cfg.max_steps,
+                                videos_per_task=cfg.videos, out_dir=str(folder))  # fmt: skip
+        return summary_success(folder)
+
+    return run_stage("eval expert", folder, eval_settings(cfg), work)
+
+
+def policy_eval_stage(cfg: DemoConfig, paths: Paths, name: str, checkpoint: Path, future_steps: int | None) -> dict:
+    from deltawam.evaluate import EvalConfig, evaluate
+
+    folder = paths.evaluation(name)
+    ec = EvalConfig(checkpoint=str(checkpoint), env="builtin", future_steps=future_steps, trials=cfg.trials,
+                    seeds=(cfg.eval_seed,), workers=cfg.workers, max_steps=cfg.max_steps, device=cfg.device,
+                    seed=cfg.seed, videos_per_task=cfg.videos, out_dir=str(folder))  # fmt: skip
+
+    def work():
+        evaluate(ec)
+        return summary_success(folder)
+
+    settings = eval_settings(cfg) | {"checkpoint": str(checkpoint), "future_steps": future_steps,
+                                     "trained": finished(checkpoint.parent)["finished"]}  # fmt: skip
+    return run_stage(f"eval {name}", folder, settings, work)
+
+
+def prediction_stage(cfg: DemoConfig, paths: Paths, world: Path) -> dict:
+    """DeltaWorld's forecasts on the held-out episodes against copy-last, per horizon (deltaworld eval)."""
+    from deltaworld.data import ClipConfig
+    from deltaworld.evaluate import EvalConfig, evaluate
+
+    m = cfg.model
+    ec = EvalConfig(
+        data=ClipConfig(
+            sources=[str(paths.heldout)],
+            cameras=list(m.cameras),
+            num_frames=m.context + m.max_future_steps,
+            resolution=m.resolution,
+            fixed_stride=m.stride,
+            augment=False,
+            flip=False,
+            seed=1,
+        ),  # fmt: skip
+        world=str(world),
+        context=m.context,
+        horizon=m.max_future_steps,
+        samples=8,
+        num_clips=32 if cfg.trials >= 10 else 4,
+        batch_size=8,
+        out=str(paths.prediction),
+    )
+    settings = {"world": str(world), "trained": finished(paths.world)["finished"], "clips": ec.num_clips,
+                "samples": ec.samples}  # fmt: skip
+    return run_stage("prediction", paths.prediction, settings, lambda: evaluate(ec))
+
+
+def summary_success(folder: Path) -> dict:
+    """Successes and episodes of an evaluation folder, from its episode log (errors count as failures)."""
+    rows = [json.loads(line) for line in (folder / "episodes.jsonl").read_text().splitlines() if line.strip()]
+    successes = sum(bool(r.get("success")) for r in rows)
+    errors = sum(r.get("status") != "ok" for r in rows)
+    steps = [r["steps"] for r in rows if r.get("status") == "ok"]
+    return {"successes": successes, "episodes": len(rows), "errors": errors, "success_rate": successes / len(rows),
+            "mean_steps": sum(steps) / len(steps) if steps else None}  # fmt: skip
+
+
+# -- the whole job -----------------------------------------------------------------------------------------------
+def machine() -> dict:
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
+    cpu = platform.processor() or platform.machine()
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+        names = [ln.split(":", 1)[1].strip() for ln in lines if ln.startswith("model name")]
+        cpu = names[0] if names else cpu
+    except OSError:
+        pass
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "torch_threads": torch.get_num_threads(),
+        "load_average": load,
+        "cuda_available": torch.cuda.is_available(),
+    }
+
+
+def demo(cfg: DemoConfig) -> Path:
+    """Runs (or resumes) every stage and writes the report; returns the report folder."""
+    from deltawam.demo.report import write_report
+
+    if cfg.threads > 0:
+        torch.set_num_threads(cfg.threads)
+    if cfg.model.tokenizer or cfg.model.world:
+        raise ValueError("the demo trains its own tokenizer and world model: leave --model.tokenizer and "
+                         "--model.world empty")  # fmt: skip
+    paths = Paths(cfg.out)
+    paths.out.mkdir(parents=True, exist_ok=True)
+    (paths.out / "demo_config.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=2, default=str) + "\n")
+    start = time.perf_counter()
+    at_start = machine()
+
+    record_stage(cfg, paths, heldout=False)
+    record_stage(cfg, paths, heldout=True)
+    tokenizer = tokenizer_stage(cfg, paths)
+    model = dataclasses.replace(cfg.model, tokenizer=str(tokenizer))
+    world = world_stage(cfg, paths, model)
+    variants = ["deltawam", "current-dino"] + (["decoded-future-dino"] if cfg.ablations else [])
+    policies = {v: policy_stage(cfg, paths, model, world, v) for v in variants}
+
+    results = {"expert": expert_eval_stage(cfg, paths)}
+    for v in variants:
+        results[v] = policy_eval_stage(cfg, paths, v, policies[v], None)
+    sweep = {}
+    if cfg.ablations:
+        trained = model.max_future_steps
+        for steps in cfg.sweep:
+            name = "deltawam" if steps == model.future_steps else f"deltawam-f{steps}"
+            sweep[steps] = (
+                results[name] if name in results else policy_eval_stage(cfg, paths, name, policies["deltawam"], steps)
+            )
+        results["sweep_trained_steps"] = trained
+    prediction = prediction_stage(cfg, paths, world)
+
+    run = {"wall_s": time.perf_counter() - start, "machine_start": at_start, "machine_end": machine()}
+    report = write_report(cfg, paths, results, sweep, prediction, run)
+    print(f"[demo] report: {report / 'index.md'}")
+    return report

@@ -1,0 +1,73 @@
+"""`deltawam demo`: the stage bookkeeping (skip, refuse, resume) and one very small end-to-end run of every stage."""
+
+import dataclasses
+import json
+
+import pytest
+from deltawam.demo import DemoConfig, demo
+from deltawam.demo.report import wilson
+from deltawam.demo.stages import MARKER, StageMismatch, run_stage
+
+
+def test_a_finished_stage_is_skipped_and_other_settings_are_refused(tmp_path):
+    calls = []
+    first = run_stage("s", tmp_path / "s", {"steps": 3, "sizes": (1, 2)}, lambda: calls.append(1) or {"x": 1})
+    assert calls == [1] and not first["skipped"] and first["result"] == {"x": 1}
+    again = run_stage("s", tmp_path / "s", {"steps": 3, "sizes": [1, 2]}, lambda: calls.append(2))
+    assert calls == [1] and again["skipped"] and again["result"] == {"x": 1}
+    with pytest.raises(StageMismatch, match="steps"):
+        run_stage("s", tmp_path / "s", {"steps": 4, "sizes": [1, 2]}, lambda: calls.append(3))
+    assert calls == [1]
+
+
+def test_a_stage_that_fails_leaves_no_marker_and_runs_again(tmp_path):
+    def boom():
+        (tmp_path / "s" / "partial").write_text("half")
+        raise RuntimeError("killed")
+
+    with pytest.raises(RuntimeError):
+        run_stage("s", tmp_path / "s", {}, boom)
+    assert not (tmp_path / "s" / MARKER).exists()
+    record = run_stage("s", tmp_path / "s", {}, lambda: "ok")
+    assert record["resumed"] and record["result"] == "ok"
+
+
+def test_wilson_interval():
+    lo, hi = wilson(40, 50)
+    assert 0.66 < lo < 0.8 < hi < 0.9
+    assert wilson(0, 10)[0] == 0.0 and wilson(10, 10)[1] == 1.0
+
+
+@pytest.mark.slow
+def test_tiny_demo_writes_the_report_and_a_rerun_skips_every_stage(tmp_path, capsys):
+    cfg = dataclasses.replace(DemoConfig.tiny(), out=str(tmp_path / "demo"), ablations=True)
+    report = demo(cfg)
+    for name in ("index.md", "results.json", "success.png", "curves.png", "prediction.png", "future_steps.png"):
+        assert (report / name).is_file() and (report / name).stat().st_size > 0, name
+    results = json.loads((report / "results.json").read_text())
+    assert set(results["success"]) == {"expert", "deltawam", "current-dino", "decoded-future-dino"}
+    for name, r in results["success"].items():
+        assert r["episodes"] == cfg.trials, name
+        assert 0 <= r["successes"] <= r["episodes"]
+    assert sorted(results["future_steps_sweep"]) == ["0", "6"]
+    assert len(results["prediction"]["mse"]["copy_last"]) == cfg.model.max_future_steps
+    videos = sorted(p.name for p in (report / "videos").glob("*.mp4"))
+    assert {"expert-0.mp4", "deltawam-0.mp4", "current-dino-0.mp4"} <= set(videos)
+    page = (report / "index.md").read_text()
+    assert "not reached" in page or "reached" in page
+    assert "![success rates](success.png)" in page and "future_steps.png" in page
+    stages = results["stage_wall_s"]
+    assert {"data/train", "tokenizer", "world", "policy", "policy-current-dino", "eval/expert"} <= set(stages)
+
+    capsys.readouterr()
+    demo(cfg)  # everything is finished: every stage is skipped
+    out = capsys.readouterr().out
+    ran = [line for line in out.splitlines() if line.startswith("[demo]") and ": running" in line]
+    assert not ran, ran
+    assert out.count("skipped") >= 10
+
+    (tmp_path / "demo" / "eval" / "deltawam" / MARKER).unlink()  # as if killed before the stage finished
+    capsys.readouterr()
+    demo(cfg)
+    out = capsys.readouterr().out
+    assert "eval deltawam: resuming" in out and "world: done before" in out
