@@ -1,13 +1,16 @@
-"""What every training loop of the project shares: processes, optimiser groups, schedules, checkpoints, metrics.
+"""What every training loop of the project shares: processes, optimiser groups, schedules, checkpoints, metrics,
+and the loop itself (`LoopConfig` fields, `begin_run`, `TrainingRun`).
 
 Runs single-process, or under `torchrun` / `accelerate launch` unchanged: both set RANK / WORLD_SIZE / LOCAL_RANK, and
 the model is then wrapped in DDP.
 """
 
+import dataclasses
 import json
 import os
 import random
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -17,6 +20,8 @@ import torch
 import torch.distributed as dist
 from safetensors.torch import load_file, save_file
 from torch import nn
+from torch.utils.data import DataLoader, Dataset, Sampler
+from tqdm import tqdm
 
 from deltatok.hub import atomic_write, check_state_dict
 
@@ -166,3 +171,130 @@ class JsonlLogger:
         if self.enabled:
             with self.path.open("a") as f:
                 f.write(json.dumps({"time": round(time.time(), 3), **record}) + "\n")
+
+
+class ResumableSampler(Sampler[int]):
+    """Indices of steps [start, stop) for this process: step s, process r takes batch (s * world + r)."""
+
+    def __init__(self, start: int, stop: int, batch_size: int, rank: int, world_size: int):
+        self.start, self.stop, self.batch, self.rank, self.world = start, stop, batch_size, rank, world_size
+
+    def __iter__(self):
+        for step in range(self.start, self.stop):
+            first = (step * self.world + self.rank) * self.batch
+            yield from range(first, first + self.batch)
+
+    def __len__(self) -> int:
+        return (self.stop - self.start) * self.batch
+
+
+@dataclass
+class LoopConfig:
+    """The options every training command shares, with the same meaning and default everywhere (a command's config
+    inherits them, so they stay top-level options: `--warmup-steps`, `--resume`, ...). Each command declares its own
+    `out`, `steps`, `batch_size`, `lr`, `weight_decay` and `grad_clip`, whose defaults are its paper recipe's."""
+
+    init: str | None = None  # None: from scratch; else weights to start from (the command says which kinds)
+    out: str = "runs/train"
+    steps: int = 1000
+    batch_size: int = 32  # per process
+    lr: float = 1e-4
+    weight_decay: float = 0.0
+    warmup_steps: int = 5000  # linear warm-up, then constant
+    grad_clip: float = 0.0  # max gradient norm; 0: no clipping
+    bf16: bool = True  # bf16 autocast of the forward pass
+    num_workers: int = 4
+    log_every: int = 10
+    save_every: int = 1000
+    resume: bool = False  # continue from out/checkpoints/latest: weights, optimiser, schedule, RNG, data position
+    device: str = "auto"
+    seed: int = 0
+
+
+def begin_run(config: LoopConfig) -> Processes:
+    """This process's place in the run, seeded by (seed + rank); the main process writes the resolved config to
+    `out/config.json`. Call before building the model, whose init draws from the seeded generators."""
+    procs = init_processes(config.device)
+    seed_everything(config.seed + procs.rank)
+    if procs.is_main:
+        text = json.dumps(dataclasses.asdict(config), indent=2)
+        atomic_write(Path(config.out) / "config.json", lambda p: Path(p).write_text(text))
+    return procs
+
+
+class TrainingRun:
+    """The loop every training command runs: AdamW (decay on linear weights), warm-up then constant rate, exact
+    `--resume` from the latest checkpoint, DDP, bf16 autocast, tqdm, JSONL metrics every `log_every` steps and atomic
+    checkpoints every `save_every` steps (and at the end).
+
+        run = TrainingRun(config, procs, model)
+        for step, batch in run.steps(run.loader(data)):
+            with run.autocast:
+                loss = ...  # through run.net, so that gradients are all-reduced
+            grad_norm = run.update(loss)
+            if run.log_due(step + 1):
+                run.log(step + 1, "pairs", loss=loss.item(), grad_norm=grad_norm.item())
+            run.save_if_due(step + 1, model.config.to_dict())
+    """
+
+    def __init__(self, config: LoopConfig, procs: Processes, model: nn.Module):
+        self.config, self.procs, self.model = config, procs, model
+        self.out = Path(config.out)
+        self.optimizer = adamw(model, config.lr, config.weight_decay)
+        self.scheduler = warmup_constant(self.optimizer, config.warmup_steps)
+        self.checkpoints = Checkpointer(self.out)
+        self.start = self.checkpoints.load(model, self.optimizer, self.scheduler)["step"] if config.resume else 0
+        self.net = distribute(model, procs)
+        self.metrics = JsonlLogger(self.out / "metrics.jsonl", procs.is_main)
+        self.autocast = torch.autocast(procs.device.type, torch.bfloat16, enabled=config.bf16)
+        self.bar: tqdm | None = None
+        self.tick = time.perf_counter()
+
+    def loader(self, data: Dataset, **kwargs: Any) -> DataLoader:
+        """This process's batches of the steps still to run. The loader has its own generator: it would otherwise draw
+        from the global RNG and shift it on every resume."""
+        c, p = self.config, self.procs
+        sampler = ResumableSampler(self.start, c.steps, c.batch_size, p.rank, p.world_size)
+        generator = torch.Generator().manual_seed(c.seed)
+        return DataLoader(data, c.batch_size, sampler=sampler, num_workers=c.num_workers, generator=generator, **kwargs)
+
+    def steps(self, loader: DataLoader) -> Iterator[tuple[int, Any]]:
+        """(step, batch) for steps [start, steps), with a progress bar on the main process."""
+        c = self.config
+        self.bar = tqdm(zip(range(self.start, c.steps), loader, strict=False), total=c.steps, initial=self.start,
+                        disable=not self.procs.is_main)  # fmt: skip
+        self.tick = time.perf_counter()
+        yield from self.bar
+
+    def update(self, loss: torch.Tensor) -> torch.Tensor:
+        """Backward, gradient clipping (`grad_clip` > 0), optimiser and schedule step; returns the gradient norm."""
+        loss.backward()
+        clip = self.config.grad_clip if self.config.grad_clip > 0 else float("inf")
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), clip)
+        self.optimizer.step()
+        self.scheduler.step()
+        self.optimizer.zero_grad(set_to_none=True)
+        return grad_norm
+
+    def log_due(self, done: int) -> bool:
+        return done % self.config.log_every == 0 or done == self.config.steps
+
+    def log(self, done: int, unit: str, show: tuple[str, ...] = ("loss",), **values: Any) -> None:
+        """One metrics record after `done` steps: `values`, the learning rate, the number of processes and the rate in
+        `unit`s (samples) per second over the steps since the last record; `show` are put on the progress bar."""
+        c = self.config
+        rate = c.log_every * c.batch_size * self.procs.world_size / (time.perf_counter() - self.tick)
+        self.metrics.log(step=done, **values, lr=self.scheduler.get_last_lr()[0], processes=self.procs.world_size,
+                         **{f"{unit}_per_s": rate})  # fmt: skip
+        if self.bar is not None:
+            self.bar.set_postfix({k: f"{values[k]:.4f}" for k in show})
+        self.tick = time.perf_counter()
+
+    def save_if_due(self, done: int, model_config: dict) -> Path | None:
+        """A checkpoint every `save_every` steps and at the last step (main process only); the whole training state
+        and the resolved command config go with it."""
+        c = self.config
+        if not self.procs.is_main or not (done % c.save_every == 0 or done == c.steps):
+            return None
+        extra = {"train": dataclasses.asdict(c)}
+        return self.checkpoints.save(done, self.model, model_config, self.optimizer, self.scheduler, extra)

@@ -43,10 +43,11 @@ def make_moving_shapes_video(
     return write_video(path, moving_shapes(num_frames, height, width, seed=seed), fps)
 
 
-def make_video_folder(root: str | Path, num_classes: int = 2, per_class: int = 2, **kwargs) -> Path:
-    """A Kinetics-style folder: `root/<class>/<video>.mp4` of generated clips."""
+def make_video_folder(root: str | Path, num_classes: int = 2, per_class: int = 2, seed: int = 0, **kwargs) -> Path:
+    """A Kinetics-style folder: `root/<class>/<video>.mp4` of generated clips, video i drawn with seed `seed + i`.
+    Folders meant as held-out data need a `seed` past the training folder's videos, else they repeat them."""
     root = Path(root)
     for c in range(num_classes):
         for v in range(per_class):
-            make_moving_shapes_video(root / f"class_{c}" / f"clip_{v}.mp4", seed=c * per_class + v, **kwargs)
+            make_moving_shapes_video(root / f"class_{c}" / f"clip_{v}.mp4", seed=seed + c * per_class + v, **kwargs)
     return root

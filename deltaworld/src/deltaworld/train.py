@@ -6,27 +6,13 @@ finetune: LeRobot datasets, several views, the task string as instruction, suite
 """
 
 import dataclasses
-import json
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Self
 
 import torch
 import torch.distributed as dist
-from deltatok.engine import (
-    Checkpointer,
-    JsonlLogger,
-    adamw,
-    distribute,
-    init_processes,
-    seed_everything,
-    warmup_constant,
-)
-from deltatok.hub import atomic_write
-from deltatok.train import ResumableSampler
-from torch.utils.data import DataLoader
-from tqdm import tqdm
+from deltatok.engine import LoopConfig, TrainingRun, begin_run
 
 from deltatok import BackboneConfig
 from deltaworld.bom import bom_loss
@@ -45,32 +31,25 @@ from deltaworld.pipeline import (
 
 
 @dataclass
-class TrainConfig:
+class TrainConfig(LoopConfig):
+    """`deltaworld train`; `init`: None (from scratch), a DeltaWorld folder, or official weights (.bin / hub id)."""
+
     data: ClipConfig = field(default_factory=ClipConfig)
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
     tokenizer: str = DELTATOK_KINETICS  # frozen DeltaTok: save_pretrained folder, official .bin, or hub id
     model: DeltaWorldConfig = field(default_factory=DeltaWorldConfig.kinetics)
     # Frozen T5 for instructions (hub id or folder); model "" = unconditioned (video pretraining).
     text: TextEncoderConfig = field(default_factory=lambda: TextEncoderConfig(model=""))
-    init: str | None = None  # None: from scratch; a DeltaWorld folder; or official weights (.bin / hub id)
     cache: str | None = None  # token-cache folder: built there on first use, then training reads tokens, never frames
     out: str = "runs/deltaworld"
     steps: int = 300_000
     batch_size: int = 32  # clips per process
     lr: float = 1e-4
     weight_decay: float = 0.4
-    warmup_steps: int = 5000
     grad_clip: float = 0.0  # 0: no clipping
     num_candidates: int = 256  # Best-of-Many K
     candidate_chunk: int = 64  # candidates per no-grad scoring forward (memory bound)
     loss_beta: float = 0.1
-    bf16: bool = True
-    num_workers: int = 4
-    log_every: int = 10
-    save_every: int = 1000
-    resume: bool = False  # continue from out/checkpoints/latest: weights, optimiser, schedule, RNG, data position
-    device: str = "auto"
-    seed: int = 0
 
 
 @dataclass
@@ -151,14 +130,7 @@ def batch_tokens(batch: dict, backbone, tokenizer, device) -> torch.Tensor:
 
 def train(config: TrainConfig) -> Path:
     """Returns the folder of the final model (save_pretrained layout + pipeline.json)."""
-    procs = init_processes(config.device)
-    seed_everything(config.seed + procs.rank)
-    out = Path(config.out)
-    if procs.is_main:
-        atomic_write(
-            out / "config.json", lambda p: Path(p).write_text(json.dumps(dataclasses.asdict(config), indent=2))
-        )
-
+    procs = begin_run(config)
     tokenizer = frozen_tokenizer(config.tokenizer, procs.device)
     if tokenizer.config.hidden_size != config.model.token_dim:
         raise ValueError(
@@ -170,26 +142,10 @@ def train(config: TrainConfig) -> Path:
     if texts is not None and texts.dim != config.model.text_dim:
         raise ValueError(f"text encoder width {texts.dim} != --model.text-dim {config.model.text_dim}: they must match")
     model = init_world(config.init, config.model).to(procs.device).train()
-    optimizer = adamw(model, config.lr, config.weight_decay)
-    scheduler = warmup_constant(optimizer, config.warmup_steps)
-    checkpoints = Checkpointer(out)
-    start = checkpoints.load(model, optimizer, scheduler)["step"] if config.resume else 0
-    net = distribute(model, procs)
-
+    run = TrainingRun(config, procs, model)
     data = make_dataset(config, backbone, tokenizer, procs, config.steps * config.batch_size * procs.world_size)
-    sampler = ResumableSampler(start, config.steps, config.batch_size, procs.rank, procs.world_size)
-    loader = DataLoader(data, config.batch_size, sampler=sampler, num_workers=config.num_workers, drop_last=True)
-    metrics = JsonlLogger(out / "metrics.jsonl", procs.is_main)
-    autocast = torch.autocast(procs.device.type, torch.bfloat16, enabled=config.bf16)
 
-    bar = tqdm(
-        zip(range(start, config.steps), loader, strict=False),
-        total=config.steps,
-        initial=start,
-        disable=not procs.is_main,
-    )
-    tick = time.perf_counter()
-    for step, batch in bar:
+    for step, batch in run.steps(run.loader(data, drop_last=True)):
         tokens = batch_tokens(batch, backbone, tokenizer, procs.device)
         times = batch["times"].to(procs.device)
         text = None
@@ -197,30 +153,19 @@ def train(config: TrainConfig) -> Path:
             text = tuple(x.to(procs.device) for x in texts(list(batch["instruction"])))
         # Query noise is a function of (seed, step, rank) alone, so a resumed run draws exactly what it would have.
         noise_rng = torch.Generator(procs.device).manual_seed(hash((config.seed, step, procs.rank)) % 2**62)
-        with autocast:
+        with run.autocast:
             result = bom_loss(model, tokens, times, text, config.num_candidates, config.candidate_chunk,
-                              config.loss_beta, net=net, generator=noise_rng)  # fmt: skip
-        result.loss.backward()
-        clip = config.grad_clip if config.grad_clip > 0 else float("inf")
-        grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), clip)
-        optimizer.step()
-        scheduler.step()
-        optimizer.zero_grad(set_to_none=True)
+                              config.loss_beta, net=run.net, generator=noise_rng)  # fmt: skip
+        grad_norm = run.update(result.loss)
 
         done = step + 1
-        if done % config.log_every == 0 or done == config.steps:
-            rate = config.log_every * config.batch_size * procs.world_size / (time.perf_counter() - tick)
-            scores = result.scores_blk
-            metrics.log(step=done, loss=result.loss.item(), mean_candidate_loss=scores.mean().item(),
-                        grad_norm=grad_norm.item(), lr=scheduler.get_last_lr()[0], clips_per_s=rate,
-                        distinct_winners=result.winners_bl.unique().numel(), skipped=len(data.skipped))  # fmt: skip
-            bar.set_postfix(loss=f"{result.loss.item():.4f}")
-            tick = time.perf_counter()
-        if procs.is_main and (done % config.save_every == 0 or done == config.steps):
-            extra = {"train": dataclasses.asdict(config)}
-            checkpoints.save(done, model, model.config.to_dict(), optimizer, scheduler, extra)
+        if run.log_due(done):
+            run.log(done, "clips", loss=result.loss.item(), mean_candidate_loss=result.scores_blk.mean().item(),
+                    grad_norm=grad_norm.item(), distinct_winners=result.winners_bl.unique().numel(),
+                    skipped=len(data.skipped))  # fmt: skip
+        run.save_if_due(done, model.config.to_dict())
 
-    final = out / "model"
+    final = run.out / "model"
     if procs.is_main:
         model.save_pretrained(final)
         write_pipeline(final, config.backbone, config.tokenizer, config.text, config.data.resolution)
