@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 from deltawam.data.cache import FrameCache, build_cache
-from deltawam.data.layout import SampleLayout
+from deltawam.data.layout import SampleLayout, from_lerobot
 from deltawam.data.samples import PolicySamples, policy_stats
 from deltawam.data.synthetic import write_synthetic_dataset
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -134,3 +134,30 @@ def test_wrong_cameras_or_fps_are_refused(dataset):
         PolicySamples(dataset, SampleLayout(cameras=("front", "wrist")))
     with pytest.raises(ValueError, match="fps"):
         PolicySamples(dataset, SampleLayout(fps=10.0))
+
+
+def test_from_lerobot_reads_every_lerobot_form():
+    b, t, r = 2, LAYOUT.num_frames, 16
+    frames = torch.randint(0, 256, (b, t, 3, r, r), dtype=torch.uint8)
+    state_t = torch.randn(b, t, 9)
+    batch = {"observation.images.agentview": frames.float() / 255, "observation.images.eye_in_hand": frames.flip(-1),
+             "observation.images.agentview_is_pad": torch.zeros(b, t, dtype=torch.bool),
+             "observation.images.eye_in_hand_is_pad": torch.zeros(b, t, dtype=torch.bool),
+             "observation.state": state_t, "action": torch.randn(b, 24, 7),
+             "action_is_pad": torch.arange(24).expand(b, 24) >= 20, "task": ["a", "b"]}  # fmt: skip
+    batch["observation.images.eye_in_hand_is_pad"][1, :2] = True
+    out = from_lerobot(batch, LAYOUT)
+    torch.testing.assert_close(out["frames_tv3hw"][:, :, 0], frames)  # float [0, 1] back to the same uint8
+    torch.testing.assert_close(out["frames_tv3hw"][:, :, 1], frames.flip(-1))
+    assert out["frame_is_pad"][1].tolist() == [True, True] + [False] * 8 and not out["frame_is_pad"][0].any()
+    torch.testing.assert_close(out["state"], state_t[:, 3])  # the current step of lerobot-train's 10 offsets
+    torch.testing.assert_close(out["history_ka"], batch["action"][:, :8])
+    assert out["action_is_pad"][0].tolist() == [False] * 12 + [True] * 4 and out["instruction"] == ["a", "b"]
+    now = from_lerobot({**batch, "observation.state": state_t[:, 3]}, LAYOUT)  # eval: the state of one step
+    torch.testing.assert_close(now["state"], out["state"])
+    with pytest.raises(KeyError, match="cameras"):
+        from_lerobot({k: v for k, v in batch.items() if "eye_in_hand" not in k}, LAYOUT)
+    with pytest.raises(ValueError, match="offsets"):
+        from_lerobot({**batch, "action": batch["action"][:, :16]}, LAYOUT)
+    with pytest.raises(ValueError, match="frames at offsets"):
+        from_lerobot({**batch, "observation.images.agentview": frames[:, :4]}, LAYOUT)

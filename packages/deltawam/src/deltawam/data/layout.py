@@ -98,7 +98,7 @@ def from_lerobot(batch: dict, layout: SampleLayout, with_frames: bool = True) ->
             if v.dim() != 5 or v.shape[1] != t or v.shape[2] != 3:
                 raise ValueError(f"{key}: expected (B, {t}, 3, R, R) frames at offsets {layout.frame_offsets}, "
                                  f"got {tuple(v.shape)}")  # fmt: skip
-        out["frames_tv3hw"] = to_uint8(torch.stack(views, dim=2))
+        out["frames_tv3hw"] = torch.stack([to_uint8(v) for v in views], dim=2)
         pads = [batch.get(f"{key}_is_pad") for key in layout.image_keys()]
         pads = [p for p in pads if p is not None]
         b = views[0].shape[0]
