@@ -3,8 +3,10 @@
 Protocol (the README's "Speed and memory" states it with the figures):
 - model: the chosen preset with random weights (no download), batch 1, one sample of the future, `flow_steps` Euler
   steps; the text tokens are random tensors of the text encoder's width (T5 runs once per episode, outside the timer);
-- one case = one precision (fp32; bf16 = bf16-resident weights under bf16 autocast) x one mode (eager; compile =
-  `torch.compile` of every stage, default mode, its first call reported as `first_ms`), each in a fresh process;
+- one case = one precision (fp32; bf16 = bf16 autocast over fp32 weights; bf16-weights = bf16-resident weights
+  under autocast, CUDA only) x one mode (eager; compile = `torch.compile`, default mode, of every transformer block
+  in place, the loops between them eager; the first call of each stage, compilation included, is `first_ms`), each in
+  a fresh process;
 - timed: each stage alone on the outputs of the stages before it, and the whole query (host uint8 frames in, chunk on
   the host out; see `deltawam.bench.query` for what is inside and outside the timer); `warmup` untimed calls, then
   `repeats` timed ones, synchronised before and after each on CUDA, `time.perf_counter`; median, p90, mean, std;
@@ -40,7 +42,7 @@ class BenchConfig:
     precisions: list[str] | None = None
     modes: list[str] = field(default_factory=lambda: ["eager", "compile"])  # eager, compile
     device: str = "auto"  # auto (cuda when there is one), cpu, cuda, cuda:1
-    warmup: int | None = None  # untimed calls per stage; default 5 on CUDA, 1 on CPU
+    warmup: int | None = None  # untimed calls per stage; default 5 on CUDA, on CPU 1 (eager) or 2 (compile)
     repeats: int | None = None  # timed calls per stage; default 20 on CUDA, 3 on CPU
     text_tokens: int = 16  # length of the (cached) encoded instruction
     matmul_size: int = 2048  # n of the n^3 matrix product that gives the machine's rate
@@ -67,9 +69,9 @@ class BenchConfig:
             return list(self.precisions)
         return ["fp32", "bf16"] + (["bf16-weights"] if self.resolved_device().startswith("cuda") else [])
 
-    def resolved_counts(self, device: torch.device) -> tuple[int, int]:
+    def resolved_counts(self, device: torch.device, mode: str = "eager") -> tuple[int, int]:
         cuda = device.type == "cuda"
-        warmup = self.warmup if self.warmup is not None else (5 if cuda else 1)
+        warmup = self.warmup if self.warmup is not None else (5 if cuda else 1 if mode == "eager" else 2)
         repeats = self.repeats if self.repeats is not None else (20 if cuda else 3)
         return warmup, repeats
 

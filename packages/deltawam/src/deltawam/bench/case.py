@@ -117,11 +117,22 @@ def with_autocast(fn: Callable, device: torch.device, precision: str) -> Callabl
     return run
 
 
+def compile_blocks(model: nn.Module) -> int:
+    """Regional compilation: `torch.compile` (default mode) every block of every `ModuleList` in place (the layers of
+    the backbone, the tokenizer, DeltaWorld and the DiT); the code between blocks (the rollout and Euler loops, the
+    memory) stays eager. Identical blocks share one compiled graph, so compiling costs minutes, where compiling whole
+    stages unrolls every loop (10 Euler steps x 12 blocks) into one graph that takes far longer to build on a CPU."""
+    blocks = [block for module in model.modules() if isinstance(module, nn.ModuleList) for block in module]
+    for block in blocks:
+        block.compile()
+    return len(blocks)
+
+
 def measure(config, precision: str, mode: str) -> dict:
     if config.threads:
         torch.set_num_threads(config.threads)
     device = torch.device(config.device)
-    warmup, repeats = config.resolved_counts(device)
+    warmup, repeats = config.resolved_counts(device, mode)
     load_before = load_average()
     started = time.time()
     matmul_dtype = "bf16" if PRECISIONS[precision][1] else "fp32"
@@ -136,9 +147,9 @@ def measure(config, precision: str, mode: str) -> dict:
     chunk_flops = int(count_flops(lambda: run_chain(inputs, device, eager)))
     expected = analytic_flops(model, config, args["sample"][0].spans)
 
-    fns = eager
     if mode == "compile":
-        fns = {k: with_autocast(torch.compile(fn), device, precision) for k, fn in stage_functions(model).items()}
+        compile_blocks(model)  # in place: from here on every stage runs compiled blocks
+    fns = eager
     latency = {}
     for name in STAGE_NAMES:
         latency[name] = time_calls(lambda name=name: fns[name](*args[name]), device, warmup, repeats, name)

@@ -1,5 +1,5 @@
 """One chunk query of a `DeltaWAM`, as its stages (DESIGN.md section 2, inference), each a function of the previous
-stages' outputs, so that each can be timed, compiled and FLOP-counted on its own and the whole chained as one query.
+stages' outputs, so that each can be timed and FLOP-counted on its own and the whole chained as one query.
 
 State carried between queries and therefore *outside* the timer, as in the online policy: the DINO features of the
 frame `stride` steps back (the tokenizer's previous frame), the delta tokens of the earlier context frames (history is
@@ -47,7 +47,7 @@ Stage = Callable[..., Any]
 
 
 def stage_functions(model) -> dict[str, Stage]:
-    """Each stage as a function of tensors (what `torch.compile` wraps), in query order."""
+    """Each stage as a function of tensors, in query order."""
     return {
         "features": lambda frames: model.features(frames)[:, 0],  # (1, V, N, D)
         "tokenize": lambda prev, cur: model.tokenize(prev, cur),  # (1, V, D)
