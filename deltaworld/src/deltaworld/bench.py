@@ -1,5 +1,9 @@
 """`deltaworld bench`: the cost of a Best-of-Many training step (K = 1 vs K = 256) and of multi-sample rollouts, at
-the paper size, on the machine it runs on. Each case runs in a fresh process so its peak memory is its own."""
+the paper size, on the machine it runs on. Each case runs in a fresh process so its peak memory is its own.
+
+Beside the time, each case reports its FLOPs (`FlopCounterMode`: matrix products and attention, forward + backward)
+and the rate it reached against a plain matrix product timed in the same run. From those follows the least time the
+K-dependent work can take on this machine, and so whether the K=256 / K=1 goal is reachable here at all."""
 
 import dataclasses
 import multiprocessing as mp
@@ -7,7 +11,7 @@ import platform
 from dataclasses import dataclass, field
 
 import torch
-from deltatok.bench import describe, median_seconds
+from deltatok.bench import count_flops, describe, matmul_rate, median_seconds
 from deltatok.engine import adamw
 
 from deltaworld.bom import bom_loss
@@ -31,6 +35,10 @@ class BenchConfig:
     bf16: bool = False  # autocast; on CPUs without bf16 matrix units fp32 is faster
     warmup: int = 1
     repeats: int = 3
+    flops: bool = True  # count each case's FLOPs (one more call per case)
+    threads: int = 0  # torch threads per case; 0: torch's default. On a shared machine fewer threads than cores avoid
+    # oversubscription, which slows many small ops (the K=1 step) far more than large matrix products
+    matmul_size: int = 2048  # the reference matrix product
     device: str = "auto"
 
 
@@ -49,6 +57,8 @@ def resident_mb() -> float:
 def run_case(config: BenchConfig, case: str, n: int, queue) -> None:
     """One measurement in this (fresh) process: ms per call, peak memory and memory above the set-up."""
     device = torch.device(config.device)
+    if config.threads > 0:
+        torch.set_num_threads(config.threads)
     torch.manual_seed(0)
     model = DeltaWorld(config.model).to(device)
     c = config.model
@@ -82,13 +92,19 @@ def run_case(config: BenchConfig, case: str, n: int, queue) -> None:
     base = resident_mb() if device.type != "cuda" else torch.cuda.memory_allocated(device) / 2**20
     seconds = median_seconds(call, config.warmup, config.repeats, device)
     peak = peak_memory_mb(device)
-    queue.put({"case": case, "n": n, "ms": seconds * 1000, "peak_mb": peak, "above_setup_mb": peak - base})
+    flops = count_flops(call) if config.flops else 0
+    row = {"case": case, "n": n, "ms": seconds * 1000, "peak_mb": peak, "above_setup_mb": peak - base}
+    queue.put(row | {"gflop": flops / 1e9, "tflop_s": flops / seconds / 1e12, "threads": torch.get_num_threads()})
 
 
 def run(config: BenchConfig) -> list[dict]:
     if config.device == "auto":
         config = dataclasses.replace(config, device="cuda" if torch.cuda.is_available() else "cpu")
     device = torch.device(config.device)
+    dtype = "bf16" if config.bf16 else "fp32"
+    if config.threads > 0:
+        torch.set_num_threads(config.threads)
+    reference = matmul_rate(config.matmul_size, dtype, device, config.warmup, config.repeats)
     ctx = mp.get_context("spawn")
     rows = []
     cases = [("bom", k) for k in config.candidates] + [("rollout", k) for k in config.rollout_samples]
@@ -107,12 +123,21 @@ def run(config: BenchConfig) -> list[dict]:
           f"(scoring chunk {config.candidate_chunk}); rollout: {config.context} context frames, {config.horizon} steps,"
           f" "
           f"{config.num_views} views, tokens only")  # fmt: skip
-    print("\n| case | K / samples | ms | peak MB | MB above set-up |\n|---|---|---|---|---|")
+    print(f"matmul {config.matmul_size}^3 {dtype}: {reference / 1e12:.3f} TFLOP/s ({rows[0]['threads']} threads)")
+    print("\n| case | K / samples | ms | GFLOP | TFLOP/s | of matmul rate | peak MB | MB above set-up |")
+    print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         name = "BoM train step" if r["case"] == "bom" else "rollout"
-        print(f"| {name} | {r['n']} | {r['ms']:.0f} | {r['peak_mb']:.0f} | {r['above_setup_mb']:.0f} |")
-    bom = {r["n"]: r["ms"] for r in rows if r["case"] == "bom"}
+        r["of_matmul"] = r["tflop_s"] * 1e12 / reference
+        print(f"| {name} | {r['n']} | {r['ms']:.0f} | {r['gflop']:.1f} | {r['tflop_s']:.3f} | {r['of_matmul']:.0%} | "
+              f"{r['peak_mb']:.0f} | {r['above_setup_mb']:.0f} |")  # fmt: skip
+    bom = {r["n"]: r for r in rows if r["case"] == "bom"}
     if 1 in bom and len(bom) > 1:
         k = max(bom)
-        print(f"\nK={k} costs {bom[k] / bom[1]:.1f}x K=1 (goal: at most 3x)")
+        print(f"\nK={k} costs {bom[k]['ms'] / bom[1]['ms']:.1f}x K=1 (goal: at most 3x)")
+        if config.flops:
+            extra = (bom[k]["gflop"] - bom[1]["gflop"]) * 1e9
+            floor_ms = extra / reference * 1000
+            print(f"K={k} adds {extra / 1e12:.2f} TFLOP: at least {floor_ms:.0f} ms at the matmul rate, so 3x needs "
+                  f"K=1 >= {floor_ms / 2:.0f} ms (measured {bom[1]['ms']:.0f} ms)")  # fmt: skip
     return rows
