@@ -39,35 +39,43 @@ def test_wilson_interval():
 
 
 @pytest.mark.slow
-def test_tiny_demo_writes_the_report_and_a_rerun_skips_every_stage(tmp_path, capsys):
-    cfg = dataclasses.replace(DemoConfig.tiny(), out=str(tmp_path / "demo"), ablations=True)
+def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, capsys):
+    cfg = dataclasses.replace(DemoConfig.tiny(), out=str(tmp_path / "demo"))
     report = demo(cfg)
-    for name in ("index.md", "results.json", "success.png", "curves.png", "prediction.png", "future_steps.png"):
+    for name in ("index.md", "results.json", "success.png", "curves.png", "prediction.png"):
         assert (report / name).is_file() and (report / name).stat().st_size > 0, name
     results = json.loads((report / "results.json").read_text())
-    assert set(results["success"]) == {"expert", "deltawam", "current-dino", "decoded-future-dino"}
+    assert set(results["success"]) == {"expert", "deltawam", "current-dino"}
     for name, r in results["success"].items():
         assert r["episodes"] == cfg.trials, name
         assert 0 <= r["successes"] <= r["episodes"]
-    assert sorted(results["future_steps_sweep"]) == ["0", "6"]
+        assert r["success_rate"] == r["successes"] / r["episodes"]
     assert len(results["prediction"]["mse"]["copy_last"]) == cfg.model.max_future_steps
-    videos = sorted(p.name for p in (report / "videos").glob("*.mp4"))
-    assert {"expert-0.mp4", "deltawam-0.mp4", "current-dino-0.mp4"} <= set(videos)
+    videos = {p.name for p in (report / "videos").glob("*.mp4")}
+    assert {"expert-0.mp4", "deltawam-0.mp4", "current-dino-0.mp4"} <= videos
     page = (report / "index.md").read_text()
-    assert "not reached" in page or "reached" in page
-    assert "![success rates](success.png)" in page and "future_steps.png" in page
-    stages = results["stage_wall_s"]
-    assert {"data/train", "tokenizer", "world", "policy", "policy-current-dino", "eval/expert"} <= set(stages)
+    assert "reached" in page and "![success rates](success.png)" in page and "copy last" in page
+    assert {"data/train", "data/heldout", "tokenizer", "world", "policy", "policy-current-dino", "eval/expert",
+            "eval/deltawam", "eval/current-dino", "prediction"} == set(results["stage_wall_s"])  # fmt: skip
 
+    # --ablations on the same folder: every finished stage is skipped, only the ablation stages run
     capsys.readouterr()
-    demo(cfg)  # everything is finished: every stage is skipped
+    cfg = dataclasses.replace(cfg, ablations=True)
+    demo(cfg)
     out = capsys.readouterr().out
-    ran = [line for line in out.splitlines() if line.startswith("[demo]") and ": running" in line]
-    assert not ran, ran
-    assert out.count("skipped") >= 10
+    ran = sorted(line.split(":")[0] for line in out.splitlines() if line.startswith("[demo]") and ": running" in line)
+    assert ran == ["[demo] eval decoded-future-dino", "[demo] eval deltawam-f0", "[demo] policy (decoded-future-dino)"]
+    assert out.count("done before") == 10
+    results = json.loads((report / "results.json").read_text())
+    assert sorted(results["future_steps_sweep"]) == ["0", "6"]
+    assert "decoded-future-dino" in results["success"]
+    assert (report / "future_steps.png").stat().st_size > 0 and "future_steps.png" in (report / "index.md").read_text()
 
     (tmp_path / "demo" / "eval" / "deltawam" / MARKER).unlink()  # as if killed before the stage finished
     capsys.readouterr()
     demo(cfg)
     out = capsys.readouterr().out
     assert "eval deltawam: resuming" in out and "world: done before" in out
+
+    with pytest.raises(StageMismatch, match="steps"):  # a finished folder is never mixed with other settings
+        demo(dataclasses.replace(cfg, policy_steps=cfg.policy_steps + 1))

@@ -52,7 +52,7 @@ class DemoConfig:
     world_candidates: int = 16  # Best-of-Many K
     world_lr: float = 1e-3
     # -- stage 2: the Action DiT (deltawam train policy) ------------------------------------------------------------
-    policy_steps: int = 1500
+    policy_steps: int = 2000
     policy_batch: int = 32
     policy_lr: float = 3e-4
     policy_rollouts: int = 4  # DeltaWorld branches per sample
@@ -67,7 +67,8 @@ class DemoConfig:
     sweep: tuple[int, ...] = (0, 2, 4, 6)
     # -- machine --------------------------------------------------------------------------------------------------
     device: str = "cpu"
-    threads: int = 0  # torch threads; 0: torch's default (one per core)
+    threads: int = 1  # torch threads in this process; 0: torch's default (one per core). The models are tiny, and on a
+    # machine that other jobs load, two spinning OpenMP threads per process can be many times slower than one
     seed: int = 0
 
     @classmethod

@@ -239,7 +239,8 @@ def render_page(cfg, policies, sweep, trained, pred, stages, run, videos) -> str
         lines.append(f"- {LABELS.get(name, name)}: {links}")
     ms, me = run["machine_start"], run["machine_end"]
     lines += ["", "## Time and machine", "",
-              f"This invocation: {run['wall_s'] / 60:.1f} min (finished stages are skipped on a rerun). Machine: "
+              f"This invocation: {run['wall_s'] / 60:.1f} min wall, {run['cpu_s'] / 60:.1f} min of CPU time "
+              "(user + system, child processes included; finished stages are skipped on a rerun). Machine: "
               f"{ms['cpu']}, {ms['cores']} cores, torch threads {ms['torch_threads']}; load average "
               f"{ms['load_average'][0]:.1f} at the start, {me['load_average'][0]:.1f} at the end.", "",
               "| stage folder | wall s (when it ran) |", "|---|---|"]  # fmt: skip

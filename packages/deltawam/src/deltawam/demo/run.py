@@ -253,10 +253,18 @@ def machine() -> dict:
 
 def demo(cfg: DemoConfig) -> Path:
     """Runs (or resumes) every stage and writes the report; returns the report folder."""
-    from deltawam.demo.report import write_report
-
+    threads = torch.get_num_threads()
     if cfg.threads > 0:
         torch.set_num_threads(cfg.threads)
+    try:
+        return run_demo(cfg)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def run_demo(cfg: DemoConfig) -> Path:
+    from deltawam.demo.report import write_report
+
     if cfg.model.tokenizer or cfg.model.world:
         raise ValueError("the demo trains its own tokenizer and world model: leave --model.tokenizer and "
                          "--model.world empty")  # fmt: skip
@@ -265,6 +273,7 @@ def demo(cfg: DemoConfig) -> Path:
     (paths.out / "demo_config.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=2, default=str) + "\n")
     start = time.perf_counter()
     at_start = machine()
+    cpu0 = os.times()
 
     record_stage(cfg, paths, heldout=False)
     record_stage(cfg, paths, heldout=True)
@@ -288,7 +297,9 @@ def demo(cfg: DemoConfig) -> Path:
         results["sweep_trained_steps"] = trained
     prediction = prediction_stage(cfg, paths, world)
 
-    run = {"wall_s": time.perf_counter() - start, "machine_start": at_start, "machine_end": machine()}
+    cpu = [a - b for a, b in zip(os.times()[:4], cpu0[:4], strict=True)]
+    run = {"wall_s": time.perf_counter() - start, "cpu_s": sum(cpu),
+           "machine_start": at_start, "machine_end": machine()}  # fmt: skip
     report = write_report(cfg, paths, results, sweep, prediction, run)
     print(f"[demo] report: {report / 'index.md'}")
     return report
