@@ -37,38 +37,47 @@ class DemoConfig:
     Every stage writes its own folder under `out` and is skipped on a rerun once finished (resumable)."""
 
     out: str = "runs/demo"
+    """every stage's folder goes under here; the report is <out>/report/index.md"""
     model: WAMConfig = field(default_factory=demo_model)
-    # -- data: the built-in task's scripted expert (deltawam data record) ------------------------------------------
-    episodes: int = 100  # successful expert episodes to train on (seeds 0, 1, ...)
-    heldout_episodes: int = 10  # expert episodes for the prediction metrics, from `heldout_seed` on
+    episodes: int = 100
+    """successful expert episodes to train on (seeds 0, 1, ...), recorded by `deltawam data record`"""
+    heldout_episodes: int = 10
+    """expert episodes for the prediction metrics, seeds from `heldout_seed` on"""
     heldout_seed: int = 100_000
-    # -- stage 0: DeltaTok (deltatok train) -------------------------------------------------------------------------
     tokenizer_steps: int = 300
+    """DeltaTok training steps (`deltatok train` on the recorded frames)"""
     tokenizer_batch: int = 16
     tokenizer_lr: float = 1e-3
-    # -- stage 1: DeltaWorld (deltawam train world) -----------------------------------------------------------------
     world_steps: int = 300
+    """DeltaWorld training steps (`deltawam train world`, from scratch)"""
     world_batch: int = 16
-    world_candidates: int = 16  # Best-of-Many K
+    world_candidates: int = 16
+    """Best-of-Many K"""
     world_lr: float = 1e-3
-    # -- stage 2: the Action DiT (deltawam train policy) ------------------------------------------------------------
     policy_steps: int = 2000
+    """Action DiT training steps per policy (`deltawam train policy`, DeltaWorld frozen)"""
     policy_batch: int = 32
     policy_lr: float = 3e-4
-    policy_rollouts: int = 4  # DeltaWorld branches per sample
-    # -- closed-loop evaluation (deltawam eval / deltawam_envs.evaluate) ------------------------------------------
-    trials: int = 50  # episodes per policy
-    eval_seed: int = 7  # episodes are seeded from this (the training episodes use seeds 0 ... episodes-1)
-    workers: int = 0  # 0: episodes run in this process; n: n spawned worker processes
-    max_steps: int | None = None  # None: the task's limit (150 steps)
-    videos: int = 2  # rollout videos per policy
-    # -- the analysis of the paper (section 4): a separate, longer run -------------------------------------------
-    ablations: bool = False  # also: decoded-future-DINO policy, and the main policy at future steps `sweep`
+    policy_rollouts: int = 4
+    """DeltaWorld branches per training sample"""
+    trials: int = 50
+    """closed-loop episodes per policy"""
+    eval_seed: int = 7
+    """evaluation episodes are seeded from this; the training episodes use seeds 0 .. episodes-1"""
+    workers: int = 0
+    """0: episodes run in this process; n: n spawned worker processes"""
+    max_steps: int | None = None
+    """None: the task's limit (150 steps)"""
+    videos: int = 2
+    """rollout videos per policy"""
+    ablations: bool = False
+    """also the paper's analysis (section 4): the decoded-future-DINO policy, and the main policy at `sweep` steps"""
     sweep: tuple[int, ...] = (0, 2, 4, 6)
-    # -- machine --------------------------------------------------------------------------------------------------
+    """future steps per view at test time for the sweep"""
     device: str = "cpu"
-    threads: int = 1  # torch threads in this process; 0: torch's default (one per core). The models are tiny, and on a
-    # machine that other jobs load, two spinning OpenMP threads per process can be many times slower than one
+    threads: int = 1
+    """torch threads in this process; 0: torch's default (one per core). The models are tiny, and on a machine that
+    other jobs load, two spinning OpenMP threads per process can be many times slower than one"""
     seed: int = 0
 
     @classmethod
