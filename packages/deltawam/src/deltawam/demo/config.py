@@ -72,6 +72,9 @@ class DemoConfig:
     """rollout videos per policy"""
     ablations: bool = False
     """also the paper's analysis (section 4): the decoded-future-DINO policy, and the main policy at `sweep` steps"""
+    decoded_future: bool = True
+    """with --ablations: also train and evaluate the decoded-future-DINO policy (by far the slowest stage: its memory
+    holds every decoded future map, and each training sample decodes them)"""
     sweep: tuple[int, ...] = (0, 2, 4, 6)
     """future steps per view at test time for the sweep"""
     device: str = "cpu"

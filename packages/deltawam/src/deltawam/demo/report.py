@@ -51,7 +51,8 @@ def plot_success(policies: dict[str, dict], path: Path) -> None:
     colors = ["0.55", "C0", "C1", "C2"][: len(names)]
     ax.bar(range(len(names)), rates, yerr=err, capsize=4, color=colors)
     for i, n in enumerate(names):
-        ax.text(i, rates[i] + 0.02, f"{policies[n]['successes']}/{policies[n]['episodes']}", ha="center", fontsize=8)
+        top = cis[i][1] if math.isfinite(cis[i][1]) else rates[i]
+        ax.text(i, top + 0.02, f"{policies[n]['successes']}/{policies[n]['episodes']}", ha="center", fontsize=8)
     ax.axhline(GOAL, color="k", ls=":", lw=1, label=f"goal {GOAL:.0%}")
     ax.set_xticks(range(len(names)), [LABELS.get(n, n).replace(" (", "\n(") for n in names], fontsize=8)
     ax.set_ylim(0, 1.12)
@@ -133,6 +134,36 @@ def prediction_table(summary: dict) -> list[str]:
     return lines
 
 
+def facts(policies: dict[str, dict], pred: dict, tail: dict[str, dict]) -> list[str]:
+    """What the run itself says about where the policy's success comes from, or why it does not come."""
+    out = []
+    if "expert" in policies:
+        e = policies["expert"]
+        out.append(f"- The task is solvable from these layouts: the scripted expert (true state) succeeds in "
+                   f"{e['successes']}/{e['episodes']}.")  # fmt: skip
+    if "current-dino" in policies:
+        ours, base = policies["deltawam"], policies["current-dino"]
+        diff = ours["success_rate"] - base["success_rate"]
+        out.append(f"- Predicted delta tokens vs none: DeltaWAM {ours['success_rate']:.0%} against current-DINO-only "
+                   f"{base['success_rate']:.0%} ({diff:+.0%}).")  # fmt: skip
+    tok = tail.get("tokenizer", {})
+    if "loss" in tok and "copy_prev" in tok:
+        below = tok["loss"] < tok["copy_prev"]
+        out.append(f"- DeltaTok's last logged loss {tok['loss']:.4f} is {'below' if below else 'not below'} its "
+                   f"copy-previous baseline {tok['copy_prev']:.4f} on the same pairs: its token "
+                   f"{'carries' if below else 'barely carries'} the change between frames.")  # fmt: skip
+    mse = pred["mse"]
+    gain = [1 - b / c for b, c in zip(mse["mean_of_k"], mse["copy_last"], strict=True)]
+    line = (f"- DeltaWorld (mean of {pred['num_samples']}) vs copy-last, feature MSE: "
+            + ", ".join(f"+{h}: {g:+.1%}" for h, g in zip(pred["horizon"], gain, strict=True))
+            + " (positive = better than copy-last)")  # fmt: skip
+    if "decoded_gt_tokens" in mse:
+        ceiling = 1 - mse["decoded_gt_tokens"][-1] / mse["copy_last"][-1]
+        line += f"; the true tokens, decoded, reach {ceiling:+.1%} at +{pred['horizon'][-1]} (the tokenizer's ceiling)"
+    out.append(line + ".")
+    return out
+
+
 def verdict(policies: dict[str, dict]) -> str:
     ours = policies["deltawam"]
     rate = ours["success_rate"]
@@ -178,12 +209,15 @@ def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: 
         "config": json.loads(json.dumps(cfg, default=lambda o: o.__dict__)),
     }
     atomic_write(report / "results.json", lambda p: Path(p).write_text(json.dumps(summary, indent=2) + "\n"))
-    page = render_page(cfg, policies, sweep_results, results.get("sweep_trained_steps"), pred, stages, run, videos)
+    tail = {name: rows[-1] for name, rows in curves.items() if rows}
+    page = render_page(
+        cfg, policies, sweep_results, results.get("sweep_trained_steps"), pred, stages, run, videos, tail
+    )
     atomic_write(report / "index.md", lambda p: Path(p).write_text(page))
     return report
 
 
-def render_page(cfg, policies, sweep, trained, pred, stages, run, videos) -> str:
+def render_page(cfg, policies, sweep, trained, pred, stages, run, videos, curves_tail) -> str:
     m = cfg.model
     lines = ["# DeltaWAM demo: the built-in pick-and-place task", "",
              verdict(policies), "",
@@ -194,6 +228,7 @@ def render_page(cfg, policies, sweep, trained, pred, stages, run, videos) -> str
         lines.append(f"| {LABELS.get(name, name)} | {r['success_rate']:.0%} | {r['episodes']} | {lo:.0%}-{hi:.0%} "
                      f"| {steps} |")  # fmt: skip
     lines += ["", "![success rates](success.png)", ""]
+    lines += ["## Reading the numbers", "", *facts(policies, pred, curves_tail), ""]
     lines += [
         "## What ran",
         "",

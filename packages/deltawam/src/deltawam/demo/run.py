@@ -280,7 +280,7 @@ def run_demo(cfg: DemoConfig) -> Path:
     tokenizer = tokenizer_stage(cfg, paths)
     model = dataclasses.replace(cfg.model, tokenizer=str(tokenizer))
     world = world_stage(cfg, paths, model)
-    variants = ["deltawam", "current-dino"] + (["decoded-future-dino"] if cfg.ablations else [])
+    variants = ["deltawam", "current-dino"] + (["decoded-future-dino"] if cfg.ablations and cfg.decoded_future else [])
     policies = {v: policy_stage(cfg, paths, model, world, v) for v in variants}
 
     results = {"expert": expert_eval_stage(cfg, paths)}
