@@ -67,8 +67,18 @@ def test_train_step_and_select_action_through_lerobot_factory(dataset, tmp_path)
     optimizer.step()
     assert any(not torch.equal(before[k], v) for k, v in policy.model.dit.state_dict().items())
     assert all(torch.equal(frozen[k], v) for k, v in policy.model.backbone.state_dict().items())
-    per_sample, _ = policy.forward(batch, reduction="none")
+    torch.manual_seed(1)
+    mean, _ = policy.forward(batch)
+    torch.manual_seed(1)
+    per_sample, _ = policy.forward(batch, reduction="none")  # one batched pass, a loss per sample
     assert per_sample.shape == (3,) and torch.isfinite(per_sample).all()
+    torch.testing.assert_close(per_sample.mean(), mean)
+    # a query mid-training (select_action between steps) leaves every module's training flag as it was
+    flags = {name: m.training for name, m in policy.named_modules()}
+    assert policy.model.dit.training
+    policy.reset()
+    policy.select_action(pre(pre_obs(LeRobotDataset("local/synthetic", root=root))))
+    assert {name: m.training for name, m in policy.named_modules()} == flags
 
     # acting: one frame per call (what lerobot-eval feeds), two environments
     policy.eval()

@@ -136,6 +136,36 @@ def test_loss_is_the_same_from_frames_and_from_the_cache(model):
     assert m1["oracle_mse"] == pytest.approx(m2["oracle_mse"], abs=1e-6)
 
 
+def test_per_sample_loss_is_masked_by_padding_and_averages_to_the_mean(model):
+    c = model.config
+    batch = make_batch(c, b=3)
+    batch["action_is_pad"][1, c.horizon // 2 :] = True  # sample 1 ends mid-chunk
+    batch["action_is_pad"][2, 3:] = True
+
+    def loss(b, reduction):
+        torch.manual_seed(5)  # the same branches, flow times and noise
+        return model.loss(b, reduction=reduction)[0]
+
+    model.train()
+    try:
+        mean, per_sample = loss(batch, "mean"), loss(batch, "none")
+        moved = {**batch, "actions_ha": batch["actions_ha"].clone()}
+        moved["actions_ha"][0, 0] += 5.0  # a real step of sample 0: only its loss moves
+        per_sample_moved = loss(moved, "none")
+        unpadded = loss({**batch, "action_is_pad": torch.zeros_like(batch["action_is_pad"])}, "none")
+    finally:
+        model.eval()
+    assert mean.dim() == 0 and per_sample.shape == (3,)
+    assert torch.allclose(per_sample.mean(), mean, atol=1e-6)
+    assert torch.allclose(per_sample_moved[1:], per_sample[1:], atol=1e-6)
+    assert not torch.allclose(per_sample_moved[0], per_sample[0])
+    # the mask decides which steps' errors count: only the padded samples' losses change without it
+    assert torch.allclose(unpadded[0], per_sample[0], atol=1e-6)
+    assert not torch.allclose(unpadded[1:], per_sample[1:])
+    with pytest.raises(ValueError, match="reduction"):
+        model.loss(batch, reduction="sum")
+
+
 def test_oracle_branch_is_the_least_error_branch(model):
     batch = make_batch(model.config, b=4)
     _, always = model.loss(batch, num_rollouts=8, p_oracle=1.0)

@@ -204,3 +204,44 @@ def test_one_episode_of_the_built_in_task(model):
         steps += 1
     assert steps == 12 and policy.steps == 12
     env.close()
+
+
+def test_reset_seed_fixes_the_episode_noise(model):
+    c = model.config
+    policy = OnlinePolicy(model)
+
+    def chunks(seed):
+        policy.reset("open the drawer", seed=seed)
+        return [policy.predict_chunk(observation(c, t)) for t in range(2)]
+
+    a, b, other = chunks(11), chunks(11), chunks(12)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))  # same seed, same chunks, any episode
+    assert not np.allclose(a[0], other[0])  # another seed, other noise
+    fresh = OnlinePolicy(model, seed=99)  # the episode's seed alone decides, not the policy's or the episode count
+    fresh.reset("open the drawer", seed=11)
+    assert np.array_equal(fresh.predict_chunk(observation(c, 0)), a[0])
+    for bad in (-1, 1.5, "3", True):
+        with pytest.raises(ValueError, match="seed"):
+            policy.reset("open the drawer", seed=bad)
+
+
+def test_queries_run_in_eval_mode_and_leave_the_training_flags(model):
+    c = model.config
+    seen = []
+    hook = model.dit.register_forward_pre_hook(lambda m, args: seen.append(m.training))
+    model.train()  # DeltaWAM.train keeps its frozen parts in eval mode: those flags must survive too
+    flags = {name: m.training for name, m in model.named_modules()}
+    try:
+        assert model.dit.training and not model.backbone.training
+        policy = OnlinePolicy(model, seed=4)
+        assert {name: m.training for name, m in model.named_modules()} == flags
+        policy.reset("open the drawer", seed=4)
+        in_training = [policy.select_action(observation(c, t)) for t in range(3)]
+        assert {name: m.training for name, m in model.named_modules()} == flags
+        assert seen and not any(seen)  # the DiT ran in eval mode
+    finally:
+        hook.remove()
+        model.eval()
+    policy.reset("open the drawer", seed=4)
+    in_eval = [policy.select_action(observation(c, t)) for t in range(3)]
+    assert all(np.array_equal(x, y) for x, y in zip(in_training, in_eval, strict=True))

@@ -146,10 +146,7 @@ class CheckpointPolicy:
     def act(self, observation: dict) -> np.ndarray:
         if not self._seeded:  # the episode's first observation fixes its noise, whichever worker runs it
             state = np.asarray(observation["state"], dtype=np.float32).tobytes()
-            policy = self.policy
-            policy.seed = zlib.crc32(state + self._instruction.encode(), self.seed)
-            policy.episode = -1  # reset() draws the episode's generator from (seed, episode 0)
-            policy.reset(self._instruction)
+            self.policy.reset(self._instruction, seed=zlib.crc32(state + self._instruction.encode(), self.seed))
             self._seeded = True
         return self.policy.act(observation)
 

@@ -431,11 +431,14 @@ class DeltaWAM(nn.Module):
         return batch["features_vnd"].to(self.device).float(), context, future
 
     def loss(
-        self, batch: Mapping[str, Any], num_rollouts: int = 8, p_oracle: float = 0.5
+        self, batch: Mapping[str, Any], num_rollouts: int = 8, p_oracle: float = 0.5, reduction: str = "mean"
     ) -> tuple[torch.Tensor, dict[str, float]]:
         """Stage 2: K = `num_rollouts` futures from one batched rollout; per sample the oracle branch (least MSE
         against the true future tokens) with probability `p_oracle`, a random branch otherwise; the DiT's
-        flow-matching loss on the normalised chunk, given that branch."""
+        flow-matching loss on the normalised chunk, given that branch, over the real steps (`action_is_pad` masks
+        the rest). `reduction`: "mean" (a scalar) or "none" (per sample, (B,); its mean is the "mean" loss)."""
+        if reduction not in ("mean", "none"):
+            raise ValueError(f"reduction must be 'mean' or 'none', got {reduction!r}")
         c = self.config
         anchor, context, true_future = self.batch_tokens(batch)
         b = anchor.shape[0]
@@ -474,15 +477,17 @@ class DeltaWAM(nn.Module):
         )
         actions = self.normalize_actions(batch["actions_ha"])
         action_mask = ~batch["action_is_pad"].to(self.device)
-        loss = self.dit.loss(actions, memory, action_mask=action_mask)
+        per_sample = self.dit.loss(actions, memory, action_mask=action_mask, reduction="none")  # (B,)
+        assert per_sample.shape == (b,), per_sample.shape
+        loss = per_sample.mean()
         metrics["flow_loss"] = loss.item()
-        return loss, metrics
+        return (loss if reduction == "mean" else per_sample), metrics
 
     def forward(
-        self, batch: Mapping[str, Any], num_rollouts: int = 8, p_oracle: float = 0.5
+        self, batch: Mapping[str, Any], num_rollouts: int = 8, p_oracle: float = 0.5, reduction: str = "mean"
     ) -> tuple[torch.Tensor, dict[str, float]]:
         """`loss`, as the forward pass (so that a DistributedDataParallel wrapper all-reduces its gradients)."""
-        return self.loss(batch, num_rollouts, p_oracle)
+        return self.loss(batch, num_rollouts, p_oracle, reduction)
 
     # -- parameters ------------------------------------------------------------------------------------------------
     def parameter_counts(self) -> dict[str, Any]:

@@ -14,6 +14,8 @@ as the training samples pad with LeRobot's clamping), and the executed-action hi
 
 import time
 from collections import deque
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -23,14 +25,31 @@ from action_dit import ChunkExecutor, ExecutorConfig
 from deltawam.model import DeltaWAM, fit_resolution
 
 
+@contextmanager
+def eval_mode(model: torch.nn.Module) -> Iterator[None]:
+    """`model` (every submodule) in eval mode inside, each module's own training flag restored on the way out: a
+    query mid-training (LeRobot's select_action during lerobot-train) leaves the model as training found it."""
+    flags = [(m, m.training) for m in model.modules()]
+    model.eval()
+    try:
+        yield
+    finally:
+        for m, training in flags:
+            m.training = training
+
+
 class OnlinePolicy:
     """`reset(instruction)`, then `select_action(observation)` (alias `act`) once per control step. Deploy-style use:
     `observe(observation)` once per control step (at `config.fps`: the buffers count strides in observed frames),
     `predict_chunk()` when a chunk is due, `record_executed(action)` for each executed action. Picklable (for
-    `deltawam_envs.evaluate` workers)."""
+    `deltawam_envs.evaluate` workers). Every model call runs in eval mode (`eval_mode`); the model's own training
+    flags are left as they were given.
+
+    Sampling noise: `reset(instruction, seed)` seeds the episode's generator with `seed`; without one, episode e of
+    this policy draws from (`self.seed`, e), so a policy's sequence of episodes is reproducible."""
 
     def __init__(self, model: DeltaWAM, seed: int = 0, decode_future: bool = False):
-        self.model = model.eval()
+        self.model = model
         self.seed = seed
         self.decode_future = decode_future  # keep the decoded future maps of each query in last_query (pictures)
         c = model.config
@@ -65,16 +84,20 @@ class OnlinePolicy:
         return state
 
     # -- episode ---------------------------------------------------------------------------------------------------
-    def reset(self, instruction: str) -> None:
-        """Start an episode: empty buffers, empty history, a fresh executor; the instruction is encoded once."""
+    def reset(self, instruction: str, seed: int | None = None) -> None:
+        """Start an episode: empty buffers, empty history, a fresh executor; the instruction is encoded once. `seed`
+        (an int >= 0) fixes the episode's sampling noise: same seed, same observations -> same chunks."""
         if not isinstance(instruction, str):
             raise TypeError(f"instruction must be a string, got {type(instruction).__name__}")
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
+            raise ValueError(f"seed must be a non-negative int or None, got {seed!r}")
         self._clear()
         self.executor.reset()
         self.instruction = instruction
         self.episode += 1
-        self._generator = torch.Generator().manual_seed(self.seed * 1_000_003 + self.episode)
-        with torch.no_grad():
+        episode_seed = self.seed * 1_000_003 + self.episode if seed is None else int(seed)
+        self._generator = torch.Generator().manual_seed(episode_seed)
+        with torch.no_grad(), eval_mode(self.model):
             self._text = self.model.encode_text([instruction])
 
     def _check_started(self) -> None:
@@ -114,6 +137,13 @@ class OnlinePolicy:
         if state.shape != (c.state_dim,) or not np.isfinite(state).all():
             raise ValueError(f"state must be {c.state_dim} finite floats, got shape {state.shape}")
         frames = self.frames_of(observation).to(m.device)
+        with eval_mode(m):
+            self._observe(frames)
+        self.state = torch.from_numpy(state)
+        self.steps += 1
+
+    def _observe(self, frames: torch.Tensor) -> None:
+        c, m = self.model.config, self.model
         tick = time.perf_counter()
         features = m.features(frames)  # (V, N, D)
         tock = time.perf_counter()
@@ -126,8 +156,6 @@ class OnlinePolicy:
             self.tokens.extend([token] * self.span)
         self.tokens.append(token)
         self.observe_latency = {"backbone": tock - tick, "encoder": time.perf_counter() - tock}
-        self.state = torch.from_numpy(state)
-        self.steps += 1
 
     def context(self) -> tuple[torch.Tensor, torch.Tensor]:
         """From the buffers: context tokens (1, C, V, D) (token 0 = g(black, first context frame), encoded now) and
@@ -145,6 +173,10 @@ class OnlinePolicy:
         self._check_started()
         if not self.steps:
             raise RuntimeError("no observation yet: observe(observation) first")
+        with eval_mode(self.model):
+            return self._query()
+
+    def _query(self) -> torch.Tensor:
         c, m = self.model.config, self.model
         latency: dict[str, float] = dict(self.observe_latency)
         tick = time.perf_counter()

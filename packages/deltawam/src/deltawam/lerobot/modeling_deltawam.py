@@ -11,8 +11,6 @@
   frozen backbone, tokenizer and text encoder are rebuilt from their sources in the config.
 """
 
-import inspect
-
 import numpy as np
 import torch
 from lerobot.policies.pretrained import PreTrainedPolicy
@@ -60,18 +58,7 @@ class DeltaWAMPolicy(PreTrainedPolicy):
             raise ValueError(f"reduction must be 'mean' or 'none', got {reduction!r}")
         plan = self.policy_batch(batch)
         args = (self.config.num_rollouts, self.config.p_oracle)
-        if reduction == "mean":
-            return self.model.loss(plan, *args)
-        if "reduction" in inspect.signature(self.model.loss).parameters:
-            return self.model.loss(plan, *args, reduction="none")
-        # DeltaWAM.loss reduces over the batch: one sample at a time gives each its own loss, (B,)
-        b = plan["state"].shape[0]
-        losses, metrics = [], {}
-        for i in range(b):
-            one = {k: (v[i : i + 1] if isinstance(v, torch.Tensor) else v[i : i + 1]) for k, v in plan.items()}
-            loss, metrics = self.model.loss(one, *args)
-            losses.append(loss)
-        return torch.stack(losses), metrics
+        return self.model.loss(plan, *args, reduction=reduction)  # (), or (B,) per sample for "none"
 
     # -- acting ------------------------------------------------------------------------------------------------------
     def reset(self) -> None:
