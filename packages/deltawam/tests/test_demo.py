@@ -60,7 +60,7 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
 
     # --ablations on the same folder: every finished stage is skipped, only the ablation stages run
     capsys.readouterr()
-    cfg = dataclasses.replace(cfg, ablations=True)
+    cfg = dataclasses.replace(cfg, ablations=True, sweep_trials=1)
     demo(cfg)
     out = capsys.readouterr().out
     ran = sorted(line.split(":")[0] for line in out.splitlines() if line.startswith("[demo]") and ": running" in line)
@@ -68,6 +68,11 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
     assert out.count("done before") == 10
     results = json.loads((report / "results.json").read_text())
     assert sorted(results["future_steps_sweep"]) == ["0", "6"]
+    assert results["future_steps_sweep"]["0"]["episodes"] == 1  # sweep_trials
+    main = results["success"]["deltawam"]  # the point at the trained steps is the main evaluation, reused
+    assert {k: results["future_steps_sweep"]["6"][k] for k in ("successes", "episodes")} == {
+        k: main[k] for k in ("successes", "episodes")
+    }
     assert "decoded-future-dino" in results["success"]
     assert (report / "future_steps.png").stat().st_size > 0 and "future_steps.png" in (report / "index.md").read_text()
 

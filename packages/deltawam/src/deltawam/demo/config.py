@@ -77,6 +77,8 @@ class DemoConfig:
     holds every decoded future map, and each training sample decodes them)"""
     sweep: tuple[int, ...] = (0, 2, 4, 6)
     """future steps per view at test time for the sweep"""
+    sweep_trials: int | None = None
+    """episodes per sweep point; None: `trials` (the point at the trained steps is the main evaluation either way)"""
     device: str = "cpu"
     threads: int = 1
     """torch threads in this process; 0: torch's default (one per core). The models are tiny, and on a machine that

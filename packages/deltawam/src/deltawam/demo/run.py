@@ -155,8 +155,8 @@ def policy_stage(cfg: DemoConfig, paths: Paths, model, world: Path, variant: str
     return folder / "model"
 
 
-def eval_settings(cfg: DemoConfig) -> dict:
-    return {"trials": cfg.trials, "seed": cfg.eval_seed, "max_steps": cfg.max_steps, "videos": cfg.videos,
+def eval_settings(cfg: DemoConfig, trials: int | None = None) -> dict:
+    return {"trials": trials or cfg.trials, "seed": cfg.eval_seed, "max_steps": cfg.max_steps, "videos": cfg.videos,
             "resolution": cfg.model.resolution}  # fmt: skip
 
 
@@ -175,11 +175,12 @@ def expert_eval_stage(cfg: DemoConfig, paths: Paths) -> dict:
     return run_stage("eval expert", folder, eval_settings(cfg), work)
 
 
-def policy_eval_stage(cfg: DemoConfig, paths: Paths, name: str, checkpoint: Path, future_steps: int | None) -> dict:
+def policy_eval_stage(cfg: DemoConfig, paths: Paths, name: str, checkpoint: Path, future_steps: int | None,
+                      trials: int | None = None) -> dict:  # fmt: skip
     from deltawam.evaluate import EvalConfig, evaluate
 
     folder = paths.evaluation(name)
-    ec = EvalConfig(checkpoint=str(checkpoint), env="builtin", future_steps=future_steps, trials=cfg.trials,
+    ec = EvalConfig(checkpoint=str(checkpoint), env="builtin", future_steps=future_steps, trials=trials or cfg.trials,
                     seeds=(cfg.eval_seed,), workers=cfg.workers, max_steps=cfg.max_steps, device=cfg.device,
                     seed=cfg.seed, videos_per_task=cfg.videos, out_dir=str(folder))  # fmt: skip
 
@@ -187,7 +188,7 @@ def policy_eval_stage(cfg: DemoConfig, paths: Paths, name: str, checkpoint: Path
         evaluate(ec)
         return summary_success(folder)
 
-    settings = eval_settings(cfg) | {"checkpoint": str(checkpoint), "future_steps": future_steps,
+    settings = eval_settings(cfg, trials) | {"checkpoint": str(checkpoint), "future_steps": future_steps,
                                      "trained": finished(checkpoint.parent)["finished"]}  # fmt: skip
     return run_stage(f"eval {name}", folder, settings, work)
 
@@ -292,7 +293,9 @@ def run_demo(cfg: DemoConfig) -> Path:
         for steps in cfg.sweep:
             name = "deltawam" if steps == model.future_steps else f"deltawam-f{steps}"
             sweep[steps] = (
-                results[name] if name in results else policy_eval_stage(cfg, paths, name, policies["deltawam"], steps)
+                results[name]
+                if name in results
+                else policy_eval_stage(cfg, paths, name, policies["deltawam"], steps, cfg.sweep_trials)
             )
         results["sweep_trained_steps"] = trained
     prediction = prediction_stage(cfg, paths, world)
