@@ -3,6 +3,8 @@
 Generated moving-shapes videos -> a tiny DeltaTok trained on them (frozen from then on) -> DeltaWorld pretraining on
 the videos -> fine-tuning with instructions on a generated 2-camera LeRobot dataset (through the token cache) ->
 forecast metrics on held-out clips against copy-last -> `predict` on a held-out video.
+
+Held-out videos and episodes are drawn from seeds that no training video or episode uses.
 """
 
 import dataclasses
@@ -10,6 +12,7 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import torch
 from deltatok.synthetic import make_video_folder
 from deltatok.train import TrainConfig as TokenizerTrainConfig
 from deltatok.train import train as train_tokenizer
@@ -22,15 +25,34 @@ from deltaworld.synthetic import make_lerobot_dataset, make_tiny_backbone
 from deltaworld.train import FinetuneConfig, PretrainConfig, train
 
 
+def demo_tokenizer() -> TokenizerTrainConfig:
+    """The tiny tokenizer, trained so that its token carries motion (measured on held-out generated clips, see the
+    README): LayerScale 1.0 (2 blocks need no near-identity start), 3000 steps, pairs 1/25-1/3 s apart, and no black
+    pairs (the demo never decodes from black; they pull the token towards whole-frame appearance)."""
+    config = TokenizerTrainConfig.tiny()
+    config.model = dataclasses.replace(config.model, layer_scale_init=1.0)
+    return dataclasses.replace(config, steps=3000, black_pair_prob=0.0, save_every=500, log_every=50)
+
+
+def demo_finetune() -> FinetuneConfig:
+    """The tiny fine-tuning preset, with gaps of 1-4 frames (1/20-1/5 s): long enough to move the shapes by more
+    than the tokenizer's own error."""
+    config = FinetuneConfig.tiny()
+    config.data = dataclasses.replace(config.data, gap_s=(1 / 20, 1 / 5))
+    return dataclasses.replace(config, steps=600, save_every=200)
+
+
 @dataclass
 class DemoConfig:
     out: str = "runs/deltaworld-demo"
-    tokenizer: TokenizerTrainConfig = field(default_factory=TokenizerTrainConfig.tiny)
+    tokenizer: TokenizerTrainConfig = field(default_factory=demo_tokenizer)
     pretrain: PretrainConfig = field(default_factory=PretrainConfig.tiny)
-    finetune: FinetuneConfig = field(default_factory=FinetuneConfig.tiny)
-    num_videos: int = 6
-    num_episodes: int = 6
+    finetune: FinetuneConfig = field(default_factory=demo_finetune)
+    num_videos: int = 48  # scene diversity: with 6 scenes the tokenizer learns them by heart and fails on new ones
+    num_episodes: int = 24
     eval_clips: int = 32
+    threads: int = 1  # torch threads: the tiny models' ops are too small to split, and a 2nd thread on a busy machine
+    # costs more than it gives (a tokenizer step: 0.10 s with 1 thread, 1.45 s with 2, at load ~8 on 2 cores)
 
     @classmethod
     def paper(cls) -> "DemoConfig":
@@ -38,18 +60,25 @@ class DemoConfig:
 
 
 def demo(config: DemoConfig) -> dict:
+    threads = torch.get_num_threads()
+    torch.set_num_threads(config.threads if config.threads > 0 else threads)
+    try:
+        return run_demo(config)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def run_demo(config: DemoConfig) -> dict:
     out = Path(config.out)
     res = config.pretrain.data.resolution
-    videos = make_video_folder(out / "data" / "videos", num_classes=2, per_class=config.num_videos // 2, num_frames=60,
+    per_class = config.num_videos // 2
+    videos = make_video_folder(out / "data" / "videos", num_classes=2, per_class=per_class, num_frames=60,
                                height=res * 2, width=res * 2)  # fmt: skip
-    held_out = out / "data" / "held-out-videos"
-    for i in range(2):
-        make_video_folder(
-            held_out / f"set{i}", num_classes=1, per_class=1, num_frames=60, height=res * 2, width=res * 2
-        )
+    held_out = make_video_folder(out / "data" / "held-out-videos", num_classes=2, per_class=2, num_frames=60,
+                                 height=res * 2, width=res * 2, seed=10_000)  # fmt: skip
     robot = make_lerobot_dataset(out / "data" / "robot", num_episodes=config.num_episodes, length=40, size=res)
     robot_held_out = make_lerobot_dataset(
-        out / "data" / "robot-held-out", num_episodes=2, length=40, size=res, seed=100
+        out / "data" / "robot-held-out", num_episodes=4, length=40, size=res, seed=20_000
     )
     backbone = make_tiny_backbone(out / "models" / "backbone")
     text = build_tiny_text_encoder(out / "models" / "text")
