@@ -127,7 +127,8 @@ def prediction_table(summary: dict) -> list[str]:
              "|---|---|" + "---|" * len(horizons)]  # fmt: skip
     names = {"copy_last": "copy last", "best_of_k": f"best of {summary['num_samples']}",
              "mean_of_k": f"mean of {summary['num_samples']}", "per_sample": "one sample",
-             "decoded_gt_tokens": "true tokens, decoded"}  # fmt: skip
+             "decoded_gt_tokens": "true tokens, decoded",
+             "decoded_other_clip_tokens": "another clip's tokens, decoded"}  # fmt: skip
     for metric in ("mse", "cosine"):
         for method, values in summary[metric].items():
             lines.append(f"| {metric} | {names.get(method, method)} | " + " | ".join(f"{v:.4f}" for v in values) + " |")
@@ -160,6 +161,9 @@ def facts(policies: dict[str, dict], pred: dict, tail: dict[str, dict]) -> list[
     if "decoded_gt_tokens" in mse:
         ceiling = 1 - mse["decoded_gt_tokens"][-1] / mse["copy_last"][-1]
         line += f"; the true tokens, decoded, reach {ceiling:+.1%} at +{pred['horizon'][-1]} (the tokenizer's ceiling)"
+    if "decoded_other_clip_tokens" in mse:  # the decoder alone, knowing nothing of this clip's future
+        other = 1 - mse["decoded_other_clip_tokens"][-1] / mse["copy_last"][-1]
+        line += f"; another clip's true tokens, decoded from this clip's last map, reach {other:+.1%}"
     out.append(line + ".")
     return out
 
