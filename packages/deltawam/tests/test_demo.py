@@ -84,3 +84,20 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
 
     with pytest.raises(StageMismatch, match="steps"):  # a finished folder is never mixed with other settings
         demo(dataclasses.replace(cfg, policy_steps=cfg.policy_steps + 1))
+
+
+def test_success_counts_each_episode_once_and_errors_as_failures(tmp_path):
+    from deltawam.demo.run import summary_success
+
+    rows = [
+        {"key": "a", "status": "error", "success": False, "steps": 0},
+        {"key": "b", "status": "ok", "success": True, "steps": 40},
+        {"key": "a", "status": "ok", "success": True, "steps": 60},  # a retried episode: its last attempt counts
+        {"key": "c", "status": "error", "success": False, "steps": 3},
+    ]
+    (tmp_path / "episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    result = summary_success(tmp_path)
+    assert result == {"successes": 2, "episodes": 3, "errors": 1, "success_rate": 2 / 3, "mean_steps": 50.0}
+    (tmp_path / "episodes.jsonl").write_text("")
+    with pytest.raises(RuntimeError, match="no episode"):
+        summary_success(tmp_path)

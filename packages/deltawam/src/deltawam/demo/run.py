@@ -225,7 +225,13 @@ def prediction_stage(cfg: DemoConfig, paths: Paths, world: Path) -> dict:
 
 def summary_success(folder: Path) -> dict:
     """Successes and episodes of an evaluation folder, from its episode log (errors count as failures)."""
-    rows = [json.loads(line) for line in (folder / "episodes.jsonl").read_text().splitlines() if line.strip()]
+    lines = (folder / "episodes.jsonl").read_text().splitlines()
+    latest = {}  # one record per episode: a retried episode's last attempt counts
+    for row in (json.loads(line) for line in lines if line.strip()):
+        latest[row.get("key", len(latest))] = row
+    rows = list(latest.values())
+    if not rows:
+        raise RuntimeError(f"{folder}/episodes.jsonl holds no episode")
     successes = sum(bool(r.get("success")) for r in rows)
     errors = sum(r.get("status") != "ok" for r in rows)
     steps = [r["steps"] for r in rows if r.get("status") == "ok"]
