@@ -22,5 +22,6 @@ def test_demo_pretrain_then_finetune_runs_and_the_loss_falls(tmp_path):
         metrics = json.loads((tmp_path / "demo" / "eval" / name / "metrics.json").read_text())
         assert metrics["num_clips"] == 4 and metrics["horizon"] == [1, 2]
         assert set(metrics["beats_copy_last"]) == {"mse_best_of_k", "mse_mean_of_k"}
+        assert set(metrics["mse"]) >= {"copy_last", "best_of_k", "decoded_gt_tokens", "decoded_other_clip_tokens"}
     assert (tmp_path / "demo" / "predict" / "prediction.png").is_file()
     assert set(summary["loss_first_last"]) == {"pretrain", "finetune"}

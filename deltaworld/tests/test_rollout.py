@@ -94,6 +94,13 @@ def test_decoded_rollout_and_metrics_against_copy_last(tmp_path):
     torch.testing.assert_close(
         torch.tensor(summary["mse"]["mean_of_k"]), (mean - target).pow(2).mean(dim=(0, 2, 3, 4)), atol=1e-5, rtol=1e-5
     )
+    # Another clip's decoded tokens, given for one batch of two: averaged over the clips that had them only.
+    metrics.update(fake, target, torch.randn(B, V, 16, 64), oracle_blvnd=target, other_blvnd=target + 0.2)
+    summary = metrics.summary()
+    assert summary["num_clips"] == 2 * B
+    torch.testing.assert_close(torch.tensor(summary["mse"]["decoded_other_clip_tokens"]), torch.full((L,), 0.04))
+    torch.testing.assert_close(torch.tensor(summary["mse"]["decoded_gt_tokens"]), torch.full((L,), 0.005))
+    assert summary["beats_other_clip_tokens"]["mse_best_of_k"]
     json_path, png_path = write_metrics(summary, tmp_path)
     assert json.loads(json_path.read_text())["horizon"] == [1, 2, 3]
     assert png_path.stat().st_size > 10_000

@@ -46,7 +46,8 @@ def evaluate(config: EvalConfig) -> dict:
         c = config.context
         instructions = list(batch["instruction"]) if wm.text is not None else None
         _, maps = wm.forecast(features[:, :c], times[:, :c], times[:, c:], config.samples, instructions)
-        metrics.update(maps, features[:, c:], features[:, c - 1], wm.decode_truth(features, c))
+        other = wm.decode_truth(features, c, shift=1) if len(features) > 1 else None  # another clip's tokens
+        metrics.update(maps, features[:, c:], features[:, c - 1], wm.decode_truth(features, c), other)
     summary = metrics.summary() | {"skipped_unreadable": len(data.skipped), "world": config.world}
     out = Path(config.out)
     write_metrics(summary, out)

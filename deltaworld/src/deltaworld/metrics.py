@@ -1,14 +1,16 @@
 """Forecast quality per horizon against copy-last (reference doc §2.4): DINO-feature cosine and MSE of the best-of-K
 sample (lowest MSE at the last step, as the official evaluation picks it), of the mean of the K samples, and of
-repeating the last context frame. Optionally also of the ground-truth future tokens decoded the same way: the ceiling
-that the tokenizer sets for any token-space predictor."""
+repeating the last context frame. Optionally also of the ground-truth future tokens decoded the same way (the ceiling
+that the tokenizer sets for any token-space predictor), and of another clip's true tokens decoded from this clip's
+last frame: what the decoder alone gives from the last map, without knowing this clip's future (its regression to the
+mean). A forecast that beats the latter carries information about this clip's future."""
 
 import json
 from pathlib import Path
 
 import torch
 
-METHODS = ("copy_last", "best_of_k", "mean_of_k", "per_sample", "decoded_gt_tokens")
+METHODS = ("copy_last", "best_of_k", "mean_of_k", "per_sample", "decoded_gt_tokens", "decoded_other_clip_tokens")
 
 
 def cosine(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -25,6 +27,7 @@ class ForecastMetrics:
 
     def __init__(self):
         self.sums: dict[str, dict[str, torch.Tensor]] = {}
+        self.counts: dict[str, int] = {}  # clips per method (the optional ones may skip a batch)
         self.count = 0
         self.num_samples = 0
 
@@ -34,9 +37,11 @@ class ForecastMetrics:
         target_blvnd: torch.Tensor,
         last_bvnd: torch.Tensor,
         oracle_blvnd: torch.Tensor | None = None,
+        other_blvnd: torch.Tensor | None = None,
     ) -> None:
         """Predicted maps (B, K, L, V, N, D) vs the truth (B, L, V, N, D); `last` is the last context map;
-        `oracle` the ground-truth future tokens decoded recurrently from it."""
+        `oracle` the ground-truth future tokens decoded recurrently from it; `other` another clip's true future
+        tokens decoded from it."""
         b, k, length = pred_bklvnd.shape[:3]
         assert target_blvnd.shape == (b, *pred_bklvnd.shape[2:]), (
             f"target {tuple(target_blvnd.shape)} vs prediction {tuple(pred_bklvnd.shape)}"
@@ -56,11 +61,16 @@ class ForecastMetrics:
         if oracle_blvnd is not None:
             values["mse"]["decoded_gt_tokens"] = mse(oracle_blvnd, target)
             values["cosine"]["decoded_gt_tokens"] = cosine(oracle_blvnd, target)
+        if other_blvnd is not None:
+            values["mse"]["decoded_other_clip_tokens"] = mse(other_blvnd, target)
+            values["cosine"]["decoded_other_clip_tokens"] = cosine(other_blvnd, target)
         for metric, per_method in values.items():
             for method, v_blv in per_method.items():
                 s = v_blv.mean(-1).sum(0).cpu()  # (L,)
                 slot = self.sums.setdefault(metric, {})
                 slot[method] = slot.get(method, torch.zeros(length)) + s
+        for method in values["mse"]:
+            self.counts[method] = self.counts.get(method, 0) + b
         self.count += b
         self.num_samples = k
 
@@ -70,11 +80,17 @@ class ForecastMetrics:
         length = len(next(iter(self.sums["mse"].values())))
         out: dict = {"horizon": list(range(1, length + 1)), "num_clips": self.count, "num_samples": self.num_samples}
         for metric, per_method in self.sums.items():
-            out[metric] = {m: (per_method[m] / self.count).tolist() for m in METHODS if m in per_method}
+            out[metric] = {m: (per_method[m] / self.counts[m]).tolist() for m in METHODS if m in per_method}
         out["beats_copy_last"] = {
             "mse_best_of_k": all(a < c for a, c in zip(out["mse"]["best_of_k"], out["mse"]["copy_last"], strict=True)),
             "mse_mean_of_k": all(a < c for a, c in zip(out["mse"]["mean_of_k"], out["mse"]["copy_last"], strict=True)),
         }
+        if "decoded_other_clip_tokens" in out["mse"]:
+            other = out["mse"]["decoded_other_clip_tokens"]
+            out["beats_other_clip_tokens"] = {
+                "mse_best_of_k": all(a < c for a, c in zip(out["mse"]["best_of_k"], other, strict=True)),
+                "mse_mean_of_k": all(a < c for a, c in zip(out["mse"]["mean_of_k"], other, strict=True)),
+            }
         return out
 
 
@@ -91,10 +107,11 @@ def write_metrics(summary: dict, out_dir: str | Path, name: str = "metrics") -> 
     json_path.write_text(json.dumps(summary, indent=2) + "\n")
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
     styles = {"copy_last": "k--", "best_of_k": "C0-o", "mean_of_k": "C1-s", "per_sample": "C2:",
-              "decoded_gt_tokens": "C3-."}  # fmt: skip
+              "decoded_gt_tokens": "C3-.", "decoded_other_clip_tokens": "C4:"}  # fmt: skip
     labels = {"copy_last": "copy last", "best_of_k": f"best of {summary['num_samples']}",
               "mean_of_k": f"mean of {summary['num_samples']}", "per_sample": "single sample (avg)",
-              "decoded_gt_tokens": "true tokens, decoded (ceiling)"}  # fmt: skip
+              "decoded_gt_tokens": "true tokens, decoded (ceiling)",
+              "decoded_other_clip_tokens": "another clip's tokens, decoded"}  # fmt: skip
     for ax, metric, ylabel in zip(
         axes, ("mse", "cosine"), ("feature MSE (lower is better)", "feature cosine"), strict=True
     ):

@@ -86,9 +86,10 @@ class WorldModel:
         return future, decode_rollout(self.tokenizer, future, features_btvnd[:, -1])
 
     @torch.no_grad()
-    def decode_truth(self, features_btvnd: torch.Tensor, context: int) -> torch.Tensor:
+    def decode_truth(self, features_btvnd: torch.Tensor, context: int, shift: int = 0) -> torch.Tensor:
         """The true future tokens decoded recurrently from the last context map, (B, L, V, N, D): what a perfect
-        token-space predictor would give through this tokenizer."""
+        token-space predictor would give through this tokenizer. `shift` > 0 decodes clip (b + shift) mod B's tokens
+        from clip b's map instead: what the decoder gives without knowing this clip's future."""
         black = self.backbone.black(self.resolution, self.resolution)
-        tokens = self.tokenizer.tokenize(features_btvnd, black)
-        return self.tokenizer.detokenize(tokens[:, context:], features_btvnd[:, context - 1])
+        tokens = self.tokenizer.tokenize(features_btvnd, black)[:, context:]
+        return self.tokenizer.detokenize(tokens.roll(-shift, dims=0), features_btvnd[:, context - 1])
