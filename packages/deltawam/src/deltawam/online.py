@@ -29,13 +29,16 @@ from deltawam.model import DeltaWAM, fit_resolution
 def eval_mode(model: torch.nn.Module) -> Iterator[None]:
     """`model` (every submodule) in eval mode inside, each module's own training flag restored on the way out: a
     query mid-training (LeRobot's select_action during lerobot-train) leaves the model as training found it."""
-    flags = [(m, m.training) for m in model.modules()]
+    training = [m for m in model.modules() if m.training]
+    if not training:  # already in eval mode (eval, deploy): nothing to flip, nothing shared between threads to race on
+        yield
+        return
     model.eval()
     try:
         yield
     finally:
-        for m, training in flags:
-            m.training = training
+        for m in training:
+            m.training = True
 
 
 class OnlinePolicy:
