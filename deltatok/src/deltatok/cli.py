@@ -34,7 +34,7 @@ def demo(config: DemoConfig) -> None:
     videos = make_video_folder(out / "videos", num_classes=2, per_class=config.num_videos // 2, num_frames=75)
     config.train.data.source, config.train.out = str(videos), str(out / "train")
     model_dir = train(config.train)
-    held_out = make_video_folder(out / "held-out", num_classes=1, per_class=1, num_frames=75)
+    held_out = make_video_folder(out / "held-out", num_classes=1, per_class=1, seed=config.num_videos, num_frames=75)
     data = EvalConfig().data
     data.source, data.resolution = str(held_out), config.train.data.resolution
     metrics = evaluate(
