@@ -2,20 +2,11 @@
 
 import json
 
-import pytest
 import torch
 from action_dit import ActionDiT, paper
 from deltawam.config import WAMConfig
 from deltawam.info import InfoConfig, count, info
 from deltawam.model import DeltaWAM
-
-
-@pytest.fixture(scope="module", autouse=True)
-def text_cache(tmp_path_factory):
-    mp = pytest.MonkeyPatch()
-    mp.setenv("DELTAWAM_CACHE", str(tmp_path_factory.mktemp("deltawam-cache")))
-    yield
-    mp.undo()
 
 
 def test_paper_preset_counts_match_the_published_shapes():

@@ -7,17 +7,6 @@ import torch
 from deltawam.config import WAMConfig
 from deltawam.model import DeltaWAM
 
-torch.set_num_threads(1)
-
-
-@pytest.fixture(scope="module", autouse=True)
-def text_cache(tmp_path_factory):
-    """The tiny random T5 is built into a test folder, never under the home directory."""
-    mp = pytest.MonkeyPatch()
-    mp.setenv("DELTAWAM_CACHE", str(tmp_path_factory.mktemp("deltawam-cache")))
-    yield
-    mp.undo()
-
 
 def randomise(model: DeltaWAM, seed: int = 0) -> DeltaWAM:
     """The trained parts off their (partly zero) init, so that every output depends on every input."""

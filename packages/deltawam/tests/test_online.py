@@ -9,16 +9,6 @@ from deltawam.config import WAMConfig
 from deltawam.model import DeltaWAM
 from deltawam.online import OnlinePolicy
 
-torch.set_num_threads(1)
-
-
-@pytest.fixture(scope="module", autouse=True)
-def text_cache(tmp_path_factory):
-    mp = pytest.MonkeyPatch()
-    mp.setenv("DELTAWAM_CACHE", str(tmp_path_factory.mktemp("deltawam-cache")))
-    yield
-    mp.undo()
-
 
 @pytest.fixture(scope="module")
 def model() -> DeltaWAM:

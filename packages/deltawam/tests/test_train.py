@@ -7,25 +7,12 @@ import shutil
 import numpy as np
 import pytest
 import torch
+from deltawam.data.record import RecordConfig, record
+from deltawam.model import DeltaWAM
+from deltawam.online import OnlinePolicy
+from deltawam.train import policy as policy_stage
+from deltawam.train import world as world_stage
 from safetensors.torch import load_file
-
-pytest.importorskip("lerobot.datasets.lerobot_dataset")
-
-from deltawam.data.record import RecordConfig, record  # noqa: E402
-from deltawam.model import DeltaWAM  # noqa: E402
-from deltawam.online import OnlinePolicy  # noqa: E402
-from deltawam.train import policy as policy_stage  # noqa: E402
-from deltawam.train import world as world_stage  # noqa: E402
-
-torch.set_num_threads(1)
-
-
-@pytest.fixture(scope="module", autouse=True)
-def text_cache(tmp_path_factory):
-    mp = pytest.MonkeyPatch()
-    mp.setenv("DELTAWAM_CACHE", str(tmp_path_factory.mktemp("deltawam-cache")))
-    yield
-    mp.undo()
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,15 @@
+"""What every deltawam test shares: one torch thread (on a shared 2-core machine more threads only spin against each
+other), and the tiny random T5 built once per session into a test folder, never under the home directory."""
+
+import pytest
+import torch
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def text_cache(tmp_path_factory):
+    mp = pytest.MonkeyPatch()
+    mp.setenv("DELTAWAM_CACHE", str(tmp_path_factory.mktemp("deltawam-cache")))
+    yield
+    mp.undo()
