@@ -7,6 +7,7 @@ has 4.4 s before its chunk is late: the tests check what the loop does and logs,
 import _thread
 import base64
 import json
+import signal
 
 import cv2
 import numpy as np
@@ -203,7 +204,15 @@ def test_a_late_chunk_or_an_exception_holds_the_arm_with_the_reason_logged(tmp_p
         assert all(q["step"] <= last_action for q in m["/deltawam/query"])  # no query after the stop
 
 
-def test_dry_run_sends_no_motion_frames_and_ctrl_c_stops_it(tmp_path, checkpoint):
+@pytest.fixture
+def python_ctrl_c():
+    """Python's own SIGINT handler for the test: interrupt_main does nothing where SIGINT was left ignored."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
+def test_dry_run_sends_no_motion_frames_and_ctrl_c_stops_it(tmp_path, checkpoint, python_ctrl_c):
     policy = FaultyPolicy(DeltaWAM.from_pretrained(checkpoint), _thread.interrupt_main, at=5)  # Ctrl-C mid-run
     summary = deploy(config(tmp_path, checkpoint, dry_run=True, duration_s=20.0), policy)
     assert summary["stop_reason"] == "interrupted (Ctrl-C)" and summary["dry_run"]
