@@ -103,8 +103,8 @@ def test_bad_settings_are_refused_before_anything_runs(changes, message, tmp_pat
     assert not (tmp_path / "b").exists()
 
 
-@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the refusal on a machine without CUDA")
-def test_cuda_asked_for_without_cuda_is_refused(tmp_path):
+def test_cuda_asked_for_without_cuda_is_refused(tmp_path, monkeypatch):
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)  # the same refusal on a machine that has one
     with pytest.raises(ValueError, match="no CUDA device"):
         bench(dataclasses.replace(BenchConfig.tiny(), device="cuda", out=str(tmp_path)))
 
