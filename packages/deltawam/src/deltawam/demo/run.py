@@ -46,6 +46,14 @@ def checkpoint_of(folder: Path) -> Path | None:
     return latest if latest.exists() else None
 
 
+def loop_fields(cfg: DemoConfig, steps: int, folder: Path, max_warmup: int = 50) -> dict:
+    """The training-loop fields every demo stage sets alike: a short warm-up, logs and three checkpoints per run,
+    fp32 in-process loading, and resume from the stage's own latest checkpoint."""
+    return dict(warmup_steps=min(max_warmup, max(1, steps // 10)), bf16=False, num_workers=0,
+                log_every=max(1, min(10, steps // 4)), save_every=max(1, steps // 3),
+                resume=checkpoint_of(folder) is not None, device=cfg.device, seed=cfg.seed)  # fmt: skip
+
+
 # -- stages ------------------------------------------------------------------------------------------------------
 def record_stage(cfg: DemoConfig, paths: Paths, heldout: bool) -> dict:
     from deltawam.data.record import RecordConfig, record
@@ -74,16 +82,9 @@ def tokenizer_stage(cfg: DemoConfig, paths: Paths) -> Path:
         steps=cfg.tokenizer_steps,
         batch_size=cfg.tokenizer_batch,
         lr=cfg.tokenizer_lr,
-        warmup_steps=min(50, max(1, cfg.tokenizer_steps // 10)),
         grad_clip=1.0,
         black_pair_prob=0.1,
-        bf16=False,
-        num_workers=0,
-        log_every=max(1, min(10, cfg.tokenizer_steps // 4)),
-        save_every=max(1, cfg.tokenizer_steps // 3),
-        resume=checkpoint_of(paths.tokenizer) is not None,
-        device=cfg.device,
-        seed=cfg.seed,
+        **loop_fields(cfg, cfg.tokenizer_steps, paths.tokenizer),
     )
     settings = {"steps": tc.steps, "batch": tc.batch_size, "lr": tc.lr, "backbone": dataclasses.asdict(m.backbone),
                 "tokenizer": m.tokenizer_config.to_dict(), "data": str(paths.data)}  # fmt: skip
@@ -103,19 +104,12 @@ def world_stage(cfg: DemoConfig, paths: Paths, model) -> Path:
         batch_size=cfg.world_batch,
         lr=cfg.world_lr,
         weight_decay=0.01,
-        warmup_steps=min(50, max(1, cfg.world_steps // 10)),
         num_candidates=cfg.world_candidates,
         candidate_chunk=cfg.world_candidates,
         fixed_stride=model.stride,  # the policy's clip spacing: context and future 0.1 s apart
         augment=False,
         cache=str(paths.out / "cache" / "world-tokens"),
-        bf16=False,
-        num_workers=0,
-        log_every=max(1, min(10, cfg.world_steps // 4)),
-        save_every=max(1, cfg.world_steps // 3),
-        resume=checkpoint_of(paths.world) is not None,
-        device=cfg.device,
-        seed=cfg.seed,
+        **loop_fields(cfg, cfg.world_steps, paths.world),
     )
     settings = {"steps": wc.steps, "batch": wc.batch_size, "lr": wc.lr, "candidates": wc.num_candidates,
                 "model": model.to_dict(), "data": str(paths.data)}  # fmt: skip
@@ -138,16 +132,9 @@ def policy_stage(cfg: DemoConfig, paths: Paths, model, world: Path, variant: str
         batch_size=cfg.policy_batch,
         grad_accum=1,
         lr=cfg.policy_lr,
-        warmup_steps=min(200, max(1, cfg.policy_steps // 10)),
         num_rollouts=cfg.policy_rollouts,
         cache=str(paths.out / "cache" / "policy-frames"),
-        bf16=False,
-        num_workers=0,
-        log_every=max(1, min(10, cfg.policy_steps // 4)),
-        save_every=max(1, cfg.policy_steps // 3),
-        resume=checkpoint_of(folder) is not None,
-        device=cfg.device,
-        seed=cfg.seed,
+        **loop_fields(cfg, cfg.policy_steps, folder, max_warmup=200),
     )
     settings = {"steps": pc.steps, "batch": pc.batch_size, "lr": pc.lr, "rollouts": pc.num_rollouts,
                 "model": model.to_dict(), "world": str(world), "data": str(paths.data)}  # fmt: skip
