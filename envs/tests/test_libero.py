@@ -88,6 +88,11 @@ def test_libero_task_steps_renders_upright_and_validates_actions(spatial):
     assert d_agent > 5 and d_agent > 3 * d_wrist
 
 
+def test_object_state_is_refused_where_the_task_has_none():
+    with pytest.raises(ValueError, match="no object state"):
+        LiberoEnv("libero_spatial", 0, EnvConfig(resolution=128, object_state=True))
+
+
 @pytest.mark.slow
 def test_mujoco_pin_keeps_spatial_task5_bowl_on_the_ramekin():
     """MuJoCo >= 3.4 lets the bowl slide ~6 cm off the ramekin while settling (x -0.259 at 3.17); 3.3.0 keeps it."""

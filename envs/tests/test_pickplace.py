@@ -7,7 +7,7 @@ from deltawam_envs.base import EnvConfig
 from deltawam_envs.convention import ActionError
 from deltawam_envs.expert import PickPlaceExpert
 from deltawam_envs.perturb import Perturbation
-from deltawam_envs.pickplace import PickPlaceEnv
+from deltawam_envs.pickplace import OBJECT_STATE, PickPlaceEnv
 from deltawam_envs.pickplace_scene import BLOCK_HALF, PAD_COLORS
 from deltawam_envs.policies import RandomPolicy
 from deltawam_envs.registry import resolve_tasks
@@ -51,6 +51,24 @@ def test_observation_convention_and_per_episode_layout(env):
     env.reset(seed=4)
     assert not np.allclose(env.layout.pads, layout)
     assert not np.allclose(env.block_pos(), block)
+
+
+def test_object_state_is_the_true_block_pose_and_target_appended_to_the_state(env):
+    privileged = PickPlaceEnv(EnvConfig(resolution=32, object_state=True))
+    try:
+        obs, _ = privileged.reset(seed=3)
+        plain, _ = env.reset(seed=3)
+        assert privileged.observation_space.contains(obs) and obs["state"].shape == (9 + len(OBJECT_STATE),)
+        np.testing.assert_allclose(obs["state"][:9], plain["state"], atol=1e-6)  # the same episode, state first
+        block, yaw4 = privileged.block_pos(), 4 * privileged.block_yaw()
+        np.testing.assert_allclose(obs["state"][9:], [*block, np.sin(yaw4), np.cos(yaw4), *privileged.target_xy()],
+                                   atol=1e-6)  # fmt: skip
+        for _ in range(3):
+            obs, *_ = privileged.step([1, 0, 0, 0, 0, 0, -1])
+        np.testing.assert_allclose(obs["state"][:3], privileged.tcp_pos(), atol=1e-6)  # it follows every step
+        np.testing.assert_allclose(obs["state"][9:12], privileged.block_pos(), atol=1e-6)
+    finally:
+        privileged.close()
 
 
 def test_gripper_sign_and_success_predicate(env):

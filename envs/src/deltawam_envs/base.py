@@ -5,7 +5,15 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
-from .convention import DEFAULT_RESOLUTION, GRIPPER_OPEN, VIEWS, action_space, observation_space, validate_action
+from .convention import (
+    DEFAULT_RESOLUTION,
+    GRIPPER_OPEN,
+    STATE_DIM,
+    VIEWS,
+    action_space,
+    observation_space,
+    validate_action,
+)
 from .perturb import Perturbation
 
 
@@ -15,6 +23,9 @@ class EnvConfig:
     max_steps: int | None = None  # None: the suite's standard limit
     settle_steps: int = 10  # no-op steps (gripper open) after reset, as in the standard LIBERO protocol
     perturbation: Perturbation | None = None
+    object_state: bool = False
+    """append the task's true object state to "state" (privileged, as robosuite's object-state observation: for
+    policies that cannot see well enough); only tasks with `object_state_dim > 0` have one"""
 
 
 NOOP = np.array([0, 0, 0, 0, 0, 0, GRIPPER_OPEN], dtype=np.float64)
@@ -27,13 +38,17 @@ class DeltaWAMEnv(gym.Env):
     default_max_steps: int = 300
     instruction: str = ""
     agent_camera: str = "agentview"  # the MuJoCo camera behind the "agentview" view (the camera perturbation moves it)
+    object_state_dim: int = 0  # values `object_state()` appends to "state" with EnvConfig.object_state
 
     def __init__(self, config: EnvConfig):
         if config.resolution <= 0 or config.resolution % 16:
             raise ValueError(f"resolution must be a positive multiple of 16 (the patch size), got {config.resolution}")
+        if config.object_state and not self.object_state_dim:
+            raise ValueError(f"{type(self).__name__} has no object state: only the built-in task gives one")
         self.config = config
         self.max_steps = config.max_steps or self.default_max_steps
-        self.observation_space = observation_space(config.resolution)
+        self.state_dim = STATE_DIM + (self.object_state_dim if config.object_state else 0)
+        self.observation_space = observation_space(config.resolution, self.state_dim)
         self.action_space = action_space()
         self.steps = 0
         self._last_obs = None

@@ -32,12 +32,12 @@ def validate_action(action) -> np.ndarray:
     return np.clip(a, -1.0, 1.0)
 
 
-def observation_space(resolution: int) -> gym.spaces.Dict:
+def observation_space(resolution: int, state_dim: int = STATE_DIM) -> gym.spaces.Dict:
     image = gym.spaces.Box(0, 255, (resolution, resolution, 3), np.uint8)
     return gym.spaces.Dict(
         {
             **{v: image for v in VIEWS},
-            "state": gym.spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32),
+            "state": gym.spaces.Box(-np.inf, np.inf, (state_dim,), np.float32),
             "instruction": gym.spaces.Text(max_length=512, min_length=1, charset=_CHARSET),
         }
     )

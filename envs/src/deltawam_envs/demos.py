@@ -60,11 +60,11 @@ def rollout(env, policy, reset_kwargs: dict, source: str = "") -> Episode:
 
 
 def expert_episodes(
-    n: int, resolution: int = DEFAULT_RESOLUTION, seed: int = 0, failed: list | None = None
+    n: int, resolution: int = DEFAULT_RESOLUTION, seed: int = 0, failed: list | None = None, object_state: bool = False
 ) -> Iterator[Episode]:
     """``n`` successful expert episodes of the built-in task (seeds ``seed, seed+1, ...``); failed seeds go to
-    ``failed``."""
-    env = PickPlaceEnv(EnvConfig(resolution=resolution))
+    ``failed``. ``object_state``: observations with the true object state (``EnvConfig.object_state``)."""
+    env = PickPlaceEnv(EnvConfig(resolution=resolution, object_state=object_state))
     expert = PickPlaceExpert()
     made, s = 0, seed
     try:

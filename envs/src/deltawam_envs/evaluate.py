@@ -38,6 +38,7 @@ class EvalConfig:
     settle_steps: int = 10
     perturbation: str | None = None  # camera | lighting | robot_init
     severity: float = 0.5
+    object_state: bool = False  # the built-in task's true object state appended to "state" (EnvConfig.object_state)
     timeout_s: float = 900.0  # per episode, including a fresh worker's start-up and environment creation
     videos_per_task: int = 1
     fps: int = 20
@@ -46,7 +47,7 @@ class EvalConfig:
 
     def env_config(self) -> EnvConfig:
         p = Perturbation(self.perturbation, self.severity) if self.perturbation else None
-        return EnvConfig(self.resolution, self.max_steps, self.settle_steps, p)
+        return EnvConfig(self.resolution, self.max_steps, self.settle_steps, p, self.object_state)
 
 
 PRESETS = {

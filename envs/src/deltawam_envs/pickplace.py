@@ -4,7 +4,8 @@ Block position and yaw, the three pad positions, the target colour and the phras
 reset seed. Control runs at 20 Hz (25 physics steps of 2 ms). Actions follow the package convention: ``a[0:3]`` move the
 grasp point by up to 3 cm per step in the world frame, ``a[5]`` turns the gripper by up to 0.3 rad per step about the
 vertical (the gantry has no roll or pitch, so ``a[3:5]`` are accepted and have no effect), ``a[6]`` closes (+1) or opens
-(-1) the gripper. Success: the block rests on the named pad, released.
+(-1) the gripper. Success: the block rests on the named pad, released. With ``EnvConfig(object_state=True)`` the state
+also holds the true object state (``OBJECT_STATE``), for policies that cannot localise the block from their images.
 """
 
 from dataclasses import dataclass
@@ -30,6 +31,8 @@ PHRASES = (
     "pick up the yellow block and put it on the {} target",
 )
 _COLORS = tuple(PAD_COLORS)
+# The block is square, so its yaw matters modulo 90 degrees: 4 * yaw as (sin, cos) is continuous where yaw wraps.
+OBJECT_STATE = ("block_x", "block_y", "block_z", "block_sin_4yaw", "block_cos_4yaw", "target_x", "target_y")
 
 
 @dataclass
@@ -42,6 +45,7 @@ class Layout:
 class PickPlaceEnv(DeltaWAMEnv):
     default_max_steps = MAX_STEPS
     robot_init_scale = 0.05
+    object_state_dim = len(OBJECT_STATE)
 
     def __init__(self, config: EnvConfig | None = None, task: str = "pick_place"):
         if task not in TASKS:
@@ -126,7 +130,9 @@ class PickPlaceEnv(DeltaWAMEnv):
         for view in VIEWS:
             self._renderer.update_scene(self.data, camera=view)
             obs[view] = self._renderer.render()
-        obs["state"] = self.proprio()
+        obs["state"] = (
+            np.concatenate([self.proprio(), self.object_state()]) if self.config.object_state else self.proprio()
+        )
         obs["instruction"] = self.instruction
         return obs
 
@@ -135,6 +141,11 @@ class PickPlaceEnv(DeltaWAMEnv):
         mujoco.mju_mat2Quat(quat, self.data.site_xmat[self._tcp])
         half_gap = 0.046 - self.data.qpos[[self._jnt["finger_0"], self._jnt["finger_1"]]]
         return make_state(self.data.site_xpos[self._tcp], [*quat[1:], quat[0]], [half_gap[0], -half_gap[1]])
+
+    def object_state(self) -> np.ndarray:
+        """`OBJECT_STATE`: block position (m), 4 x block yaw as sin and cos, the named pad's centre (m)."""
+        yaw4 = 4 * self.block_yaw()
+        return np.array([*self.block_pos(), np.sin(yaw4), np.cos(yaw4), *self.target_xy()], dtype=np.float32)
 
     def _success(self) -> bool:
         block = self.block_pos()
