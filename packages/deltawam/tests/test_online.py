@@ -235,3 +235,24 @@ def test_queries_run_in_eval_mode_and_leave_the_training_flags(model):
     policy.reset("open the drawer", seed=4)
     in_eval = [policy.select_action(observation(c, t)) for t in range(3)]
     assert all(np.array_equal(x, y) for x, y in zip(in_training, in_eval, strict=True))
+
+
+def test_history_zero_leaves_the_executed_actions_out_of_the_memory(model):
+    import dataclasses
+
+    def chunk_after(m, executed):
+        policy = OnlinePolicy(m)
+        policy.reset("open the drawer", seed=3)
+        policy.observe(observation(m.config, 0))
+        for _ in range(3):
+            policy.record_executed(executed)
+        return policy.predict_chunk()
+
+    still, moving = np.zeros(7, np.float32), np.full(7, 0.5, np.float32)
+    assert not np.allclose(chunk_after(model, still), chunk_after(model, moving))  # K = 8: the history counts
+    blind = DeltaWAM(dataclasses.replace(model.config, history=0)).eval()
+    blind.set_stats(model.normalizer.stats())
+    assert "actions" not in blind.dit.memory_encoder.parts
+    assert np.array_equal(chunk_after(blind, still), chunk_after(blind, moving))  # K = 0: it cannot
+    with pytest.raises(ValueError, match="history"):
+        dataclasses.replace(model.config, history=-1)

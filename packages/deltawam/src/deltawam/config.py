@@ -55,7 +55,7 @@ class WAMConfig:
     conditioning: Conditioning = "delta_tokens"
     # -- the Action DiT and its memory -------------------------------------------------------------------------------
     horizon: int = 16
-    history: int = 8  # executed actions in the memory
+    history: int = 8  # executed actions in the memory; 0 = none (no "actions" part)
     history_drop: float = 0.2  # training: the whole history is hidden from a sample with this probability
     history_gate_init: float = 0.01  # learned scalar gate on the history actions, starts nearly closed
     use_text: bool = True  # instruction tokens in the DiT memory (when there is a text encoder)
@@ -92,9 +92,11 @@ class WAMConfig:
             )
         if not 1 <= self.execute <= self.horizon:
             raise ValueError(f"execute must be in 1..horizon ({self.horizon}), got {self.execute}")
-        for name in ("context", "stride", "horizon", "history", "flow_steps", "state_dim", "action_dim"):
+        for name in ("context", "stride", "horizon", "flow_steps", "state_dim", "action_dim"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.history < 0:
+            raise ValueError(f"history must be >= 0, got {self.history}")
         if self.tokenizer_config.hidden_size != self.world_config.token_dim:
             raise ValueError(
                 f"tokenizer width {self.tokenizer_config.hidden_size} != world_config.token_dim "
@@ -159,19 +161,20 @@ class WAMConfig:
                     required=False,
                 )
             )
-        parts += [
-            MemoryPartConfig("state", dim=self.state_dim, max_tokens=1, norm=False, required=False),
-            MemoryPartConfig(
-                "actions",
-                dim=self.action_dim,
-                max_tokens=self.history,
-                positions=True,
-                time=True,
-                norm=False,
-                required=False,
-                drop_prob=self.history_drop,
-            ),
-        ]
+        parts.append(MemoryPartConfig("state", dim=self.state_dim, max_tokens=1, norm=False, required=False))
+        if self.history:
+            parts.append(
+                MemoryPartConfig(
+                    "actions",
+                    dim=self.action_dim,
+                    max_tokens=self.history,
+                    positions=True,
+                    time=True,
+                    norm=False,
+                    required=False,
+                    drop_prob=self.history_drop,
+                )
+            )
         if self.has_text and self.use_text:
             parts.append(
                 MemoryPartConfig(

@@ -348,7 +348,7 @@ class DeltaWAM(nn.Module):
                 memory["future_dino"] = MemoryPart(tokens, time=times.repeat_interleave(n).view(1, 1, -1))
         if state is not None:
             memory["state"] = state.reshape(b, 1, -1).float()
-        if history is not None:
+        if history is not None and c.history:
             k = history.shape[1]
             times = torch.arange(-k, 0, device=history.device, dtype=torch.float32) / c.fps
             memory["actions"] = MemoryPart(
