@@ -78,3 +78,17 @@ def test_record_refuses_foreign_folders_and_unknown_envs(tmp_path):
     with pytest.raises(ValueError, match="builtin"):
         record(RecordConfig(env="libero_spatial", out=str(tmp_path / "y")))
     assert not os.path.exists(tmp_path / "y")
+
+
+def test_object_state_is_recorded_after_the_robot_state_and_fixes_the_folder(tmp_path):
+    from deltawam_envs.pickplace import OBJECT_STATE
+
+    out = tmp_path / "object"
+    record(RecordConfig(episodes=1, resolution=32, out=str(out), object_state=True))
+    ds = LeRobotDataset("local/object", root=out)
+    assert ds.meta.features["observation.state"]["shape"] == (9 + len(OBJECT_STATE),)
+    state = np.stack(ds.hf_dataset.with_format("numpy")[:]["observation.state"])
+    assert np.ptp(state[:, 9:12], axis=0).max() > 0.05  # the block moves: picked up and carried to its pad
+    assert np.ptp(state[:, 14:], axis=0).max() == 0  # the target pad does not
+    with pytest.raises(ValueError, match="object_state"):  # a vision-only rerun never extends this dataset
+        record(RecordConfig(episodes=2, resolution=32, out=str(out)))

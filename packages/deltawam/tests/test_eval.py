@@ -1,6 +1,7 @@
 """`deltawam eval`: a tiny random-weight checkpoint (A's save_pretrained) through deltawam_envs' runner, on the
 built-in task and on LIBERO; task selection for the protocols, ablation flags, per-episode seeding, resume."""
 
+import dataclasses
 import json
 import pickle
 
@@ -98,6 +99,23 @@ def test_builtin_eval_then_resumes_and_refuses_another_policy(checkpoint, tmp_pa
     assert len((out / "episodes.jsonl").read_text().splitlines()) == 2
     with pytest.raises(ValueError, match="another policy.*future_steps: 6 -> 2"):  # an ablation needs its own folder
         cli.main([*argv, "--future-steps", "2"])
+
+
+def test_an_object_state_policy_runs_with_object_state_and_says_so_without(tmp_path):
+    from deltawam_envs.pickplace import OBJECT_STATE
+
+    s = 9 + len(OBJECT_STATE)
+    model = DeltaWAM(dataclasses.replace(WAMConfig.tiny(), state_dim=s))
+    model.set_stats({"observation.state": {"mean": [0.0] * s, "std": [1.0] * s},
+                     "action": {"min": [-1.0] * 7, "max": [1.0] * 7}})  # fmt: skip
+    ckpt = str(model.save_pretrained(tmp_path / "model"))
+    base = dict(checkpoint=ckpt, env="builtin", trials=1, seeds=(0,), workers=0, max_steps=3, device="cpu")
+    with pytest.raises(ValueError, match="state_dim is 16, the simulator's is 9.*add --object-state"):
+        evaluate(EvalConfig(**base, out_dir=str(tmp_path / "plain")))
+    summary = evaluate(EvalConfig(**base, object_state=True, out_dir=str(tmp_path / "object")))
+    assert summary["tasks"]["builtin:pick_place"]["errors"] == 0
+    with pytest.raises(ValueError, match="built-in task's"):
+        evaluate(EvalConfig(**base | {"env": "libero"}, object_state=True, out_dir=str(tmp_path / "libero")))
 
 
 @pytest.mark.slow

@@ -48,11 +48,13 @@ class EvalConfig:
     plus: PlusCategory | None = None  # LIBERO-Plus category (all suites of that category; needs LIBERO-Plus)
     perturbation: Literal["camera", "lighting", "robot_init"] | None = None  # the envs' built-in families
     severity: float = 0.5  # of `perturbation`, in [0, 1]
+    object_state: bool = False  # builtin: the true object state appended to the state (`data record --object-state`)
     conditioning: Conditioning | None = None  # ablation: what the Action DiT sees; None: the checkpoint's
     future_steps: int | None = None  # ablation: predicted future steps per view, 0..6; None: the checkpoint's
     trials: int | None = None  # per task and seed; None: the protocol's (50; LIBERO-Plus 1)
     seeds: tuple[int, ...] = (7,)
     workers: int = 1  # spawned evaluation processes, each with its own model; 0: in this process
+    threads: int = 0  # torch threads of each evaluation process; 0: torch's default (one per core, for every process)
     max_steps: int | None = None  # None: each suite's standard limit
     device: str = "auto"  # where each worker runs the model: auto (cuda if available), cpu, cuda, cuda:1
     seed: int = 0  # mixed into every episode's sampling seed
@@ -124,9 +126,10 @@ class CheckpointPolicy:
     """The envs' policy protocol (`reset(instruction)`, `act(observation) -> (A,)`) over a checkpoint, loaded lazily
     in the process that runs the episodes; pickles as its settings only."""
 
-    def __init__(self, checkpoint: str, conditioning=None, future_steps=None, device: str = "auto", seed: int = 0):
+    def __init__(self, checkpoint: str, conditioning=None, future_steps=None, device: str = "auto", seed: int = 0,
+                 threads: int = 0):  # fmt: skip
         self.checkpoint, self.conditioning, self.future_steps = checkpoint, conditioning, future_steps
-        self.device, self.seed = device, seed
+        self.device, self.seed, self.threads = device, seed, threads
         self._policy = None
         self._seeded = False
 
@@ -136,6 +139,10 @@ class CheckpointPolicy:
     @property
     def policy(self):
         if self._policy is None:
+            if self.threads:  # set where the episodes run: spawned workers start with torch's default
+                import torch
+
+                torch.set_num_threads(self.threads)
             self._policy = load_online_policy(self.checkpoint, self.conditioning, self.future_steps, self.device)
         return self._policy
 
@@ -185,12 +192,19 @@ def evaluate(cfg: EvalConfig) -> dict:
     model_config = identity["config"]
     cameras = tuple(model_config.get("cameras", ()))
     from deltawam_envs.convention import ACTION_DIM, STATE_DIM, VIEWS
+    from deltawam_envs.pickplace import OBJECT_STATE
 
     if cameras and not set(cameras) <= set(VIEWS):
         raise ValueError(f"the checkpoint's cameras {cameras} are not the simulator's views {VIEWS}")
-    for key, want in (("state_dim", STATE_DIM), ("action_dim", ACTION_DIM)):
+    if cfg.object_state and cfg.env != "builtin":
+        raise ValueError("--object-state is the built-in task's (LIBERO gives no object state here)")
+    state_dim = STATE_DIM + (len(OBJECT_STATE) if cfg.object_state else 0)
+    for key, want in (("state_dim", state_dim), ("action_dim", ACTION_DIM)):
         if key in model_config and model_config[key] != want:
-            raise ValueError(f"the checkpoint's {key} is {model_config[key]}, the simulator's is {want}")
+            hint = ""
+            if key == "state_dim" and not cfg.object_state and model_config[key] == STATE_DIM + len(OBJECT_STATE):
+                hint = " (it was trained with the object state: add --object-state)"
+            raise ValueError(f"the checkpoint's {key} is {model_config[key]}, the simulator's is {want}{hint}")
     if not math.isclose(float(model_config.get("fps", SIM_FPS)), SIM_FPS):
         raise ValueError(f"the checkpoint runs at {model_config['fps']} Hz, the simulator at {SIM_FPS} Hz")
     trained = model_config.get("conditioning")
@@ -225,12 +239,13 @@ def evaluate(cfg: EvalConfig) -> dict:
         max_steps=cfg.max_steps,
         perturbation=cfg.perturbation,
         severity=cfg.severity,
+        object_state=cfg.object_state,
         timeout_s=cfg.timeout_s,
         videos_per_task=cfg.videos_per_task,
         retry_errors=cfg.retry_errors,
         out_dir=str(out_dir),
     )
-    policy = CheckpointPolicy(cfg.checkpoint, cfg.conditioning, cfg.future_steps, cfg.device, cfg.seed)
+    policy = CheckpointPolicy(cfg.checkpoint, cfg.conditioning, cfg.future_steps, cfg.device, cfg.seed, cfg.threads)
     if cfg.workers <= 0:
         policy.policy  # noqa: B018 (load here: a broken checkpoint fails now, not as one error per episode)
     summary = run_evaluation(policy, envs_cfg)

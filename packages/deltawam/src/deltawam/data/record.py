@@ -24,6 +24,9 @@ class RecordConfig:
     resolution: int = 128
     """image side in pixels (a multiple of 16)"""
     cameras: tuple[str, ...] = ("agentview", "eye_in_hand")
+    object_state: bool = False
+    """also record the true object state in `observation.state` (block pose and target pad after the 9 robot values;
+    `deltawam_envs.EnvConfig.object_state`): privileged, for policies that cannot localise the block from images"""
     seed: int = 0
     """first expert seed; episodes use seeds seed, seed+1, ... (failed ones are left out and counted)"""
     commit_every: int = 10
@@ -49,7 +52,7 @@ def record(config: RecordConfig) -> dict:
     if config.resolution % 16:
         raise ValueError(f"resolution must be a multiple of 16, got {config.resolution}")
     settings = {"env": config.env, "resolution": config.resolution, "cameras": list(config.cameras),
-                "first_seed": config.seed}  # fmt: skip
+                "first_seed": config.seed, "object_state": config.object_state}  # fmt: skip
     writer = EpisodeWriter(config.out, FPS, settings, config.commit_every, config.repo_id, robot_type="pick_place")
     seeds = [_seed_of(k) for k in writer.done]
     start = max(seeds) + 1 if seeds else config.seed
@@ -57,7 +60,8 @@ def record(config: RecordConfig) -> dict:
     failed_before = list(writer.notes.get("failed_seeds", []))
     failed: list[str] = []
     with writer, tqdm(total=config.episodes, initial=min(already, config.episodes), desc="record", unit="ep") as bar:
-        for ep in expert_episodes(max(0, config.episodes - already), config.resolution, seed=start, failed=failed):
+        todo = max(0, config.episodes - already)
+        for ep in expert_episodes(todo, config.resolution, seed=start, failed=failed, object_state=config.object_state):
             writer.notes["failed_seeds"] = failed_before + [_seed_of(s) for s in failed]
             writer.add(f"expert seed {_seed_of(ep.source)}", ep, list(config.cameras))
             bar.update()
