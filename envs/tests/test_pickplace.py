@@ -60,13 +60,24 @@ def test_object_state_is_the_true_block_pose_and_target_appended_to_the_state(en
         plain, _ = env.reset(seed=3)
         assert privileged.observation_space.contains(obs) and obs["state"].shape == (9 + len(OBJECT_STATE),)
         np.testing.assert_allclose(obs["state"][:9], plain["state"], atol=1e-6)  # the same episode, state first
-        block, yaw4 = privileged.block_pos(), 4 * privileged.block_yaw()
-        np.testing.assert_allclose(obs["state"][9:], [*block, np.sin(yaw4), np.cos(yaw4), *privileged.target_xy()],
-                                   atol=1e-6)  # fmt: skip
-        for _ in range(3):
-            obs, *_ = privileged.step([1, 0, 0, 0, 0, 0, -1])
-        np.testing.assert_allclose(obs["state"][:3], privileged.tcp_pos(), atol=1e-6)  # it follows every step
-        np.testing.assert_allclose(obs["state"][9:12], privileged.block_pos(), atol=1e-6)
+        named = dict(zip(OBJECT_STATE, obs["state"][9:], strict=True))
+        block, target, tcp = privileged.block_pos(), privileged.target_xy(), privileged.tcp_pos()
+        yaw4 = 4 * privileged.block_yaw()
+        assert named["block_z"] == pytest.approx(block[2], abs=1e-6)
+        assert named["block_sin_4yaw"] == pytest.approx(np.sin(yaw4), abs=1e-6)
+        assert (named["target_x"], named["target_y"]) == pytest.approx(tuple(target), abs=1e-6)
+        for _ in range(3):  # move and turn the hand: the relative values follow it, the absolute ones do not
+            obs, *_ = privileged.step([1, 0, 0, 0, 0, 1, -1])
+        named = dict(zip(OBJECT_STATE, obs["state"][9:], strict=True))
+        tcp = privileged.tcp_pos()
+        np.testing.assert_allclose(obs["state"][:3], tcp, atol=1e-6)
+        np.testing.assert_allclose([named[f"block_to_tcp_{a}"] for a in "xyz"], block - tcp, atol=1e-5)
+        np.testing.assert_allclose([named["target_to_tcp_x"], named["target_to_tcp_y"]], target - tcp[:2], atol=1e-5)
+        rel4 = 4 * (privileged.block_yaw() - privileged.hand_yaw())
+        assert privileged.hand_yaw() > 0.5  # it turned
+        assert (named["block_to_hand_sin_4yaw"], named["block_to_hand_cos_4yaw"]) == pytest.approx(
+            (np.sin(rel4), np.cos(rel4)), abs=1e-5)  # fmt: skip
+        assert named["block_sin_4yaw"] == pytest.approx(np.sin(yaw4), abs=1e-4)
     finally:
         privileged.close()
 

@@ -31,8 +31,13 @@ PHRASES = (
     "pick up the yellow block and put it on the {} target",
 )
 _COLORS = tuple(PAD_COLORS)
-# The block is square, so its yaw matters modulo 90 degrees: 4 * yaw as (sin, cos) is continuous where yaw wraps.
-OBJECT_STATE = ("block_x", "block_y", "block_z", "block_sin_4yaw", "block_cos_4yaw", "target_x", "target_y")
+# As robosuite's object-state: the objects' poses, and the same relative to the gripper (what a grasp servoes on).
+# The block is square, so its yaw matters modulo 90 degrees: 4 x yaw as (sin, cos) is continuous where it wraps.
+OBJECT_STATE = (
+    *("block_x", "block_y", "block_z", "block_sin_4yaw", "block_cos_4yaw"),
+    *("block_to_tcp_x", "block_to_tcp_y", "block_to_tcp_z", "block_to_hand_sin_4yaw", "block_to_hand_cos_4yaw"),
+    *("target_x", "target_y", "target_to_tcp_x", "target_to_tcp_y"),
+)
 
 
 @dataclass
@@ -143,9 +148,12 @@ class PickPlaceEnv(DeltaWAMEnv):
         return make_state(self.data.site_xpos[self._tcp], [*quat[1:], quat[0]], [half_gap[0], -half_gap[1]])
 
     def object_state(self) -> np.ndarray:
-        """`OBJECT_STATE`: block position (m), 4 x block yaw as sin and cos, the named pad's centre (m)."""
-        yaw4 = 4 * self.block_yaw()
-        return np.array([*self.block_pos(), np.sin(yaw4), np.cos(yaw4), *self.target_xy()], dtype=np.float32)
+        """`OBJECT_STATE`: the block's position (m) and 4 x yaw (sin, cos), both again relative to the gripper (block
+        minus tcp; block yaw minus hand yaw), then the named pad's centre (m) and the same minus the tcp."""
+        block, tcp, target = self.block_pos(), self.tcp_pos(), self.target_xy()
+        yaw4, rel4 = 4 * self.block_yaw(), 4 * (self.block_yaw() - self.hand_yaw())
+        return np.array([*block, np.sin(yaw4), np.cos(yaw4), *(block - tcp), np.sin(rel4), np.cos(rel4),
+                         *target, *(target - tcp[:2])], dtype=np.float32)  # fmt: skip
 
     def _success(self) -> bool:
         block = self.block_pos()

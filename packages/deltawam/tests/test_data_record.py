@@ -89,6 +89,7 @@ def test_object_state_is_recorded_after_the_robot_state_and_fixes_the_folder(tmp
     assert ds.meta.features["observation.state"]["shape"] == (9 + len(OBJECT_STATE),)
     state = np.stack(ds.hf_dataset.with_format("numpy")[:]["observation.state"])
     assert np.ptp(state[:, 9:12], axis=0).max() > 0.05  # the block moves: picked up and carried to its pad
-    assert np.ptp(state[:, 14:], axis=0).max() == 0  # the target pad does not
+    target = 9 + OBJECT_STATE.index("target_x")
+    assert np.ptp(state[:, target : target + 2], axis=0).max() == 0  # the target pad does not
     with pytest.raises(ValueError, match="object_state"):  # a vision-only rerun never extends this dataset
         record(RecordConfig(episodes=2, resolution=32, out=str(out)))

@@ -41,7 +41,7 @@ def test_wilson_interval():
 @pytest.mark.slow
 def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, capsys):
     cfg = dataclasses.replace(DemoConfig.tiny(), out=str(tmp_path / "demo"))
-    report = demo(cfg)
+    report = demo(dataclasses.replace(cfg, workers=2))  # policies and evaluations in spawned processes
     for name in ("index.md", "results.json", "success.png", "curves.png", "prediction.png"):
         assert (report / name).is_file() and (report / name).stat().st_size > 0, name
     results = json.loads((report / "results.json").read_text())

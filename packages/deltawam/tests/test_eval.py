@@ -110,7 +110,7 @@ def test_an_object_state_policy_runs_with_object_state_and_says_so_without(tmp_p
                      "action": {"min": [-1.0] * 7, "max": [1.0] * 7}})  # fmt: skip
     ckpt = str(model.save_pretrained(tmp_path / "model"))
     base = dict(checkpoint=ckpt, env="builtin", trials=1, seeds=(0,), workers=0, max_steps=3, device="cpu")
-    with pytest.raises(ValueError, match="state_dim is 16, the simulator's is 9.*add --object-state"):
+    with pytest.raises(ValueError, match=f"state_dim is {s}, the simulator's is 9.*add --object-state"):
         evaluate(EvalConfig(**base, out_dir=str(tmp_path / "plain")))
     summary = evaluate(EvalConfig(**base, object_state=True, out_dir=str(tmp_path / "object")))
     assert summary["tasks"]["builtin:pick_place"]["errors"] == 0

@@ -25,8 +25,9 @@ class RecordConfig:
     """image side in pixels (a multiple of 16)"""
     cameras: tuple[str, ...] = ("agentview", "eye_in_hand")
     object_state: bool = False
-    """also record the true object state in `observation.state` (block pose and target pad after the 9 robot values;
-    `deltawam_envs.EnvConfig.object_state`): privileged, for policies that cannot localise the block from images"""
+    """also record the true object state in `observation.state` (block pose and target pad, also relative to the
+    gripper, after the 9 robot values; `deltawam_envs.EnvConfig.object_state`): privileged, for policies that cannot
+    localise the block from images"""
     seed: int = 0
     """first expert seed; episodes use seeds seed, seed+1, ... (failed ones are left out and counted)"""
     commit_every: int = 10

@@ -5,6 +5,8 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Self
 
+from deltawam_envs.convention import STATE_DIM
+from deltawam_envs.pickplace import OBJECT_STATE
 from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
 
 from deltatok import BackboneConfig, DeltaTokConfig
@@ -16,15 +18,21 @@ def demo_model(resolution: int = 96) -> WAMConfig:
     be had offline), the tiny DeltaTok (trained by the demo), a tiny DeltaWorld (trained from scratch) and a small
     Action DiT, both views at `resolution` px. The text encoder is the tiny random T5 with room for the whole
     instruction: the built-in task's instructions take 19-32 tiny-BPE tokens and name the target colour near the end,
-    so a shorter limit would cut off the one word that says where the block goes."""
+    so a shorter limit would cut off the one word that says where the block goes. No executed-action history: with
+    it, behaviour cloning from 100 demonstrations copies the last actions instead of reading the scene (measured on
+    this task with the true object state as the DiT's memory: 8/20 successes with the history, 14/20 without, after
+    2000 steps). A query every 4 steps, not 8: the grasp needs the closer loop (15/30 successes at 8, 20/30 at 4, on
+    held-out layouts with the same checkpoint)."""
     return WAMConfig(
         backbone=BackboneConfig.tiny(),
         tokenizer="",  # the demo sets its trained tokenizer here
         tokenizer_config=DeltaTokConfig.tiny(),
         world="",
         world_config=DeltaWorldConfig.tiny(),
-        text=TextEncoderConfig(model=TINY_TEXT, max_length=48),
+        text=TextEncoderConfig(model=TINY_TEXT, max_length=32),
         resolution=resolution,
+        history=0,
+        execute=4,
         dit_width=128,
         dit_depth=3,
         dit_heads=4,
@@ -44,6 +52,10 @@ class DemoConfig:
     heldout_episodes: int = 10
     """expert episodes for the prediction metrics, seeds from `heldout_seed` on"""
     heldout_seed: int = 100_000
+    object_state: bool = True
+    """the policy's state also holds the true object state (block pose and target pad, `deltawam_envs`'
+    OBJECT_STATE) besides its images: the simplest honest alternative to vision alone, which a randomly initialised
+    backbone cannot carry here (README: The demo). --no-object-state runs the vision-only policy"""
     tokenizer_steps: int = 300
     """DeltaTok training steps (`deltatok train` on the recorded frames)"""
     tokenizer_batch: int = 16
@@ -54,18 +66,20 @@ class DemoConfig:
     world_candidates: int = 16
     """Best-of-Many K"""
     world_lr: float = 1e-3
-    policy_steps: int = 2000
-    """Action DiT training steps per policy (`deltawam train policy`, DeltaWorld frozen)"""
+    policy_steps: int = 4000
+    """Action DiT training steps per policy (`deltawam train policy`, DeltaWorld frozen); with the true object state
+    as its memory the DiT alone reaches 14/20 successes after 2000 steps and 20/20 after 4000"""
     policy_batch: int = 32
     policy_lr: float = 3e-4
-    policy_rollouts: int = 4
-    """DeltaWorld branches per training sample"""
+    policy_rollouts: int = 2
+    """DeltaWorld branches per training sample (the paper: 8; with 4, the rollout took a fifth of a demo step)"""
     trials: int = 50
     """closed-loop episodes per policy"""
     eval_seed: int = 7
     """evaluation episodes are seeded from this; the training episodes use seeds 0 .. episodes-1"""
-    workers: int = 0
-    """0: episodes run in this process; n: n spawned worker processes"""
+    workers: int = 2
+    """0: everything runs in this process; n: the policy trainings and the evaluation episodes run in n spawned
+    processes side by side (one per core)"""
     max_steps: int | None = None
     """None: the task's limit (150 steps)"""
     videos: int = 2
@@ -84,6 +98,10 @@ class DemoConfig:
     """torch threads in this process; 0: torch's default (one per core). The models are tiny, and on a machine that
     other jobs load, two spinning OpenMP threads per process can be many times slower than one"""
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        # The state's width is the simulator's, never a choice: the robot's 9 values, then the object state if asked.
+        self.model = dataclasses.replace(self.model, state_dim=STATE_DIM + len(OBJECT_STATE) * self.object_state)
 
     @classmethod
     def paper(cls) -> Self:
@@ -107,6 +125,7 @@ class DemoConfig:
             policy_batch=4,
             policy_rollouts=2,
             trials=2,
+            workers=0,
             max_steps=12,
             videos=1,
             sweep=(0, 6),

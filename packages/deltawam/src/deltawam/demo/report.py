@@ -7,6 +7,7 @@ import shutil
 from pathlib import Path
 
 from deltatok.hub import atomic_write
+from deltawam_envs.pickplace import OBJECT_STATE
 
 GOAL = 0.8  # the issue's goal: the DeltaWAM policy succeeds in at least 80% of episodes
 LABELS = {"expert": "scripted expert", "deltawam": "DeltaWAM (delta tokens)", "current-dino": "current DINO only",
@@ -168,13 +169,14 @@ def facts(policies: dict[str, dict], pred: dict, tail: dict[str, dict]) -> list[
     return out
 
 
-def verdict(policies: dict[str, dict]) -> str:
+def verdict(policies: dict[str, dict], object_state: bool) -> str:
     ours = policies["deltawam"]
     rate = ours["success_rate"]
     lo, hi = wilson(ours["successes"], ours["episodes"])
     reached = "reached" if rate >= GOAL else "**not reached**"
+    inputs = "images and the true object state" if object_state else "images alone"
     return (f"Goal ({GOAL:.0%} success for the DeltaWAM policy): {reached}: {ours['successes']}/{ours['episodes']} "
-            f"= {rate:.0%} (95% interval {lo:.0%}-{hi:.0%}).")  # fmt: skip
+            f"= {rate:.0%} (95% interval {lo:.0%}-{hi:.0%}), from {inputs}.")  # fmt: skip
 
 
 def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: dict) -> Path:
@@ -224,7 +226,7 @@ def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: 
 def render_page(cfg, policies, sweep, trained, pred, stages, run, videos, curves_tail) -> str:
     m = cfg.model
     lines = ["# DeltaWAM demo: the built-in pick-and-place task", "",
-             verdict(policies), "",
+             verdict(policies, cfg.object_state), "",
              "| policy | success | episodes | 95% interval | mean steps |", "|---|---|---|---|---|"]  # fmt: skip
     for name, r in policies.items():
         lo, hi = wilson(r["successes"], r["episodes"])
@@ -242,10 +244,21 @@ def render_page(cfg, policies, sweep, trained, pred, stages, run, videos, curves
         f"- Backbone: a **randomly initialised** DINOv3-architecture ViT ({m.backbone.num_layers} blocks, width "
         f"{m.backbone.hidden_size}, patch {m.backbone.patch_size}); no pretrained weights can be had offline, so the "
         "features are random projections of the patches, frozen like the real backbone would be.",
+        *(
+            [
+                "- **Object state**: such features cannot carry this task (README, The demo: the vision-only policy "
+                "never localises the block), so the policies' state also holds the true block pose and target pad "
+                f"({', '.join(OBJECT_STATE)}) after the robot's 9 values; the images still feed DeltaWorld and the "
+                "DiT. `--no-object-state` runs vision only."
+            ]
+            if cfg.object_state
+            else ["- Vision only: the policies' state is the robot's 9 values."]
+        ),
         f"- DeltaTok tiny ({cfg.tokenizer_steps} steps), DeltaWorld tiny from scratch ({cfg.world_steps} steps, "
         f"Best-of-{cfg.world_candidates}), Action DiT {m.dit_depth} x {m.dit_width} ({cfg.policy_steps} steps, batch "
         f"{cfg.policy_batch}, {cfg.policy_rollouts} DeltaWorld branches per sample). The current-DINO-only policy has "
-        "the same training and inference; it sees no predicted future.",
+        f"the same training and inference; it sees no predicted future. Executed-action history: "
+        f"{m.history or 'none'}.",
         f"- Closed loop: {cfg.trials} episodes per policy, at most {cfg.max_steps or 150} steps, {m.execute} actions "
         f"executed per chunk of {m.horizon}, {m.flow_steps} Euler steps.",
         "",

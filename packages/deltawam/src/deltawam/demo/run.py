@@ -11,9 +11,11 @@ analysis (section 4): the decoded-future-DINO policy and the main policy at the 
 
 import dataclasses
 import json
+import multiprocessing
 import os
 import platform
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import torch
@@ -61,8 +63,9 @@ def record_stage(cfg: DemoConfig, paths: Paths, heldout: bool) -> dict:
     folder = paths.heldout if heldout else paths.data
     n, seed = (cfg.heldout_episodes, cfg.heldout_seed) if heldout else (cfg.episodes, cfg.seed)
     rc = RecordConfig(episodes=n, out=str(folder), resolution=cfg.model.resolution, cameras=cfg.model.cameras,
-                      seed=seed, commit_every=max(1, min(25, n)))  # fmt: skip
-    settings = {"episodes": n, "seed": seed, "resolution": rc.resolution, "cameras": list(rc.cameras)}
+                      object_state=cfg.object_state, seed=seed, commit_every=max(1, min(25, n)))  # fmt: skip
+    settings = {"episodes": n, "seed": seed, "resolution": rc.resolution, "cameras": list(rc.cameras),
+                "object_state": rc.object_state}  # fmt: skip
     return run_stage("record held-out" if heldout else "record", folder, settings, lambda: record(rc))
 
 
@@ -142,9 +145,21 @@ def policy_stage(cfg: DemoConfig, paths: Paths, model, world: Path, variant: str
     return folder / "model"
 
 
+def train_policies(cfg: DemoConfig, paths: Paths, model, world: Path, variants: list[str]) -> dict[str, Path]:
+    """Every variant's policy stage; with `workers`, the unfinished ones side by side in spawned processes of
+    `threads` threads each (finished ones are checked and skipped here)."""
+    todo = [v for v in variants if finished(paths.policy(v)) is None]
+    if cfg.workers >= 2 and len(todo) >= 2:
+        processes, spawn = min(cfg.workers, len(todo)), multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(processes, spawn, torch.set_num_threads, (max(1, cfg.threads),)) as pool:
+            for future in [pool.submit(policy_stage, cfg, paths, model, world, v) for v in todo]:
+                future.result()
+    return {v: policy_stage(cfg, paths, model, world, v) for v in variants}
+
+
 def eval_settings(cfg: DemoConfig, trials: int | None = None) -> dict:
     return {"trials": trials or cfg.trials, "seed": cfg.eval_seed, "max_steps": cfg.max_steps, "videos": cfg.videos,
-            "resolution": cfg.model.resolution}  # fmt: skip
+            "resolution": cfg.model.resolution, "object_state": cfg.object_state}  # fmt: skip
 
 
 def expert_eval_stage(cfg: DemoConfig, paths: Paths) -> dict:
@@ -156,7 +171,8 @@ def expert_eval_stage(cfg: DemoConfig, paths: Paths) -> dict:
     def work():
         envs_evaluate(PickPlaceExpert(), "builtin", trials=cfg.trials, seeds=(cfg.eval_seed,),
                                 workers=cfg.workers, resolution=cfg.model.resolution, max_steps=cfg.max_steps,
-                                videos_per_task=cfg.videos, out_dir=str(folder))  # fmt: skip
+                                object_state=cfg.object_state, videos_per_task=cfg.videos,
+                                out_dir=str(folder))  # fmt: skip
         return summary_success(folder)
 
     return run_stage("eval expert", folder, eval_settings(cfg), work)
@@ -169,7 +185,8 @@ def policy_eval_stage(cfg: DemoConfig, paths: Paths, name: str, checkpoint: Path
     folder = paths.evaluation(name)
     ec = EvalConfig(checkpoint=str(checkpoint), env="builtin", future_steps=future_steps, trials=trials or cfg.trials,
                     seeds=(cfg.eval_seed,), workers=cfg.workers, max_steps=cfg.max_steps, device=cfg.device,
-                    seed=cfg.seed, videos_per_task=cfg.videos, out_dir=str(folder))  # fmt: skip
+                    threads=cfg.threads, seed=cfg.seed, object_state=cfg.object_state, videos_per_task=cfg.videos,
+                    out_dir=str(folder))  # fmt: skip
 
     def work():
         evaluate(ec)
@@ -275,7 +292,7 @@ def run_demo(cfg: DemoConfig) -> Path:
     model = dataclasses.replace(cfg.model, tokenizer=str(tokenizer))
     world = world_stage(cfg, paths, model)
     variants = ["deltawam", "current-dino"] + (["decoded-future-dino"] if cfg.ablations and cfg.decoded_future else [])
-    policies = {v: policy_stage(cfg, paths, model, world, v) for v in variants}
+    policies = train_policies(cfg, paths, model, world, variants)
 
     results = {"expert": expert_eval_stage(cfg, paths)}
     for v in variants:
