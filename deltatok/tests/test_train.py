@@ -153,7 +153,8 @@ def test_killed_process_resumes(video_folder, tmp_path):
 def test_torchrun_two_processes(video_folder, tmp_path):
     """The same command, data-parallel under torchrun (gloo on CPU): each step sees both processes' pairs."""
     out = tmp_path / "ddp"
-    torchrun = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2"]
+    # --standalone: a free port, so that runs beside other jobs (or this test twice) do not collide on 29500
+    torchrun = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2"]
     flags = ("--steps", "4", "--save-every", "2", "--log-every", "2", "--batch-size", "2")
     result = subprocess.run(
         torchrun + cli_train(video_folder, out, *flags), capture_output=True, text=True, timeout=300
