@@ -59,6 +59,7 @@ def test_object_state_is_the_true_block_pose_and_target_appended_to_the_state(en
         obs, _ = privileged.reset(seed=3)
         plain, _ = env.reset(seed=3)
         assert privileged.observation_space.contains(obs) and obs["state"].shape == (9 + len(OBJECT_STATE),)
+        assert PickPlaceEnv.state_width(True) == 9 + len(OBJECT_STATE) and PickPlaceEnv.state_width() == 9
         np.testing.assert_allclose(obs["state"][:9], plain["state"], atol=1e-6)  # the same episode, state first
         named = dict(zip(OBJECT_STATE, obs["state"][9:], strict=True))
         block, target, tcp = privileged.block_pos(), privileged.target_xy(), privileged.tcp_pos()

@@ -47,11 +47,15 @@ class DeltaWAMEnv(gym.Env):
             raise ValueError(f"{type(self).__name__} has no object state: only the built-in task gives one")
         self.config = config
         self.max_steps = config.max_steps or self.default_max_steps
-        self.state_dim = STATE_DIM + (self.object_state_dim if config.object_state else 0)
-        self.observation_space = observation_space(config.resolution, self.state_dim)
+        self.observation_space = observation_space(config.resolution, self.state_width(config.object_state))
         self.action_space = action_space()
         self.steps = 0
         self._last_obs = None
+
+    @classmethod
+    def state_width(cls, object_state: bool = False) -> int:
+        """Values in "state": the robot's `STATE_DIM`, then the task's object state with `EnvConfig.object_state`."""
+        return STATE_DIM + (cls.object_state_dim if object_state else 0)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)

@@ -191,18 +191,18 @@ def evaluate(cfg: EvalConfig) -> dict:
     identity = checkpoint_identity(cfg.checkpoint)
     model_config = identity["config"]
     cameras = tuple(model_config.get("cameras", ()))
-    from deltawam_envs.convention import ACTION_DIM, STATE_DIM, VIEWS
-    from deltawam_envs.pickplace import OBJECT_STATE
+    from deltawam_envs.convention import ACTION_DIM, VIEWS
+    from deltawam_envs.pickplace import PickPlaceEnv
 
     if cameras and not set(cameras) <= set(VIEWS):
         raise ValueError(f"the checkpoint's cameras {cameras} are not the simulator's views {VIEWS}")
     if cfg.object_state and cfg.env != "builtin":
         raise ValueError("--object-state is the built-in task's (LIBERO gives no object state here)")
-    state_dim = STATE_DIM + (len(OBJECT_STATE) if cfg.object_state else 0)
+    state_dim = PickPlaceEnv.state_width(cfg.object_state)  # any task's without the object state (refused above)
     for key, want in (("state_dim", state_dim), ("action_dim", ACTION_DIM)):
         if key in model_config and model_config[key] != want:
             hint = ""
-            if key == "state_dim" and not cfg.object_state and model_config[key] == STATE_DIM + len(OBJECT_STATE):
+            if key == "state_dim" and model_config[key] == PickPlaceEnv.state_width(True) and not cfg.object_state:
                 hint = " (it was trained with the object state: add --object-state)"
             raise ValueError(f"the checkpoint's {key} is {model_config[key]}, the simulator's is {want}{hint}")
     if not math.isclose(float(model_config.get("fps", SIM_FPS)), SIM_FPS):

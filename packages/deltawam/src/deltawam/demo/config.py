@@ -5,8 +5,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Self
 
-from deltawam_envs.convention import STATE_DIM
-from deltawam_envs.pickplace import OBJECT_STATE
+from deltawam_envs.pickplace import PickPlaceEnv
 from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
 
 from deltatok import BackboneConfig, DeltaTokConfig
@@ -101,7 +100,7 @@ class DemoConfig:
 
     def __post_init__(self) -> None:
         # The state's width is the simulator's, never a choice: the robot's 9 values, then the object state if asked.
-        self.model = dataclasses.replace(self.model, state_dim=STATE_DIM + len(OBJECT_STATE) * self.object_state)
+        self.model = dataclasses.replace(self.model, state_dim=PickPlaceEnv.state_width(self.object_state))
 
     @classmethod
     def paper(cls) -> Self:
