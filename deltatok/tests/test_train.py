@@ -80,6 +80,7 @@ def test_training_beats_copy_previous(video_folder, tmp_path):
     assert after["copy_previous"]["mse"] == pytest.approx(before["copy_previous"]["mse"])
     assert after["deltatok"]["mse"] < 0.9 * before["deltatok"]["mse"]
     assert after["deltatok"]["mse"] < 0.95 * after["copy_previous"]["mse"]
+    assert after["other_pair_token"]["mse"] > after["deltatok"]["mse"]  # the token carries this pair's change
     assert (tmp_path / "eval" / "pairs.png").stat().st_size > 1000
     lines = [json.loads(x) for x in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
     assert [x["step"] for x in lines][-1] == 150 and all(x["lr"] > 0 for x in lines)

@@ -175,3 +175,51 @@ def test_gymnasium_make_and_env_checker():
     obs, _ = env.reset(seed=0)
     assert obs["agentview"].shape == (32, 32, 3) and env.render().shape == (32, 64, 3)
     env.close()
+
+
+def test_segmentation_labels_each_object_and_the_table_point_inverts_the_camera():
+    from deltawam_envs.pickplace import SEGMENTS
+
+    env = PickPlaceEnv(EnvConfig(resolution=96))
+    try:
+        obs, _ = env.reset(seed=3)
+        seg = env.segment("agentview")
+        assert seg.shape == obs["agentview"].shape[:2] and seg.dtype == np.uint8
+        assert set(np.unique(seg)) <= set(range(len(SEGMENTS)))
+        block = seg == SEGMENTS.index("block")
+        assert block.sum() > 10
+        # the labelled block pixels are the yellow ones of the image, and their centre casts onto the block
+        assert obs["agentview"][block].astype(int)[:, 2].mean() < 80 < obs["agentview"][block].astype(int)[:, 0].mean()
+        v, u = np.nonzero(block)
+        point = env.table_point("agentview", np.array([u.mean() + 0.5, v.mean() + 0.5]), env.block_pos()[2])
+        assert np.linalg.norm(point[:2] - env.block_pos()[:2]) < 0.01
+        for i, colour in enumerate(PAD_COLORS):
+            v, u = np.nonzero(seg == SEGMENTS.index(f"pad_{colour}"))
+            point = env.table_point("agentview", np.array([u.mean() + 0.5, v.mean() + 0.5]), 0.0005)
+            assert np.linalg.norm(point[:2] - env.layout.pads[i]) < 0.015, colour
+        assert (env.segment("eye_in_hand") == SEGMENTS.index("gripper")).any()  # the fingers are in the wrist view
+    finally:
+        env.close()
+
+
+def test_the_exploring_expert_mixes_random_segments_into_the_expert_and_keeps_every_episode():
+    from deltawam_envs import ExploringExpert, exploring_episodes
+
+    env = PickPlaceEnv(EnvConfig(resolution=32))
+    try:
+        obs, _ = env.reset(seed=5)
+        expert, explorer = PickPlaceExpert(), ExploringExpert(random_prob=0.2, seed=1)
+        for p in (expert, explorer):
+            p.bind(env)
+            p.reset(obs["instruction"])
+        differ = sum(not np.array_equal(expert.act(obs), explorer.act(obs)) for _ in range(60))
+        assert 10 < differ < 60  # random segments, and the expert between them
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="random_prob"):
+        ExploringExpert(random_prob=1.5)
+    episodes = list(exploring_episodes(3, resolution=32, seed=40, random_prob=1.0))  # random motion throughout
+    assert [e.source for e in episodes] == ["exploring seed 40", "exploring seed 41", "exploring seed 42"]
+    assert not any(e.success for e in episodes)  # failures are kept: renders, not demonstrations
+    again = next(exploring_episodes(1, resolution=32, seed=40, random_prob=1.0))
+    assert np.array_equal(again.actions, episodes[0].actions)  # a pure function of the seed

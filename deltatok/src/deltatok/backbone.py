@@ -19,6 +19,32 @@ GATED_HELP = (
 )
 
 
+def normalise(images_b3hw: torch.Tensor) -> torch.Tensor:
+    """uint8 RGB -> the float pixels DINOv3 was trained on (ImageNet mean and std)."""
+    mean = torch.tensor(IMAGENET_MEAN, device=images_b3hw.device).view(3, 1, 1)
+    std = torch.tensor(IMAGENET_STD, device=images_b3hw.device).view(3, 1, 1)
+    return (images_b3hw.float() / 255.0 - mean) / std
+
+
+def vit_config(config: BackboneConfig) -> DINOv3ViTConfig:
+    """The DINOv3 architecture at `config`'s size: what `random_init` builds and `deltatok pretrain-backbone` trains."""
+    return DINOv3ViTConfig(
+        hidden_size=config.hidden_size,
+        num_hidden_layers=config.num_layers,
+        num_attention_heads=config.num_heads,
+        intermediate_size=config.intermediate_size,
+        num_register_tokens=config.num_register_tokens,
+        patch_size=config.patch_size,
+    )
+
+
+def random_vit(config: BackboneConfig) -> DINOv3ViTModel:
+    """The architecture with weights drawn from `config.init_seed`, the same on every run."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(config.init_seed)
+        return DINOv3ViTModel(vit_config(config))
+
+
 class DinoBackbone(nn.Module):
     """Frozen feature extractor. `forward(images)` maps uint8 RGB (..., 3, H, W) to (..., N, D): the last hidden state
     (after DINOv3's final LayerNorm) without the CLS and register tokens, N = (H / 16) * (W / 16), in float32."""
@@ -30,26 +56,13 @@ class DinoBackbone(nn.Module):
         self.patch_size = int(vit.config.patch_size)
         self.hidden_size = int(vit.config.hidden_size)
         self.num_prefix_tokens = 1 + int(vit.config.num_register_tokens)
-        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(3, 1, 1), persistent=False)
-        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(3, 1, 1), persistent=False)
+        self.register_buffer("anchor", torch.zeros(()), persistent=False)  # follows .to(device): where inputs go
         self._black: dict[tuple[int, int, str], torch.Tensor] = {}
 
     @classmethod
     def from_config(cls, config: BackboneConfig) -> "DinoBackbone":
-        if config.random_init:
-            vit_config = DINOv3ViTConfig(
-                hidden_size=config.hidden_size,
-                num_hidden_layers=config.num_layers,
-                num_attention_heads=config.num_heads,
-                intermediate_size=config.intermediate_size,
-                num_register_tokens=config.num_register_tokens,
-                patch_size=config.patch_size,
-            )
-            with torch.random.fork_rng(devices=[]):
-                torch.manual_seed(config.init_seed)
-                vit = DINOv3ViTModel(vit_config)
-            return cls(vit, config.bf16, config.max_batch)
-        return cls(load_vit(config.model), config.bf16, config.max_batch)
+        vit = random_vit(config) if config.random_init else load_vit(config.model)
+        return cls(vit, config.bf16, config.max_batch)
 
     def train(self, mode: bool = True) -> "DinoBackbone":
         return super().train(False)  # frozen: never leave eval mode (no RoPE augmentation, no dropout)
@@ -77,16 +90,16 @@ class DinoBackbone(nn.Module):
         return torch.cat(out).reshape(*lead, -1, self.hidden_size)
 
     def _features(self, images_b3hw: torch.Tensor) -> torch.Tensor:
-        pixels = (images_b3hw.to(self.mean.device, torch.float32) / 255.0 - self.mean) / self.std
+        pixels = normalise(images_b3hw.to(self.anchor.device))
         with self.autocast(pixels.device):
             hidden = self.vit(pixel_values=pixels).last_hidden_state
         return hidden[:, self.num_prefix_tokens :].float()
 
     def black(self, height: int, width: int) -> torch.Tensor:
         """Features (N, D) of an all-black RGB frame (the reference of token 0), computed once per resolution."""
-        key = (height, width, str(self.mean.device))
+        key = (height, width, str(self.anchor.device))
         if key not in self._black:
-            self._black[key] = self(torch.zeros(1, 3, height, width, dtype=torch.uint8, device=self.mean.device))[0]
+            self._black[key] = self(torch.zeros(1, 3, height, width, dtype=torch.uint8, device=self.anchor.device))[0]
         return self._black[key]
 
 

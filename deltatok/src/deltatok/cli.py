@@ -1,5 +1,5 @@
-"""`deltatok train | eval | reconstruct | bench | demo`. Every option is a field of the command's config dataclass;
-`--preset NAME` starts from a preset in code (`paper`, `tiny`) instead of the defaults."""
+"""`deltatok train | pretrain-backbone | eval | reconstruct | bench | demo`. Every option is a field of the command's
+config dataclass; `--preset NAME` starts from a preset in code (`paper`, `tiny`) instead of the defaults."""
 
 import sys
 from dataclasses import dataclass, field
@@ -9,6 +9,7 @@ from deltatok.bench import BenchConfig
 from deltatok.bench import run as bench
 from deltatok.commands import parse_command
 from deltatok.evaluate import EvalConfig, ReconstructConfig, evaluate, markdown_table, reconstruct
+from deltatok.pretrain import PretrainConfig, pretrain
 from deltatok.synthetic import make_video_folder
 from deltatok.train import TrainConfig, train
 
@@ -58,6 +59,7 @@ def demo(config: DemoConfig) -> None:
 
 COMMANDS = {
     "train": (TrainConfig, train),
+    "pretrain-backbone": (PretrainConfig, pretrain),
     "eval": (EvalConfig, evaluate),
     "reconstruct": (ReconstructConfig, reconstruct),
     "bench": (BenchConfig, bench),

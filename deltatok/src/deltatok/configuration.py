@@ -56,6 +56,16 @@ class BackboneConfig(JsonConfig):
     def tiny(cls) -> Self:
         return cls(random_init=True, hidden_size=64, num_layers=2, num_heads=2, intermediate_size=128)
 
+    @classmethod
+    def of_folder(cls, folder: str | Path, **overrides: Any) -> Self:
+        """Loading a local DINOv3 folder (transformers' config.json + model.safetensors), with the size fields read
+        from its config.json, so that the widths other models are checked against are the folder's."""
+        vit = json.loads((Path(folder) / "config.json").read_text())
+        return cls(model=str(folder), random_init=False, hidden_size=vit["hidden_size"],
+                   num_layers=vit["num_hidden_layers"], num_heads=vit["num_attention_heads"],
+                   intermediate_size=vit["intermediate_size"], num_register_tokens=vit["num_register_tokens"],
+                   patch_size=vit["patch_size"], **overrides)  # fmt: skip
+
 
 @dataclass
 class DeltaTokConfig(JsonConfig):

@@ -59,12 +59,14 @@ class EvalConfig:
 
 @torch.no_grad()
 def evaluate(config: EvalConfig, tokenizer: DeltaTok | None = None, backbone: DinoBackbone | None = None) -> dict:
-    """DeltaTok's reconstruction against copy-previous on the same held-out pairs; writes metrics and pairs.png."""
+    """DeltaTok's reconstruction against copy-previous on the same held-out pairs, and against decoding each pair's
+    previous map with another pair's token (`other_pair_token`: what the decoder makes of the previous map alone, so
+    the gap to `deltatok` is what the token carries about the change); writes metrics and pairs.png."""
     device = torch.device(config.device)
     backbone = (backbone or DinoBackbone.from_config(config.backbone)).to(device)
     tokenizer = (tokenizer or load_tokenizer(config.tokenizer)).to(device).eval()
     pairs = make_pairs(config.data, config.num_pairs)
-    sums = {"deltatok": {"mse": 0.0, "cosine": 0.0}, "copy_previous": {"mse": 0.0, "cosine": 0.0}}
+    sums = {name: {"mse": 0.0, "cosine": 0.0} for name in ("deltatok", "copy_previous", "other_pair_token")}
     shown: list[tuple[torch.Tensor, ...]] = []  # (previous rgb, current rgb, previous map, current map, reconstruction)
     for first in tqdm(range(0, config.num_pairs, config.batch_size), desc="eval"):
         frames = torch.stack(
@@ -72,9 +74,11 @@ def evaluate(config: EvalConfig, tokenizer: DeltaTok | None = None, backbone: Di
         )
         features = backbone(frames.to(device))
         prev, cur = features[:, 0], features[:, 1]
-        recon = tokenizer(prev, cur)
+        tokens = tokenizer.encode(prev, cur)
+        recon = tokenizer.decode(tokens, prev)
+        other = tokenizer.decode(tokens.roll(1, 0), prev)  # a batch of one has no other pair: its own token
         n = len(frames)
-        for name, pred in (("deltatok", recon), ("copy_previous", prev)):
+        for name, pred in (("deltatok", recon), ("copy_previous", prev), ("other_pair_token", other)):
             for k, v in map_metrics(pred, cur).items():
                 sums[name][k] += v * n
         shown += [(*frames[i], prev[i], cur[i], recon[i]) for i in range(min(n, config.num_pictures - len(shown)))]

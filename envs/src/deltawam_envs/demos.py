@@ -21,6 +21,7 @@ from .convention import DEFAULT_RESOLUTION
 from .expert import PickPlaceExpert
 from .pickplace import SUITE as BUILTIN
 from .pickplace import PickPlaceEnv
+from .policies import ExploringExpert
 from .registry import TaskRef, make_env
 
 
@@ -76,6 +77,20 @@ def expert_episodes(
                 yield ep
             elif failed is not None:
                 failed.append(ep.source)
+    finally:
+        env.close()
+
+
+def exploring_episodes(
+    n: int, resolution: int = DEFAULT_RESOLUTION, seed: int = 0, random_prob: float = 0.05
+) -> Iterator[Episode]:
+    """``n`` episodes of the built-in task (seeds ``seed, seed+1, ...``) driven by ``ExploringExpert``: every one is
+    kept, successful or not (renders to pretrain or probe a backbone on, not demonstrations to imitate)."""
+    env = PickPlaceEnv(EnvConfig(resolution=resolution))
+    try:
+        for s in range(seed, seed + n):
+            policy = ExploringExpert(random_prob, seed=s)
+            yield rollout(env, policy, {"seed": s}, source=f"exploring seed {s}")
     finally:
         env.close()
 

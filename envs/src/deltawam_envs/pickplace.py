@@ -31,6 +31,8 @@ PHRASES = (
     "pick up the yellow block and put it on the {} target",
 )
 _COLORS = tuple(PAD_COLORS)
+# The classes of `PickPlaceEnv.segment`: what each pixel shows (the labels of the backbone probe).
+SEGMENTS = ("background", "block", *(f"pad_{c}" for c in _COLORS), "gripper")
 # As robosuite's object-state: the objects' poses, and the same relative to the gripper (what a grasp servoes on).
 # The block is square, so its yaw matters modulo 90 degrees: 4 x yaw as (sin, cos) is continuous where it wraps.
 OBJECT_STATE = (
@@ -70,6 +72,13 @@ class PickPlaceEnv(DeltaWAMEnv):
         self._finger_geoms = {m.geom("finger_0").id, m.geom("finger_1").id}
         self.layout = Layout(np.zeros((3, 2)), 0, 0)
         self.last_gripper = -1.0
+        self._segmenter = None
+        hand = {m.body(n).id for n in ("hand", "finger_0", "finger_1")}
+        self._segment_of_geom = np.zeros(m.ngeom, dtype=np.uint8)  # geom id -> index into SEGMENTS
+        self._segment_of_geom[self._block_geom] = SEGMENTS.index("block")
+        for c in _COLORS:
+            self._segment_of_geom[m.geom(f"pad_{c}").id] = SEGMENTS.index(f"pad_{c}")
+        self._segment_of_geom[np.isin(m.geom_bodyid, list(hand))] = SEGMENTS.index("gripper")
 
     # -- episode layout ---------------------------------------------------------------------------------------------
     def _reset_sim(self, seed, options):
@@ -141,6 +150,33 @@ class PickPlaceEnv(DeltaWAMEnv):
         obs["instruction"] = self.instruction
         return obs
 
+    def segment(self, view: str) -> np.ndarray:
+        """(R, R) uint8 index into `SEGMENTS` of what each pixel of `view` shows now (MuJoCo's segmentation
+        rendering, pixel-aligned with the observation's image)."""
+        if self._segmenter is None:
+            try:
+                self._segmenter = mujoco.Renderer(self.model, self.config.resolution, self.config.resolution)
+            except Exception as e:
+                raise gl_error(e) from e
+            self._segmenter.enable_segmentation_rendering()
+        self._segmenter.update_scene(self.data, camera=view)
+        seg = self._segmenter.render()
+        ids, types = seg[..., 0], seg[..., 1]
+        is_geom = (types == mujoco.mjtObj.mjOBJ_GEOM) & (ids >= 0)
+        return np.where(is_geom, self._segment_of_geom[np.clip(ids, 0, None)], 0).astype(np.uint8)
+
+    def table_point(self, view: str, uv: np.ndarray, z: float = BLOCK_HALF) -> np.ndarray:
+        """World points (..., 3) on the plane at height `z` seen at image coordinates `uv` (..., 2), in pixels of the
+        observation (u right, v down, pixel centres at +0.5): the inverse of the camera's projection there."""
+        cam = self.model.camera(view).id
+        half = np.tan(np.deg2rad(self.model.cam_fovy[cam]) / 2)
+        r = self.config.resolution
+        x = (2 * np.asarray(uv, dtype=np.float64)[..., 0] / r - 1) * half  # MuJoCo cameras look along -z, y up
+        y = (1 - 2 * np.asarray(uv, dtype=np.float64)[..., 1] / r) * half
+        rays = np.stack([x, y, -np.ones_like(x)], -1) @ self.data.cam_xmat[cam].reshape(3, 3).T
+        origin = self.data.cam_xpos[cam]
+        return origin + rays * ((z - origin[2]) / rays[..., 2])[..., None]
+
     def proprio(self) -> np.ndarray:
         quat = np.zeros(4)
         mujoco.mju_mat2Quat(quat, self.data.site_xmat[self._tcp])
@@ -195,9 +231,10 @@ class PickPlaceEnv(DeltaWAMEnv):
         self._hold_position()
 
     def close(self):
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        for renderer in (self._renderer, self._segmenter):
+            if renderer is not None:
+                renderer.close()
+        self._renderer = self._segmenter = None
 
 
 def _separated_points(rng, n: int) -> np.ndarray:

@@ -9,7 +9,7 @@ import numpy as np
 from .convention import ACTION_DIM, GRIPPER_OPEN
 from .expert import PickPlaceExpert
 
-__all__ = ["Policy", "RandomPolicy", "ReplayPolicy", "PickPlaceExpert"]
+__all__ = ["ExploringExpert", "Policy", "RandomPolicy", "ReplayPolicy", "PickPlaceExpert"]
 
 
 class Policy(Protocol):
@@ -51,3 +51,32 @@ class ReplayPolicy:
         out = self.actions[self._t : self._t + self.chunk]
         self._t += len(out)
         return out if self.chunk > 1 else out[0]
+
+
+class ExploringExpert(PickPlaceExpert):
+    """The scripted expert, interrupted at random by segments of random motion with the gripper open or closed: the
+    varied renders a backbone is pretrained on (poses, grasps and layouts the expert alone never shows). With
+    probability `random_prob` per step a segment of 3 to `max_segment` steps of one random action starts."""
+
+    def __init__(self, random_prob: float = 0.05, max_segment: int = 15, seed: int = 0):
+        super().__init__()
+        if not 0 <= random_prob <= 1:
+            raise ValueError(f"random_prob must be in [0, 1], got {random_prob}")
+        self.random_prob, self.max_segment = random_prob, max(3, max_segment)
+        self._rng = np.random.default_rng(seed)
+        self._segment, self._left = np.zeros(ACTION_DIM), 0
+
+    def reset(self, instruction: str) -> None:
+        super().reset(instruction)
+        self._left = 0
+
+    def act(self, observation) -> np.ndarray:
+        expert = super().act(observation)  # keeps the expert's phase machine current
+        if self._left == 0 and self._rng.random() < self.random_prob:
+            self._segment = self._rng.uniform(-1, 1, ACTION_DIM)
+            self._segment[-1] = self._rng.choice([-1.0, 1.0])
+            self._left = int(self._rng.integers(3, self.max_segment + 1))
+        if self._left > 0:
+            self._left -= 1
+            return self._segment.copy()
+        return expert

@@ -93,3 +93,13 @@ def test_object_state_is_recorded_after_the_robot_state_and_fixes_the_folder(tmp
     assert np.ptp(state[:, target : target + 2], axis=0).max() == 0  # the target pad does not
     with pytest.raises(ValueError, match="object_state"):  # a vision-only rerun never extends this dataset
         record(RecordConfig(episodes=2, resolution=32, out=str(out)))
+
+
+def test_record_explore_keeps_every_exploring_episode(tmp_path):
+    out = tmp_path / "renders"
+    summary = record(RecordConfig(episodes=2, resolution=32, out=str(out), explore=1.0, seed=7, commit_every=2))
+    assert summary["episodes"] == 2 and summary["failed_seeds"] == []  # random motion fails, and is kept
+    ds = LeRobotDataset("renders", root=out)
+    assert ds.meta.total_episodes == 2 and ds.meta.total_frames == 2 * 150  # every step, to the time limit
+    with pytest.raises(ValueError, match="object-state"):
+        record(RecordConfig(episodes=1, resolution=32, out=str(tmp_path / "x"), explore=0.1, object_state=True))

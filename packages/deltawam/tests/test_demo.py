@@ -40,9 +40,9 @@ def test_wilson_interval():
 
 @pytest.mark.slow
 def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, capsys):
-    cfg = dataclasses.replace(DemoConfig.tiny(), out=str(tmp_path / "demo"))
+    cfg = dataclasses.replace(DemoConfig.tiny(), out=str(tmp_path / "demo"), pretrain_backbone=True)
     report = demo(dataclasses.replace(cfg, workers=2))  # policies and evaluations in spawned processes
-    for name in ("index.md", "results.json", "success.png", "curves.png", "prediction.png"):
+    for name in ("index.md", "results.json", "success.png", "curves.png", "prediction.png", "probe.png"):
         assert (report / name).is_file() and (report / name).stat().st_size > 0, name
     results = json.loads((report / "results.json").read_text())
     assert set(results["success"]) == {"expert", "deltawam", "current-dino"}
@@ -55,8 +55,15 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
     assert {"expert-0.mp4", "deltawam-0.mp4", "current-dino-0.mp4"} <= videos
     page = (report / "index.md").read_text()
     assert "reached" in page and "![success rates](success.png)" in page and "copy last" in page
-    assert {"data/train", "data/heldout", "tokenizer", "world", "policy", "policy-current-dino", "eval/expert",
-            "eval/deltawam", "eval/current-dino", "prediction"} == set(results["stage_wall_s"])  # fmt: skip
+    assert {"backbone", "probe/random-init", "probe/backbone", "data/train", "data/heldout", "tokenizer",
+            "tokenizer-eval", "world", "policy", "policy-current-dino", "eval/expert", "eval/deltawam",
+            "eval/current-dino", "prediction"} == set(results["stage_wall_s"])  # fmt: skip
+    # the policies ran on the backbone this run pretrained, loaded as released DINOv3 weights are
+    backbone = json.loads((tmp_path / "demo" / "policy" / "model" / "config.json").read_text())["backbone"]
+    assert backbone["model"] == str(tmp_path / "demo" / "backbone" / "model") and not backbone["random_init"]
+    assert set(results["backbone_probe"]) == {"random init", "policies' backbone"}
+    assert set(results["tokenizer_heldout"]) == {"deltatok", "copy_previous", "other_pair_token"}
+    assert "Vision only" in page and "DeltaTok on held-out pairs" in page
 
     # --ablations on the same folder: every finished stage is skipped, only the ablation stages run
     capsys.readouterr()
@@ -65,7 +72,7 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
     out = capsys.readouterr().out
     ran = sorted(line.split(":")[0] for line in out.splitlines() if line.startswith("[demo]") and ": running" in line)
     assert ran == ["[demo] eval decoded-future-dino", "[demo] eval deltawam-f0", "[demo] policy (decoded-future-dino)"]
-    assert out.count("done before") == 10
+    assert out.count("done before") == 14
     results = json.loads((report / "results.json").read_text())
     assert sorted(results["future_steps_sweep"]) == ["0", "6"]
     assert results["future_steps_sweep"]["0"]["episodes"] == 1  # sweep_trials

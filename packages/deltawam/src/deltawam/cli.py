@@ -1,4 +1,5 @@
-"""`deltawam demo | train {world,policy} | eval | deploy | bench | info | data {record,convert-libero}`.
+"""`deltawam demo | train {world,policy} | eval | deploy | bench | pretrain-backbone | probe | info |
+data {record,convert-libero}`.
 
 Every option is a field of the command's config dataclass; `--preset NAME` starts from a preset in code (`paper`,
 `tiny`). A command's module is imported only when it is the one asked for, so `deltawam --help` stays instant.
@@ -17,6 +18,8 @@ COMMANDS = {
     "eval": ("deltawam.evaluate", "EvalConfig", "evaluate"),
     "deploy": ("deltawam.deploy", "DeployConfig", "deploy"),
     "bench": ("deltawam.bench", "BenchConfig", "bench"),
+    "pretrain-backbone": ("deltawam.backbone", "BackboneStageConfig", "pretrain_backbone"),
+    "probe": ("deltawam.probe", "ProbeConfig", "probe"),
     "info": ("deltawam.info", "InfoConfig", "info"),
     "data record": ("deltawam.data.record", "RecordConfig", "record"),
     "data convert-libero": ("deltawam.data.convert_libero", "ConvertConfig", "convert"),

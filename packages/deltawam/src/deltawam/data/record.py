@@ -1,10 +1,12 @@
 """`deltawam data record`: the built-in task's scripted expert (`deltawam_envs.PickPlaceExpert`) as a LeRobot v3
-dataset. Resumable: a rerun of the same command continues after the last committed episode (see `writer.py`)."""
+dataset, or with `--explore` the expert interrupted by random motion (`ExploringExpert`: renders to pretrain a
+backbone on, every episode kept). Resumable: a rerun of the same command continues after the last committed episode
+(see `writer.py`)."""
 
 import re
 from dataclasses import dataclass
 
-from deltawam_envs import expert_episodes
+from deltawam_envs import expert_episodes, exploring_episodes
 from tqdm import tqdm
 
 from deltawam.data.writer import EpisodeWriter
@@ -28,6 +30,9 @@ class RecordConfig:
     """also record the true object state in `observation.state` (block pose and target pad, also relative to the
     gripper, after the 9 robot values; `deltawam_envs.EnvConfig.object_state`): privileged, for policies that cannot
     localise the block from images"""
+    explore: float = 0.0
+    """0: the expert's successful episodes only; p > 0: `ExploringExpert` with a random-motion segment starting with
+    probability p per step, every episode kept (pretraining renders, not demonstrations)"""
     seed: int = 0
     """first expert seed; episodes use seeds seed, seed+1, ... (failed ones are left out and counted)"""
     commit_every: int = 10
@@ -41,7 +46,7 @@ class RecordConfig:
 
 
 def _seed_of(source: str) -> int:
-    match = re.fullmatch(r"expert seed (\d+)", source)
+    match = re.fullmatch(r"(?:expert|exploring) seed (\d+)", source)
     if match is None:
         raise ValueError(f"unexpected expert episode source {source!r}")
     return int(match.group(1))
@@ -54,6 +59,10 @@ def record(config: RecordConfig) -> dict:
         raise ValueError(f"resolution must be a multiple of 16, got {config.resolution}")
     settings = {"env": config.env, "resolution": config.resolution, "cameras": list(config.cameras),
                 "first_seed": config.seed, "object_state": config.object_state}  # fmt: skip
+    if config.explore:
+        if config.object_state:
+            raise ValueError("--explore records pretraining renders: leave --object-state off")
+        settings["explore"] = config.explore
     writer = EpisodeWriter(config.out, FPS, settings, config.commit_every, config.repo_id, robot_type="pick_place")
     seeds = [_seed_of(k) for k in writer.done]
     start = max(seeds) + 1 if seeds else config.seed
@@ -62,9 +71,14 @@ def record(config: RecordConfig) -> dict:
     failed: list[str] = []
     with writer, tqdm(total=config.episodes, initial=min(already, config.episodes), desc="record", unit="ep") as bar:
         todo = max(0, config.episodes - already)
-        for ep in expert_episodes(todo, config.resolution, seed=start, failed=failed, object_state=config.object_state):
+        episodes = (
+            exploring_episodes(todo, config.resolution, seed=start, random_prob=config.explore)
+            if config.explore
+            else expert_episodes(todo, config.resolution, seed=start, failed=failed, object_state=config.object_state)
+        )
+        for ep in episodes:
             writer.notes["failed_seeds"] = failed_before + [_seed_of(s) for s in failed]
-            writer.add(f"expert seed {_seed_of(ep.source)}", ep, list(config.cameras))
+            writer.add(ep.source, ep, list(config.cameras))
             bar.update()
     summary = {"out": config.out, "episodes": len(writer.done), "new": len(writer.done) - already,
                "failed_seeds": writer.notes.get("failed_seeds", [])}  # fmt: skip

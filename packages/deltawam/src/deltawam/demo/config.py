@@ -3,27 +3,37 @@ first command runs) and `tiny` (the end-to-end test) presets."""
 
 import dataclasses
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Self
 
 from deltawam_envs.pickplace import PickPlaceEnv
 from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
 
 from deltatok import BackboneConfig, DeltaTokConfig
+from deltawam.backbone import BackboneStageConfig
 from deltawam.config import TINY_TEXT, WAMConfig
+from deltawam.probe import ProbeConfig
+
+# The built-in task's pretrained backbone (`deltawam pretrain-backbone`; PROVENANCE.md beside it says how it was made).
+SHIPPED_BACKBONE = Path(__file__).parent / "assets" / "backbone"
 
 
-def demo_model(resolution: int = 96) -> WAMConfig:
-    """The demo's policy: a randomly initialised DINOv3-architecture ViT (2 blocks, width 64: no pretrained weights can
-    be had offline), the tiny DeltaTok (trained by the demo), a tiny DeltaWorld (trained from scratch) and a small
-    Action DiT, both views at `resolution` px. The text encoder is the tiny random T5 with room for the whole
-    instruction: the built-in task's instructions take 19-32 tiny-BPE tokens and name the target colour near the end,
-    so a shorter limit would cut off the one word that says where the block goes. No executed-action history: with
-    it, behaviour cloning from 100 demonstrations copies the last actions instead of reading the scene (measured on
+def shipped_backbone() -> BackboneConfig:
+    return BackboneConfig.of_folder(SHIPPED_BACKBONE)
+
+
+def demo_model(resolution: int = 96, backbone: BackboneConfig | None = None) -> WAMConfig:
+    """The demo's policy: the built-in task's pretrained DINOv3-architecture ViT (4 blocks, width 64; shipped, loaded
+    as the released weights are), the tiny DeltaTok (trained by the demo), a tiny DeltaWorld (trained from scratch)
+    and a small Action DiT, both views at `resolution` px. The text encoder is the tiny random T5 with room for the
+    whole instruction: the built-in task's instructions take 19-32 tiny-BPE tokens and name the target colour near the
+    end, so a shorter limit would cut off the one word that says where the block goes. No executed-action history:
+    with it, behaviour cloning from 100 demonstrations copies the last actions instead of reading the scene (measured on
     this task with the true object state as the DiT's memory: 8/20 successes with the history, 14/20 without, after
     2000 steps). A query every 4 steps, not 8: the grasp needs the closer loop (15/30 successes at 8, 20/30 at 4, on
     held-out layouts with the same checkpoint)."""
     return WAMConfig(
-        backbone=BackboneConfig.tiny(),
+        backbone=backbone or shipped_backbone(),
         tokenizer="",  # the demo sets its trained tokenizer here
         tokenizer_config=DeltaTokConfig.tiny(),
         world="",
@@ -51,10 +61,16 @@ class DemoConfig:
     heldout_episodes: int = 10
     """expert episodes for the prediction metrics, seeds from `heldout_seed` on"""
     heldout_seed: int = 100_000
-    object_state: bool = True
-    """the policy's state also holds the true object state (block pose and target pad, `deltawam_envs`'
-    OBJECT_STATE) besides its images: the simplest honest alternative to vision alone, which a randomly initialised
-    backbone cannot carry here (README: The demo). --no-object-state runs the vision-only policy"""
+    object_state: bool = False
+    """an ablation: the policy's state also holds the true object state (block pose and target pad, `deltawam_envs`'
+    OBJECT_STATE) besides its images; by default the policies see the two views, the robot's 9 values and the
+    instruction only"""
+    pretrain_backbone: bool = False
+    """redo the shipped backbone inside the demo (`deltawam pretrain-backbone` with `backbone_stage`) and use it"""
+    backbone_stage: BackboneStageConfig = field(default_factory=BackboneStageConfig)
+    probe: bool = True
+    """probe the backbone the policies use, and random init beside it (`deltawam probe`), for the report"""
+    probe_stage: ProbeConfig = field(default_factory=lambda: ProbeConfig(fit_episodes=30, test_episodes=15))
     tokenizer_steps: int = 300
     """DeltaTok training steps (`deltatok train` on the recorded frames)"""
     tokenizer_batch: int = 16
@@ -112,7 +128,7 @@ class DemoConfig:
         """A smoke run of every stage in about a minute (the end-to-end test): results mean nothing."""
         return cls(
             out="runs/demo-tiny",
-            model=dataclasses.replace(demo_model(32), dit_width=32, dit_depth=1, dit_heads=2),
+            model=dataclasses.replace(demo_model(32, BackboneConfig.tiny()), dit_width=32, dit_depth=1, dit_heads=2),
             episodes=3,
             heldout_episodes=2,
             tokenizer_steps=4,
@@ -128,4 +144,6 @@ class DemoConfig:
             max_steps=12,
             videos=1,
             sweep=(0, 6),
+            backbone_stage=BackboneStageConfig.tiny(),
+            probe_stage=ProbeConfig.tiny(),
         )

@@ -9,6 +9,8 @@ from pathlib import Path
 from deltatok.hub import atomic_write
 from deltawam_envs.pickplace import OBJECT_STATE
 
+from deltawam.probe import markdown as probe_markdown
+
 GOAL = 0.8  # the issue's goal: the DeltaWAM policy succeeds in at least 80% of episodes
 LABELS = {"expert": "scripted expert", "deltawam": "DeltaWAM (delta tokens)", "current-dino": "current DINO only",
           "decoded-future-dino": "decoded future DINO"}  # fmt: skip
@@ -169,6 +171,9 @@ def facts(policies: dict[str, dict], pred: dict, tail: dict[str, dict]) -> list[
     return out
 
 
+PROBE_METRICS = ("block_error_cm", "pad_identity_accuracy", "pad_error_cm", "map_mae")
+
+
 def verdict(policies: dict[str, dict], object_state: bool) -> str:
     ours = policies["deltawam"]
     rate = ours["success_rate"]
@@ -179,7 +184,8 @@ def verdict(policies: dict[str, dict], object_state: bool) -> str:
             f"= {rate:.0%} (95% interval {lo:.0%}-{hi:.0%}), from {inputs}.")  # fmt: skip
 
 
-def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: dict) -> Path:
+def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: dict, probes: dict,
+                 tokenizer_eval: dict) -> Path:  # fmt: skip
     """Gathers every stage's output into `paths.report`; returns the folder."""
     report = paths.report
     (report / "videos").mkdir(parents=True, exist_ok=True)
@@ -209,6 +215,8 @@ def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: 
         "success": {k: {**v, "wilson95": wilson(v["successes"], v["episodes"])} for k, v in policies.items()},
         "future_steps_sweep": {str(k): v for k, v in sweep_results.items()},
         "prediction": pred,
+        "backbone_probe": {k: {m: v[m] for m in PROBE_METRICS} for k, v in probes.items()},
+        "tokenizer_heldout": tokenizer_eval,
         "stage_wall_s": stages,
         "this_run": run,
         "videos": videos,
@@ -216,14 +224,45 @@ def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: 
     }
     atomic_write(report / "results.json", lambda p: Path(p).write_text(json.dumps(summary, indent=2) + "\n"))
     tail = {name: rows[-1] for name, rows in curves.items() if rows}
-    page = render_page(
-        cfg, policies, sweep_results, results.get("sweep_trained_steps"), pred, stages, run, videos, tail
-    )
+    if "policies' backbone" in probes:
+        shutil.copyfile(paths.probe("backbone") / "probe.png", report / "probe.png")
+    page = render_page(cfg, policies, sweep_results, results.get("sweep_trained_steps"), pred, stages, run, videos,
+                       tail, probes, tokenizer_eval)  # fmt: skip
     atomic_write(report / "index.md", lambda p: Path(p).write_text(page))
     return report
 
 
-def render_page(cfg, policies, sweep, trained, pred, stages, run, videos, curves_tail) -> str:
+def backbone_lines(cfg, probes: dict) -> list[str]:
+    b = cfg.model.backbone
+    if b.random_init:
+        return [f"- Backbone: a **randomly initialised** DINOv3-architecture ViT ({b.num_layers} blocks, width "
+                f"{b.hidden_size}, patch {b.patch_size}), frozen."]  # fmt: skip
+    made = "pretrained inside this run (`--pretrain-backbone`)" if cfg.pretrain_backbone else "shipped with the package"
+    lines = [f"- Backbone: the built-in task's pretrained DINOv3-architecture ViT, {made}, loaded from `{b.model}` as "
+             "released DINOv3 weights are (`deltawam pretrain-backbone`: masked image modelling with the dense "
+             "segmentation objective; its PROVENANCE.md says how it was made), frozen."]  # fmt: skip
+    if probes:
+        lines += ["", "Its dense linear probe on held-out renders (`deltawam probe`; lower error, higher accuracy is "
+                  "better):", "", *probe_markdown(list(probes.items())).splitlines(), "", "![probe](probe.png)"
+                  if "policies' backbone" in probes else ""]  # fmt: skip
+    return lines
+
+
+def tokenizer_lines(cfg, metrics: dict) -> list[str]:
+    ours, copy, other = (metrics[k]["mse"] for k in ("deltatok", "copy_previous", "other_pair_token"))
+    lines = ["## DeltaTok on held-out pairs", "",
+             f"Pairs of frames of the held-out episodes (seeds from {cfg.heldout_seed}) at the training gaps, the "
+             "current frame's DINO map reconstructed through the one-token bottleneck (`deltatok eval`):", "",
+             "| reconstruction | MSE | cosine |", "|---|---|---|"]  # fmt: skip
+    names = {"deltatok": "DeltaTok (its own token)", "copy_previous": "copy previous",
+             "other_pair_token": "another pair's token, decoded"}  # fmt: skip
+    lines += [f"| {names[k]} | {v['mse']:.4f} | {v['cosine']:.4f} |" for k, v in metrics.items() if k in names]
+    lines += ["", f"DeltaTok's error is {ours / copy:.2f} x copy-previous's (goal at most 0.75) and another pair's "
+              f"token costs {other / ours:.2f} x its own (goal at least 2).", ""]  # fmt: skip
+    return lines
+
+
+def render_page(cfg, policies, sweep, trained, pred, stages, run, videos, curves_tail, probes, tokenizer_eval) -> str:
     m = cfg.model
     lines = ["# DeltaWAM demo: the built-in pick-and-place task", "",
              verdict(policies, cfg.object_state), "",
@@ -241,18 +280,15 @@ def render_page(cfg, policies, sweep, trained, pred, stages, run, videos, curves
         f"- {cfg.episodes} expert demonstrations (seeds {cfg.seed}..{cfg.seed + cfg.episodes - 1}) recorded as a "
         f"LeRobot v3 dataset at {m.resolution} px, views {', '.join(m.cameras)}; evaluation episodes are seeded from "
         f"{cfg.eval_seed} (other layouts than the training ones).",
-        f"- Backbone: a **randomly initialised** DINOv3-architecture ViT ({m.backbone.num_layers} blocks, width "
-        f"{m.backbone.hidden_size}, patch {m.backbone.patch_size}); no pretrained weights can be had offline, so the "
-        "features are random projections of the patches, frozen like the real backbone would be.",
+        *backbone_lines(cfg, probes),
         *(
             [
-                "- **Object state**: such features cannot carry this task (README, The demo: the vision-only policy "
-                "never localises the block), so the policies' state also holds the true block pose and target pad "
+                "- **Object state (an ablation)**: the policies' state also holds the true block pose and target pad "
                 f"({', '.join(OBJECT_STATE)}) after the robot's 9 values; the images still feed DeltaWorld and the "
-                "DiT. `--no-object-state` runs vision only."
+                "DiT."
             ]
             if cfg.object_state
-            else ["- Vision only: the policies' state is the robot's 9 values."]
+            else ["- Vision only: the policies see the two views, the robot's 9 values and the instruction."]
         ),
         f"- DeltaTok tiny ({cfg.tokenizer_steps} steps), DeltaWorld tiny from scratch ({cfg.world_steps} steps, "
         f"Best-of-{cfg.world_candidates}), Action DiT {m.dit_depth} x {m.dit_width} ({cfg.policy_steps} steps, batch "
@@ -262,6 +298,7 @@ def render_page(cfg, policies, sweep, trained, pred, stages, run, videos, curves
         f"- Closed loop: {cfg.trials} episodes per policy, at most {cfg.max_steps or 150} steps, {m.execute} actions "
         f"executed per chunk of {m.horizon}, {m.flow_steps} Euler steps.",
         "",
+        *tokenizer_lines(cfg, tokenizer_eval),
         "## Training curves",
         "",
         "![loss curves](curves.png)",

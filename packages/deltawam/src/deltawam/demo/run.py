@@ -1,6 +1,8 @@
 """`deltawam demo`: the main job on the built-in task, as a chain of the project's own commands.
 
-    record (deltawam data record)  ->  DeltaTok (deltatok train)  ->  DeltaWorld (deltawam train world)
+    [backbone (deltawam pretrain-backbone), with --pretrain-backbone; else the shipped one]  ->  its probe against
+    random init (deltawam probe)  ->  record (deltawam data record)  ->  DeltaTok (deltatok train)
+    ->  DeltaWorld (deltawam train world)
     ->  policy, and the current-DINO-only policy (deltawam train policy)  ->  closed loop (deltawam eval; the expert
     through deltawam_envs.evaluate)  ->  prediction quality against copy-last (deltaworld eval)  ->  report
 
@@ -35,6 +37,10 @@ class Paths:
         self.world = self.out / "world"
         self.prediction = self.out / "prediction"
         self.report = self.out / "report"
+        self.backbone = self.out / "backbone"
+
+    def probe(self, name: str) -> Path:
+        return self.out / "probe" / name
 
     def policy(self, variant: str) -> Path:
         return self.out / ("policy" if variant == "deltawam" else f"policy-{variant}")
@@ -57,6 +63,27 @@ def loop_fields(cfg: DemoConfig, steps: int, folder: Path, max_warmup: int = 50)
 
 
 # -- stages ------------------------------------------------------------------------------------------------------
+def backbone_stage(cfg: DemoConfig, paths: Paths) -> Path:
+    """`deltawam pretrain-backbone` into the demo's folder; returns the DINOv3 folder it writes."""
+    from deltawam.backbone import pretrain_backbone
+
+    bc = cfg.backbone_stage
+    resume = checkpoint_of(paths.backbone) is not None
+    bc = dataclasses.replace(bc, pretrain=dataclasses.replace(bc.pretrain, out=str(paths.backbone), resume=resume))
+    settings = dataclasses.asdict(bc)
+    settings["pretrain"].pop("resume")
+    run_stage("backbone", paths.backbone, settings, lambda: str(pretrain_backbone(bc)))
+    return paths.backbone / "model"
+
+
+def probe_stage(cfg: DemoConfig, paths: Paths, name: str, backbone) -> dict:
+    from deltawam.probe import probe
+
+    pc = dataclasses.replace(cfg.probe_stage, backbone=backbone, resolution=cfg.model.resolution,
+                             out=str(paths.probe(name)), device=cfg.device)  # fmt: skip
+    return run_stage(f"probe {name}", paths.probe(name), dataclasses.asdict(pc), lambda: probe(pc))
+
+
 def record_stage(cfg: DemoConfig, paths: Paths, heldout: bool) -> dict:
     from deltawam.data.record import RecordConfig, record
 
@@ -93,6 +120,20 @@ def tokenizer_stage(cfg: DemoConfig, paths: Paths) -> Path:
                 "tokenizer": m.tokenizer_config.to_dict(), "data": str(paths.data)}  # fmt: skip
     run_stage("tokenizer", paths.tokenizer, settings, lambda: str(train_tokenizer(tc)))
     return paths.tokenizer / "model"
+
+
+def tokenizer_eval_stage(cfg: DemoConfig, paths: Paths, tokenizer: Path) -> dict:
+    """`deltatok eval` on pairs of the held-out episodes: DeltaTok against copy-previous and another pair's token."""
+    from deltatok.data import PairConfig
+    from deltatok.evaluate import EvalConfig, evaluate
+
+    m = cfg.model
+    ec = EvalConfig(tokenizer=str(tokenizer), backbone=m.backbone, num_pairs=256 if cfg.trials >= 10 else 16,
+                    data=PairConfig(source=str(paths.heldout), resolution=m.resolution, crop_scale=(1.0, 1.0),
+                                    flip=False, seed=12345),
+                    out=str(paths.out / "tokenizer-eval"), device=cfg.device)  # fmt: skip
+    settings = {"tokenizer": str(tokenizer), "trained": finished(paths.tokenizer)["finished"], "pairs": ec.num_pairs}
+    return run_stage("tokenizer eval", paths.out / "tokenizer-eval", settings, lambda: evaluate(ec))
 
 
 def world_stage(cfg: DemoConfig, paths: Paths, model) -> Path:
@@ -286,9 +327,23 @@ def run_demo(cfg: DemoConfig) -> Path:
     at_start = machine()
     cpu0 = os.times()
 
+    if cfg.pretrain_backbone:
+        from deltatok import BackboneConfig
+
+        backbone = BackboneConfig.of_folder(backbone_stage(cfg, paths))
+        cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, backbone=backbone))
+    probes = {}
+    if cfg.probe:
+        from deltawam.probe import random_twin
+
+        probes = {"random init": probe_stage(cfg, paths, "random-init", random_twin(cfg.model.backbone))["result"]}
+        if not cfg.model.backbone.random_init:
+            probes["policies' backbone"] = probe_stage(cfg, paths, "backbone", cfg.model.backbone)["result"]
+
     record_stage(cfg, paths, heldout=False)
     record_stage(cfg, paths, heldout=True)
     tokenizer = tokenizer_stage(cfg, paths)
+    tokenizer_eval = tokenizer_eval_stage(cfg, paths, tokenizer)["result"]
     model = dataclasses.replace(cfg.model, tokenizer=str(tokenizer))
     world = world_stage(cfg, paths, model)
     variants = ["deltawam", "current-dino"] + (["decoded-future-dino"] if cfg.ablations and cfg.decoded_future else [])
@@ -313,6 +368,6 @@ def run_demo(cfg: DemoConfig) -> Path:
     cpu = [a - b for a, b in zip(os.times()[:4], cpu0[:4], strict=True)]
     run = {"wall_s": time.perf_counter() - start, "cpu_s": sum(cpu),
            "machine_start": at_start, "machine_end": machine()}  # fmt: skip
-    report = write_report(cfg, paths, results, sweep, prediction, run)
+    report = write_report(cfg, paths, results, sweep, prediction, run, probes, tokenizer_eval)
     print(f"[demo] report: {report / 'index.md'}")
     return report
