@@ -108,3 +108,21 @@ def test_success_counts_each_episode_once_and_errors_as_failures(tmp_path):
     (tmp_path / "episodes.jsonl").write_text("")
     with pytest.raises(RuntimeError, match="no episode"):
         summary_success(tmp_path)
+
+
+def test_the_seed_table_gives_each_seed_their_mean_and_the_pooled_interval():
+    from deltawam.demo.report import seed_lines, seed_table
+
+    run = lambda k, n: {"successes": k, "episodes": n, "success_rate": k / n}  # noqa: E731
+    runs = {"expert": run(10, 10), "deltawam": run(8, 10), "deltawam-seed1": run(6, 10), "current-dino": run(4, 10),
+            "current-dino-seed1": run(2, 10)}  # fmt: skip
+    assert seed_table(runs, 1) == {}
+    table = seed_table(runs, 2)
+    assert set(table) == {"deltawam", "current-dino"}
+    assert table["deltawam"]["rates"] == [0.8, 0.6] and abs(table["deltawam"]["mean"] - 0.7) < 1e-9
+    assert (table["current-dino"]["successes"], table["current-dino"]["episodes"]) == (6, 20)
+    assert abs(table["deltawam"]["std"] - 0.1414) < 1e-3
+    assert table["deltawam"]["pooled_wilson95"] == wilson(14, 20)
+    assert "| 80% | 60% | 70% +- 14% | 14/20 |" in "\n".join(seed_lines(table))
+    with pytest.raises(ValueError, match="seeds"):
+        DemoConfig.tiny().__class__(seeds=0, model=DemoConfig.tiny().model)

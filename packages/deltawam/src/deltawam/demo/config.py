@@ -90,6 +90,9 @@ class DemoConfig:
     """DeltaWorld branches per training sample (the paper: 8; with 4, the rollout took a fifth of a demo step)"""
     trials: int = 50
     """closed-loop episodes per policy"""
+    seeds: int = 1
+    """training seeds per policy (seed, seed + 1, ...), each trained and evaluated on the same episodes; the report
+    gives each seed's success, their mean and the pooled interval"""
     eval_seed: int = 7
     """evaluation episodes are seeded from this; the training episodes use seeds 0 .. episodes-1"""
     workers: int = 2
@@ -115,6 +118,8 @@ class DemoConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
+        if self.seeds < 1:
+            raise ValueError(f"seeds must be >= 1, got {self.seeds}")
         # The state's width is the simulator's, never a choice: the robot's 9 values, then the object state if asked.
         self.model = dataclasses.replace(self.model, state_dim=PickPlaceEnv.state_width(self.object_state))
 

@@ -189,8 +189,10 @@ def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: 
     """Gathers every stage's output into `paths.report`; returns the folder."""
     report = paths.report
     (report / "videos").mkdir(parents=True, exist_ok=True)
-    policies = {k: v["result"] for k, v in results.items() if isinstance(v, dict) and "result" in v
-                and not k.startswith("deltawam-f")}  # fmt: skip
+    runs = {k: v["result"] for k, v in results.items() if isinstance(v, dict) and "result" in v
+            and not k.startswith("deltawam-f")}  # fmt: skip
+    policies = {k: v for k, v in runs.items() if "-seed" not in k}  # the first training seed of each
+    seeds = seed_table(runs, cfg.seeds)
     sweep_results = {int(s): r["result"] for s, r in sweep.items()}
     records = [(p, json.loads(p.read_text())) for p in paths.out.rglob("stage.json") if report not in p.parents]
     records.sort(key=lambda pr: pr[1].get("finished_unix", 0.0))  # in the order they ran
@@ -213,6 +215,7 @@ def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: 
         "goal": GOAL,
         "goal_reached": policies["deltawam"]["success_rate"] >= GOAL,
         "success": {k: {**v, "wilson95": wilson(v["successes"], v["episodes"])} for k, v in policies.items()},
+        "seeds": seeds,
         "future_steps_sweep": {str(k): v for k, v in sweep_results.items()},
         "prediction": pred,
         "backbone_probe": {k: {m: v[m] for m in PROBE_METRICS} for k, v in probes.items()},
@@ -227,7 +230,7 @@ def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: 
     if "policies' backbone" in probes:
         shutil.copyfile(paths.probe("backbone") / "probe.png", report / "probe.png")
     page = render_page(cfg, policies, sweep_results, results.get("sweep_trained_steps"), pred, stages, run, videos,
-                       tail, probes, tokenizer_eval)  # fmt: skip
+                       tail, probes, tokenizer_eval, seeds)  # fmt: skip
     atomic_write(report / "index.md", lambda p: Path(p).write_text(page))
     return report
 
@@ -248,6 +251,38 @@ def backbone_lines(cfg, probes: dict) -> list[str]:
     return lines
 
 
+def seed_table(runs: dict[str, dict], n: int) -> dict:
+    """Per policy with `n` > 1 training seeds: each seed's success, their mean and spread, the pooled interval."""
+    if n <= 1:
+        return {}
+    table = {}
+    for variant in (v for v in runs if "-seed" not in v and v != "expert"):
+        rows = [runs[variant]] + [runs[f"{variant}-seed{r}"] for r in range(1, n) if f"{variant}-seed{r}" in runs]
+        rates = [r["success_rate"] for r in rows]
+        hits, total = sum(r["successes"] for r in rows), sum(r["episodes"] for r in rows)
+        mean = sum(rates) / len(rates)
+        std = math.sqrt(sum((x - mean) ** 2 for x in rates) / max(1, len(rates) - 1))
+        table[variant] = {"rates": rates, "mean": mean, "std": std, "successes": hits, "episodes": total,
+                          "pooled_wilson95": wilson(hits, total)}  # fmt: skip
+    return table
+
+
+def seed_lines(seeds: dict) -> list[str]:
+    if not seeds:
+        return []
+    n = max(len(v["rates"]) for v in seeds.values())
+    lines = ["## Training seeds", "", "Each policy trained from " + str(n) + " seeds (the same data, DeltaTok and "
+             "DeltaWorld), each evaluated on the same episodes:", "",
+             "| policy | " + " | ".join(f"seed {i}" for i in range(n)) + " | mean +- sd | pooled | 95% interval |",
+             "|---" * (n + 4) + "|"]  # fmt: skip
+    for name, v in seeds.items():
+        lo, hi = v["pooled_wilson95"]
+        cells = " | ".join(f"{r:.0%}" for r in v["rates"])
+        lines.append(f"| {LABELS.get(name, name)} | {cells} | {v['mean']:.0%} +- {v['std']:.0%} | "
+                     f"{v['successes']}/{v['episodes']} | {lo:.0%}-{hi:.0%} |")  # fmt: skip
+    return [*lines, ""]
+
+
 def tokenizer_lines(cfg, metrics: dict) -> list[str]:
     ours, copy, other = (metrics[k]["mse"] for k in ("deltatok", "copy_previous", "other_pair_token"))
     lines = ["## DeltaTok on held-out pairs", "",
@@ -262,7 +297,8 @@ def tokenizer_lines(cfg, metrics: dict) -> list[str]:
     return lines
 
 
-def render_page(cfg, policies, sweep, trained, pred, stages, run, videos, curves_tail, probes, tokenizer_eval) -> str:
+def render_page(cfg, policies, sweep, trained, pred, stages, run, videos, curves_tail, probes, tokenizer_eval,
+                seeds) -> str:  # fmt: skip
     m = cfg.model
     lines = ["# DeltaWAM demo: the built-in pick-and-place task", "",
              verdict(policies, cfg.object_state), "",
@@ -272,7 +308,7 @@ def render_page(cfg, policies, sweep, trained, pred, stages, run, videos, curves
         steps = f"{r['mean_steps']:.0f}" if r.get("mean_steps") is not None else "-"
         lines.append(f"| {LABELS.get(name, name)} | {r['success_rate']:.0%} | {r['episodes']} | {lo:.0%}-{hi:.0%} "
                      f"| {steps} |")  # fmt: skip
-    lines += ["", "![success rates](success.png)", ""]
+    lines += ["", "![success rates](success.png)", "", *seed_lines(seeds)]
     lines += ["## Reading the numbers", "", *facts(policies, pred, curves_tail), ""]
     lines += [
         "## What ran",

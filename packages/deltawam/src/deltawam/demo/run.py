@@ -42,8 +42,9 @@ class Paths:
     def probe(self, name: str) -> Path:
         return self.out / "probe" / name
 
-    def policy(self, variant: str) -> Path:
-        return self.out / ("policy" if variant == "deltawam" else f"policy-{variant}")
+    def policy(self, variant: str, replica: int = 0) -> Path:
+        name = "policy" if variant == "deltawam" else f"policy-{variant}"
+        return self.out / (name if replica == 0 else f"{name}-seed{replica}")
 
     def evaluation(self, name: str) -> Path:
         return self.out / "eval" / name
@@ -161,11 +162,17 @@ def world_stage(cfg: DemoConfig, paths: Paths, model) -> Path:
     return paths.world / "model"
 
 
-def policy_stage(cfg: DemoConfig, paths: Paths, model, world: Path, variant: str) -> Path:
+def eval_name(variant: str, replica: int = 0) -> str:
+    return variant if replica == 0 else f"{variant}-seed{replica}"
+
+
+def policy_stage(cfg: DemoConfig, paths: Paths, model, world: Path, variant: str, replica: int = 0) -> Path:
+    """One policy; replica r > 0 is the same recipe from training seed `seed + r` (`--seeds`)."""
     from deltawam.train.policy import PolicyStageConfig
     from deltawam.train.policy import train as train_policy
 
-    folder = paths.policy(variant)
+    folder = paths.policy(variant, replica)
+    cfg = dataclasses.replace(cfg, seed=cfg.seed + replica)
     model = dataclasses.replace(model, conditioning=VARIANTS[variant])
     pc = PolicyStageConfig(
         sources=[str(paths.data)],
@@ -182,20 +189,20 @@ def policy_stage(cfg: DemoConfig, paths: Paths, model, world: Path, variant: str
     )
     settings = {"steps": pc.steps, "batch": pc.batch_size, "lr": pc.lr, "rollouts": pc.num_rollouts,
                 "model": model.to_dict(), "world": str(world), "data": str(paths.data)}  # fmt: skip
-    run_stage(f"policy ({variant})", folder, settings, lambda: str(train_policy(pc)))
+    run_stage(f"policy ({eval_name(variant, replica)})", folder, settings, lambda: str(train_policy(pc)))
     return folder / "model"
 
 
-def train_policies(cfg: DemoConfig, paths: Paths, model, world: Path, variants: list[str]) -> dict[str, Path]:
-    """Every variant's policy stage; with `workers`, the unfinished ones side by side in spawned processes of
-    `threads` threads each (finished ones are checked and skipped here)."""
-    todo = [v for v in variants if finished(paths.policy(v)) is None]
+def train_policies(cfg: DemoConfig, paths: Paths, model, world: Path, jobs: list[tuple[str, int]]) -> dict:
+    """Every (variant, replica) policy stage; with `workers`, the unfinished ones side by side in spawned processes
+    of `threads` threads each (finished ones are checked and skipped here)."""
+    todo = [job for job in jobs if finished(paths.policy(*job)) is None]
     if cfg.workers >= 2 and len(todo) >= 2:
         processes, spawn = min(cfg.workers, len(todo)), multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(processes, spawn, torch.set_num_threads, (max(1, cfg.threads),)) as pool:
-            for future in [pool.submit(policy_stage, cfg, paths, model, world, v) for v in todo]:
+            for future in [pool.submit(policy_stage, cfg, paths, model, world, *job) for job in todo]:
                 future.result()
-    return {v: policy_stage(cfg, paths, model, world, v) for v in variants}
+    return {job: policy_stage(cfg, paths, model, world, *job) for job in jobs}
 
 
 def eval_settings(cfg: DemoConfig, trials: int | None = None) -> dict:
@@ -347,11 +354,13 @@ def run_demo(cfg: DemoConfig) -> Path:
     model = dataclasses.replace(cfg.model, tokenizer=str(tokenizer))
     world = world_stage(cfg, paths, model)
     variants = ["deltawam", "current-dino"] + (["decoded-future-dino"] if cfg.ablations and cfg.decoded_future else [])
-    policies = train_policies(cfg, paths, model, world, variants)
+    jobs = [(v, r) for r in range(cfg.seeds) for v in variants]
+    checkpoints = train_policies(cfg, paths, model, world, jobs)
+    policies = {v: checkpoints[v, 0] for v in variants}
 
     results = {"expert": expert_eval_stage(cfg, paths)}
-    for v in variants:
-        results[v] = policy_eval_stage(cfg, paths, v, policies[v], None)
+    for v, r in jobs:
+        results[eval_name(v, r)] = policy_eval_stage(cfg, paths, eval_name(v, r), checkpoints[v, r], None)
     sweep = {}
     if cfg.ablations:
         trained = model.max_future_steps
