@@ -40,7 +40,7 @@ def test_wilson_interval():
 
 @pytest.mark.slow
 def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, capsys):
-    cfg = dataclasses.replace(DemoConfig.tiny(), out=str(tmp_path / "demo"), pretrain_backbone=True)
+    cfg = dataclasses.replace(DemoConfig.tiny(), out=str(tmp_path / "demo"), pretrain_backbone=True, seeds=2)
     report = demo(dataclasses.replace(cfg, workers=2))  # policies and evaluations in spawned processes
     for name in ("index.md", "results.json", "success.png", "curves.png", "prediction.png", "probe.png"):
         assert (report / name).is_file() and (report / name).stat().st_size > 0, name
@@ -57,7 +57,12 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
     assert "reached" in page and "![success rates](success.png)" in page and "copy last" in page
     assert {"backbone", "probe/random-init", "probe/backbone", "data/train", "data/heldout", "tokenizer",
             "tokenizer-eval", "world", "policy", "policy-current-dino", "eval/expert", "eval/deltawam",
-            "eval/current-dino", "prediction"} == set(results["stage_wall_s"])  # fmt: skip
+            "eval/current-dino", "eval/deltawam-lighting", "eval/current-dino-lighting", "policy-seed1",
+            "policy-current-dino-seed1", "eval/deltawam-seed1", "eval/current-dino-seed1",
+            "prediction"} == set(results["stage_wall_s"])  # fmt: skip
+    assert set(results["seeds"]) == {"deltawam", "current-dino"} and len(results["seeds"]["deltawam"]["rates"]) == 2
+    assert results["seeds"]["deltawam"]["episodes"] == 2 * cfg.trials and "## Training seeds" in page
+    assert results["robustness"]["deltawam-lighting"]["episodes"] == 1 and "## Robustness" in page
     # the policies ran on the backbone this run pretrained, loaded as released DINOv3 weights are
     backbone = json.loads((tmp_path / "demo" / "policy" / "model" / "config.json").read_text())["backbone"]
     assert backbone["model"] == str(tmp_path / "demo" / "backbone" / "model") and not backbone["random_init"]
@@ -71,8 +76,10 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
     demo(cfg)
     out = capsys.readouterr().out
     ran = sorted(line.split(":")[0] for line in out.splitlines() if line.startswith("[demo]") and ": running" in line)
-    assert ran == ["[demo] eval decoded-future-dino", "[demo] eval deltawam-f0", "[demo] policy (decoded-future-dino)"]
-    assert out.count("done before") == 14
+    assert ran == ["[demo] eval decoded-future-dino", "[demo] eval decoded-future-dino-seed1",
+                   "[demo] eval deltawam-f0", "[demo] policy (decoded-future-dino)",
+                   "[demo] policy (decoded-future-dino-seed1)"]  # fmt: skip
+    assert out.count("done before") == 20
     results = json.loads((report / "results.json").read_text())
     assert sorted(results["future_steps_sweep"]) == ["0", "6"]
     assert results["future_steps_sweep"]["0"]["episodes"] == 1  # sweep_trials

@@ -93,6 +93,11 @@ class DemoConfig:
     seeds: int = 1
     """training seeds per policy (seed, seed + 1, ...), each trained and evaluated on the same episodes; the report
     gives each seed's success, their mean and the pooled interval"""
+    robustness: tuple[str, ...] = ("camera", "lighting", "robot_init")
+    """perturbation families of `deltawam_envs` (`deltawam eval --perturbation`) DeltaWAM and current-DINO-only are
+    also evaluated under, at `severity`; () for none"""
+    robustness_trials: int = 20
+    severity: float = 0.5
     eval_seed: int = 7
     """evaluation episodes are seeded from this; the training episodes use seeds 0 .. episodes-1"""
     workers: int = 2
@@ -149,6 +154,8 @@ class DemoConfig:
             max_steps=12,
             videos=1,
             sweep=(0, 6),
+            robustness=("lighting",),
+            robustness_trials=1,
             backbone_stage=BackboneStageConfig.tiny(),
             probe_stage=ProbeConfig.tiny(),
         )

@@ -185,7 +185,7 @@ def verdict(policies: dict[str, dict], object_state: bool) -> str:
 
 
 def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: dict, probes: dict,
-                 tokenizer_eval: dict) -> Path:  # fmt: skip
+                 tokenizer_eval: dict, robustness: dict) -> Path:  # fmt: skip
     """Gathers every stage's output into `paths.report`; returns the folder."""
     report = paths.report
     (report / "videos").mkdir(parents=True, exist_ok=True)
@@ -216,6 +216,7 @@ def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: 
         "goal_reached": policies["deltawam"]["success_rate"] >= GOAL,
         "success": {k: {**v, "wilson95": wilson(v["successes"], v["episodes"])} for k, v in policies.items()},
         "seeds": seeds,
+        "robustness": {"severity": cfg.severity, **robustness},
         "future_steps_sweep": {str(k): v for k, v in sweep_results.items()},
         "prediction": pred,
         "backbone_probe": {k: {m: v[m] for m in PROBE_METRICS} for k, v in probes.items()},
@@ -230,7 +231,7 @@ def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: 
     if "policies' backbone" in probes:
         shutil.copyfile(paths.probe("backbone") / "probe.png", report / "probe.png")
     page = render_page(cfg, policies, sweep_results, results.get("sweep_trained_steps"), pred, stages, run, videos,
-                       tail, probes, tokenizer_eval, seeds)  # fmt: skip
+                       tail, probes, tokenizer_eval, seeds, robustness)  # fmt: skip
     atomic_write(report / "index.md", lambda p: Path(p).write_text(page))
     return report
 
@@ -246,8 +247,8 @@ def backbone_lines(cfg, probes: dict) -> list[str]:
              "segmentation objective; its PROVENANCE.md says how it was made), frozen."]  # fmt: skip
     if probes:
         lines += ["", "Its dense linear probe on held-out renders (`deltawam probe`; lower error, higher accuracy is "
-                  "better):", "", *probe_markdown(list(probes.items())).splitlines(), "", "![probe](probe.png)"
-                  if "policies' backbone" in probes else ""]  # fmt: skip
+                  "better):", "", *probe_markdown(list(probes.items())).splitlines(), "",
+                  "![probe](probe.png)" if "policies' backbone" in probes else "", ""]  # fmt: skip
     return lines
 
 
@@ -297,8 +298,22 @@ def tokenizer_lines(cfg, metrics: dict) -> list[str]:
     return lines
 
 
+def robustness_lines(cfg, policies: dict, robustness: dict) -> list[str]:
+    if not robustness:
+        return []
+    lines = ["## Robustness", "", f"Success under each perturbation family of `deltawam_envs` at severity "
+             f"{cfg.severity:g} ({cfg.robustness_trials} episodes each, from seed {cfg.eval_seed}; clean: the main "
+             "evaluation):", "", "| policy | clean | " + " | ".join(cfg.robustness) + " |",
+             "|---" * (len(cfg.robustness) + 2) + "|"]  # fmt: skip
+    for v in ("deltawam", "current-dino"):
+        cells = [f"{robustness[f'{v}-{f}']['successes']}/{robustness[f'{v}-{f}']['episodes']}" for f in cfg.robustness]
+        clean = policies[v]
+        lines.append(f"| {LABELS.get(v, v)} | {clean['successes']}/{clean['episodes']} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
+
+
 def render_page(cfg, policies, sweep, trained, pred, stages, run, videos, curves_tail, probes, tokenizer_eval,
-                seeds) -> str:  # fmt: skip
+                seeds, robustness) -> str:  # fmt: skip
     m = cfg.model
     lines = ["# DeltaWAM demo: the built-in pick-and-place task", "",
              verdict(policies, cfg.object_state), "",
@@ -308,7 +323,7 @@ def render_page(cfg, policies, sweep, trained, pred, stages, run, videos, curves
         steps = f"{r['mean_steps']:.0f}" if r.get("mean_steps") is not None else "-"
         lines.append(f"| {LABELS.get(name, name)} | {r['success_rate']:.0%} | {r['episodes']} | {lo:.0%}-{hi:.0%} "
                      f"| {steps} |")  # fmt: skip
-    lines += ["", "![success rates](success.png)", "", *seed_lines(seeds)]
+    lines += ["", "![success rates](success.png)", "", *seed_lines(seeds), *robustness_lines(cfg, policies, robustness)]
     lines += ["## Reading the numbers", "", *facts(policies, pred, curves_tail), ""]
     lines += [
         "## What ran",

@@ -227,14 +227,14 @@ def expert_eval_stage(cfg: DemoConfig, paths: Paths) -> dict:
 
 
 def policy_eval_stage(cfg: DemoConfig, paths: Paths, name: str, checkpoint: Path, future_steps: int | None,
-                      trials: int | None = None) -> dict:  # fmt: skip
+                      trials: int | None = None, perturbation: str | None = None) -> dict:  # fmt: skip
     from deltawam.evaluate import EvalConfig, evaluate
 
     folder = paths.evaluation(name)
     ec = EvalConfig(checkpoint=str(checkpoint), env="builtin", future_steps=future_steps, trials=trials or cfg.trials,
                     seeds=(cfg.eval_seed,), workers=cfg.workers, max_steps=cfg.max_steps, device=cfg.device,
                     threads=cfg.threads, seed=cfg.seed, object_state=cfg.object_state, videos_per_task=cfg.videos,
-                    out_dir=str(folder))  # fmt: skip
+                    perturbation=perturbation, severity=cfg.severity, out_dir=str(folder))  # fmt: skip
 
     def work():
         evaluate(ec)
@@ -242,6 +242,8 @@ def policy_eval_stage(cfg: DemoConfig, paths: Paths, name: str, checkpoint: Path
 
     settings = eval_settings(cfg, trials) | {"checkpoint": str(checkpoint), "future_steps": future_steps,
                                      "trained": finished(checkpoint.parent)["finished"]}  # fmt: skip
+    if perturbation:
+        settings |= {"perturbation": perturbation, "severity": cfg.severity}
     return run_stage(f"eval {name}", folder, settings, work)
 
 
@@ -361,6 +363,11 @@ def run_demo(cfg: DemoConfig) -> Path:
     results = {"expert": expert_eval_stage(cfg, paths)}
     for v, r in jobs:
         results[eval_name(v, r)] = policy_eval_stage(cfg, paths, eval_name(v, r), checkpoints[v, r], None)
+    robustness = {}
+    for family in cfg.robustness:  # DeltaWAM and current DINO only, on the same perturbed episodes
+        for v in ("deltawam", "current-dino"):
+            name = f"{v}-{family}"
+            robustness[name] = policy_eval_stage(cfg, paths, name, policies[v], None, cfg.robustness_trials, family)
     sweep = {}
     if cfg.ablations:
         trained = model.max_future_steps
@@ -377,6 +384,7 @@ def run_demo(cfg: DemoConfig) -> Path:
     cpu = [a - b for a, b in zip(os.times()[:4], cpu0[:4], strict=True)]
     run = {"wall_s": time.perf_counter() - start, "cpu_s": sum(cpu),
            "machine_start": at_start, "machine_end": machine()}  # fmt: skip
-    report = write_report(cfg, paths, results, sweep, prediction, run, probes, tokenizer_eval)
+    report = write_report(cfg, paths, results, sweep, prediction, run, probes, tokenizer_eval,
+                          {k: v["result"] for k, v in robustness.items()})  # fmt: skip
     print(f"[demo] report: {report / 'index.md'}")
     return report
