@@ -3,6 +3,7 @@ import os
 import subprocess
 import sys
 
+import pytest
 from mcap.reader import make_reader
 from robot_piper.cli import PRESETS, main, parse_args
 
@@ -128,3 +129,16 @@ def test_a_served_simulated_arm_outlives_commands(capsys):
     finally:
         server.terminate()
         server.wait(10)
+
+
+@pytest.mark.parametrize("option, value", [("--max-speed-rad-s", "-1"), ("--speed-pct", "1000"),
+                                           ("--feedback-timeout-s", "0")])  # fmt: skip
+def test_a_bad_safety_setting_is_one_line_before_the_arm_is_touched(capsys, monkeypatch, option, value):
+    from robot_piper import session
+
+    opened = []
+    monkeypatch.setattr(session.ArmSession, "__enter__", lambda self: opened.append(self) or self)
+    code = main(["move-to", "--joints", "0.3", "0.5", "-0.5", "0", "0", "0", "--timeout-s", "3", option, value])
+    err = capsys.readouterr().err.strip()
+    assert code == 1 and len(err.splitlines()) == 1 and "must be" in err, err
+    assert opened == []  # refused while building the config: no session, no frame, nothing enabled

@@ -27,6 +27,38 @@ def test_filter_clamps_limits_and_steps_and_reports_raw_and_safe():
     assert f(np.zeros(6), prev, 0.005).clamps == ()
 
 
+@pytest.mark.parametrize(
+    "field, value",
+    [("max_speed_rad_s", -1.0), ("max_speed_rad_s", 0.0), ("max_step_rad", float("nan")), ("command_timeout_s", -0.1),
+     ("feedback_timeout_s", float("inf")), ("stop_after_s", 0), ("watchdog_period_s", -1), ("enable_timeout_s", 0.0),
+     ("max_gripper_effort_nm", 9.0), ("limit_margin_rad", -0.01), ("speed_pct", 0), ("speed_pct", 1000),
+     ("speed_pct", 50.5)],
+)  # fmt: skip
+def test_every_safety_parameter_is_checked_where_the_config_is_built(field, value):
+    with pytest.raises(ValueError, match=field):
+        SafetyConfig(**{field: value})
+
+
+def test_the_filter_never_leaves_the_joint_limits_whatever_its_parameters_and_targets():
+    from types import SimpleNamespace
+
+    from robot_piper.limits import SDK_LIMITS
+
+    rng = np.random.default_rng(0)
+    for _ in range(2000):  # parameters no valid config allows too: the filter must hold by itself
+        config = SimpleNamespace(limits=SDK_LIMITS, limit_margin_rad=abs(rng.normal(0, 0.05)),
+                                 max_step_rad=rng.normal(0, 1), max_speed_rad_s=rng.normal(0, 5))  # fmt: skip
+        shrunk = SDK_LIMITS.shrunk(config.limit_margin_rad)
+        lo, hi = shrunk.lower(), shrunk.upper()
+        prev = rng.uniform(SDK_LIMITS.lower() - 1, SDK_LIMITS.upper() + 1)  # even a previous target outside them
+        target, dt = rng.normal(0, 4, 6), float(rng.uniform(-0.1, 1.0))
+        safe = JointFilter(config)(target, prev, dt_s=dt).safe_rad
+        assert np.all(safe >= lo - 1e-12) and np.all(safe <= hi + 1e-12), (config, prev, target, safe)
+        step = max(0.0, min(config.max_step_rad, config.max_speed_rad_s * max(dt, 0.0)))
+        inside = np.all(prev >= lo) and np.all(prev <= hi)
+        assert not inside or np.all(np.abs(safe - prev) <= step + 1e-12)  # from inside, never more than one step
+
+
 @pytest.mark.parametrize("bad", [[np.nan, 0, 0, 0, 0, 0], [0, np.inf, 0, 0, 0, 0], [0.0] * 5])
 def test_filter_rejects_non_finite_and_wrong_shape(bad):
     with pytest.raises(SafetyError):

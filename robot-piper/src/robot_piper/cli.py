@@ -196,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     command, cfg = parse_args(argv)
     try:
         return run(command, cfg)
-    except (SafetyError, ConnectionError) as e:
+    except (SafetyError, ConnectionError, ValueError) as e:  # ValueError: a setting refused before anything is sent
         print(f"robot-piper {command}: {e}", file=sys.stderr)
         return 1
 

@@ -34,6 +34,7 @@ from .limits import (
 from .state import Snapshot
 
 log = logging.getLogger(__name__)
+MAX_GRIPPER_EFFORT_NM = 5.0  # 0x159's effort field: 0..5 N*m
 
 
 class SafetyError(RuntimeError):
@@ -64,6 +65,24 @@ class SafetyConfig:
     stop_after_s: float = 0.5  # feedback silent this long: quick stop
     watchdog_period_s: float = 0.005
     enable_timeout_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        """Every parameter is checked here, where the config is built, so a bad value fails before any frame is
+        sent or the arm is enabled (a negative speed limit once inverted the slew clip into a lunge)."""
+        positive = ("max_speed_rad_s", "max_step_rad", "max_gripper_effort_nm", "command_timeout_s",
+                    "feedback_timeout_s", "stop_after_s", "watchdog_period_s", "enable_timeout_s")  # fmt: skip
+        for name in positive:
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ValueError(f"safety: {name} must be a finite number > 0, got {value!r}")
+        if not (math.isfinite(self.limit_margin_rad) and 0 <= self.limit_margin_rad < 0.5):
+            raise ValueError(f"safety: limit_margin_rad must be in [0, 0.5), got {self.limit_margin_rad!r}")
+        if isinstance(self.speed_pct, bool) or not isinstance(self.speed_pct, int) or not 1 <= self.speed_pct <= 100:
+            raise ValueError(f"safety: speed_pct must be an integer 1..100 (the firmware's range), got "
+                             f"{self.speed_pct!r}")  # fmt: skip
+        if self.max_gripper_effort_nm > MAX_GRIPPER_EFFORT_NM:
+            raise ValueError(f"safety: max_gripper_effort_nm must be at most {MAX_GRIPPER_EFFORT_NM} (the gripper's "
+                             f"range), got {self.max_gripper_effort_nm}")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -98,11 +117,13 @@ class JointFilter:
         limited = self.limits.clip(q)
         for j in np.flatnonzero(limited != q):
             clamps.append(Clamp("limit", JOINT_NAMES[j], float(q[j]), float(limited[j])))
-        max_step = min(self.config.max_step_rad, self.config.max_speed_rad_s * max(dt_s, 0.0))
+        max_step = max(0.0, min(self.config.max_step_rad, self.config.max_speed_rad_s * max(dt_s, 0.0)))
         stepped = np.clip(limited, q_prev_rad - max_step, q_prev_rad + max_step)
         for j in np.flatnonzero(stepped != limited):
             clamps.append(Clamp("step", JOINT_NAMES[j], float(limited[j]), float(stepped[j])))
-        return SafeCommand(q, stepped, tuple(clamps))
+        # The limits have the last word: from a previous target outside them (or any parameters) the step towards
+        # them is taken, never a frame past them.
+        return SafeCommand(q, self.limits.clip(stepped), tuple(clamps))
 
 
 Event = Callable[[str, str], None]  # (level, message)
