@@ -68,7 +68,7 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
     assert backbone["model"] == str(tmp_path / "demo" / "backbone" / "model") and not backbone["random_init"]
     assert set(results["backbone_probe"]) == {"random init", "policies' backbone"}
     assert set(results["tokenizer_heldout"]) == {"deltatok", "copy_previous", "other_pair_token"}
-    assert "Vision only" in page and "DeltaTok on held-out pairs" in page
+    assert "Vision only" in page and "DeltaTok on held-out pairs" in page and "pretrained inside this run" in page
 
     # --ablations on the same folder: every finished stage is skipped, only the ablation stages run
     capsys.readouterr()

@@ -9,6 +9,7 @@ from pathlib import Path
 from deltatok.hub import atomic_write
 from deltawam_envs.pickplace import OBJECT_STATE
 
+from deltawam.demo.config import SHIPPED_BACKBONE
 from deltawam.probe import markdown as probe_markdown
 
 GOAL = 0.8  # the goal: the DeltaWAM policy succeeds in at least 80% of episodes
@@ -241,10 +242,15 @@ def backbone_lines(cfg, probes: dict) -> list[str]:
     if b.random_init:
         return [f"- Backbone: a **randomly initialised** DINOv3-architecture ViT ({b.num_layers} blocks, width "
                 f"{b.hidden_size}, patch {b.patch_size}), frozen."]  # fmt: skip
-    made = "pretrained inside this run (`--pretrain-backbone`)" if cfg.pretrain_backbone else "shipped with the package"
-    lines = [f"- Backbone: the built-in task's pretrained DINOv3-architecture ViT, {made}, loaded from `{b.model}` as "
-             "released DINOv3 weights are (`deltawam pretrain-backbone`: masked image modelling with the dense "
-             "segmentation objective; its PROVENANCE.md says how it was made), frozen."]  # fmt: skip
+    shipped = Path(b.model).resolve() == SHIPPED_BACKBONE.resolve()
+    what = "a pretrained DINOv3"  # any other folder or hub id is named as given
+    if cfg.pretrain_backbone or shipped:  # ours: say how it was made
+        made = "pretrained inside this run (`--pretrain-backbone`)" if cfg.pretrain_backbone else "shipped"
+        what = (
+            f"the built-in task's pretrained DINOv3-architecture ViT, {made} (`deltawam pretrain-backbone`: "
+            "masked image modelling with the dense segmentation objective; see the shipped PROVENANCE.md)"
+        )
+    lines = [f"- Backbone: {what}, loaded from `{b.model}` as released DINOv3 weights are, frozen."]
     if probes:
         lines += ["", "Its dense linear probe on held-out renders (`deltawam probe`; lower error, higher accuracy is "
                   "better):", "", *probe_markdown(list(probes.items())).splitlines(), "",
