@@ -39,6 +39,19 @@ def test_token_depends_on_both_frames_and_order(tokenizer):
     assert torch.allclose(ab.norm(), torch.tensor(64**0.5), rtol=0.5)  # LayerNorm'd token
 
 
+def test_frame_embeddings_mark_previous_then_current(tokenizer):
+    # xy_embed[0] is added to every patch of the previous map, xy_embed[1] to the current's (the official order):
+    # moving embedding 0 by delta must be the same as moving the previous map by delta, and not the current map.
+    prev, cur, delta = *torch.randn(2, 16, 64).unbind(0), torch.randn(64)
+    moved = DeltaTok(tokenizer.config).eval()
+    moved.load_state_dict(tokenizer.state_dict())
+    with torch.no_grad():
+        moved.xy_embed.weight[0] += delta
+        token = moved.encode(prev, cur)
+        assert torch.allclose(token, tokenizer.encode(prev + delta, cur), atol=1e-5)
+        assert not torch.allclose(token, tokenizer.encode(prev, cur + delta), atol=1e-3)
+
+
 def test_decoder_starts_as_copy_previous():
     config = dataclasses.replace(DeltaTokConfig.tiny(), layer_scale_init=1e-5)  # the paper's init
     model = DeltaTok(config).eval()  # every block starts near the identity

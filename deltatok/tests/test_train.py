@@ -8,7 +8,7 @@ import time
 import pytest
 import torch
 from deltatok.data import PairConfig, VideoPairs, make_pairs, random_resized_crop
-from deltatok.engine import Checkpointer
+from deltatok.engine import Checkpointer, warmup_constant
 from deltatok.evaluate import EvalConfig, evaluate
 from deltatok.train import TrainConfig, log_cosh, train
 from safetensors.torch import load_file
@@ -26,6 +26,25 @@ def tiny_run(source, out, steps, **overrides) -> TrainConfig:
 def test_log_cosh_matches_definition():
     d = torch.tensor([-30.0, -1.0, 0.0, 0.5, 3.0])
     assert torch.allclose(log_cosh(d, torch.zeros(5)), torch.log(torch.cosh(d.double())).mean().float())
+
+
+def test_schedule_warms_up_holds_then_cools_down_to_zero():
+    def rates(**kwargs):
+        opt = torch.optim.SGD([torch.nn.Parameter(torch.zeros(1))], lr=1.0)
+        sched = warmup_constant(opt, **kwargs)
+        out = []
+        for _ in range(10):
+            out.append(sched.get_last_lr()[0])
+            opt.step()
+            sched.step()
+        return out
+
+    assert rates(warmup_steps=2) == [0.5] + [1.0] * 9  # the official recipe: constant after the warm-up
+    cool = rates(warmup_steps=2, steps=10, cooldown_steps=4)
+    assert cool[:6] == [0.5] + [1.0] * 5
+    assert cool[6:] == pytest.approx([1.0, 0.75, 0.5, 0.25])  # the last step still learns; the rate after it is 0
+    with pytest.raises(ValueError, match="cooldown_steps"):
+        warmup_constant(torch.optim.SGD([torch.nn.Parameter(torch.zeros(1))], lr=1.0), 2, steps=5, cooldown_steps=6)
 
 
 def test_pairs_share_one_crop_and_flip():

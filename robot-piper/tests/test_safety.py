@@ -27,6 +27,15 @@ def test_filter_clamps_limits_and_steps_and_reports_raw_and_safe():
     assert f(np.zeros(6), prev, 0.005).clamps == ()
 
 
+def test_filter_limits_negative_and_positive_jumps_alike():
+    f = JointFilter(SafetyConfig(max_step_rad=0.05, max_speed_rad_s=1.0))
+    prev = (f.limits.lower() + f.limits.upper()) / 2  # 0.5 rad either way stays inside every joint's range
+    for dt in (0.005, 0.02, 10.0):  # the step is odd-symmetric about prev
+        up = f(prev + 0.5, prev, dt_s=dt).safe_rad - prev
+        down = f(prev - 0.5, prev, dt_s=dt).safe_rad - prev
+        assert np.allclose(up, -down) and np.all(up > 0) and np.all(up <= min(0.05, dt) + 1e-12)
+
+
 @pytest.mark.parametrize(
     "field, value",
     [("max_speed_rad_s", -1.0), ("max_speed_rad_s", 0.0), ("max_step_rad", float("nan")), ("command_timeout_s", -0.1),

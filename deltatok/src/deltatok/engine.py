@@ -76,9 +76,19 @@ def adamw(model: nn.Module, lr: float, weight_decay: float, betas: tuple[float, 
     return torch.optim.AdamW(groups, lr=lr, betas=betas, fused=None)
 
 
-def warmup_constant(optimizer: torch.optim.Optimizer, warmup_steps: int) -> torch.optim.lr_scheduler.LambdaLR:
-    """Linear warm-up to the base rate, then constant (the official recipe; cool-downs are separate runs)."""
-    return torch.optim.lr_scheduler.LambdaLR(optimizer, lambda step: min(1.0, (step + 1) / max(1, warmup_steps)))
+def warmup_constant(
+    optimizer: torch.optim.Optimizer, warmup_steps: int, steps: int = 0, cooldown_steps: int = 0
+) -> torch.optim.lr_scheduler.LambdaLR:
+    """Linear warm-up to the base rate, then constant (the official recipe, whose cool-downs are separate runs); with
+    `cooldown_steps`, the last that many of the run's `steps` fall linearly to zero, the cool-down in the same run."""
+    if cooldown_steps < 0 or (cooldown_steps and cooldown_steps > steps):
+        raise ValueError(f"cooldown_steps must be in [0, steps = {steps}], got {cooldown_steps}")
+
+    def factor(step: int) -> float:
+        warm = min(1.0, (step + 1) / max(1, warmup_steps))
+        return warm if not cooldown_steps else min(warm, (steps - step) / cooldown_steps)
+
+    return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
 
 
 def rng_state() -> dict[str, Any]:
@@ -201,6 +211,7 @@ class LoopConfig:
     lr: float = 1e-4
     weight_decay: float = 0.0
     warmup_steps: int = 5000  # linear warm-up, then constant
+    cooldown_steps: int = 0  # the last steps of the run fall linearly to a zero rate; 0: constant to the end
     grad_clip: float = 0.0  # max gradient norm; 0: no clipping
     bf16: bool = True  # bf16 autocast of the forward pass
     num_workers: int = 4
@@ -241,7 +252,7 @@ class TrainingRun:
         self.config, self.procs, self.model = config, procs, model
         self.out = Path(config.out)
         self.optimizer = adamw(model, config.lr, config.weight_decay)
-        self.scheduler = warmup_constant(self.optimizer, config.warmup_steps)
+        self.scheduler = warmup_constant(self.optimizer, config.warmup_steps, config.steps, config.cooldown_steps)
         self.checkpoints = Checkpointer(self.out)
         self.start = self.checkpoints.load(model, self.optimizer, self.scheduler)["step"] if config.resume else 0
         self.net = distribute(model, procs)

@@ -253,7 +253,8 @@ def test_normaliser_round_trip_and_bad_stats(model):
         na = norm.normalize_actions(a)
         assert torch.allclose(na[0, :2], torch.tensor([1.0, -1.0]), atol=1e-5)
         assert torch.allclose(norm.unnormalize_actions(na), a, atol=1e-5)
-        assert torch.allclose(norm.normalize_state(torch.full((9,), 2.5)), torch.ones(9), atol=1e-5)
+        # (4.5 - 0.5) / 2 = 2; with mean and std swapped it would be (4.5 - 2) / 0.5 = 5
+        assert torch.allclose(norm.normalize_state(torch.full((9,), 4.5)), torch.full((9,), 2.0), atol=1e-5)
         with pytest.raises(ValueError, match="action.min has 3 values"):
             norm.set_stats(stats | {"action": {"min": [0.0] * 3, "max": [1.0] * 7}})
         with pytest.raises(KeyError, match="observation.state"):
