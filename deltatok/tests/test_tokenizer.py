@@ -103,3 +103,18 @@ def test_from_pretrained_rejects_unknown_config_fields(tokenizer, tmp_path):
     path.write_text(path.read_text().replace("{", '{"use_delta": false,', 1))
     with pytest.raises(ValueError, match="unknown fields"):
         DeltaTok.from_pretrained(tmp_path / "tiny")
+
+
+def test_saved_files_follow_the_umask(tokenizer, tmp_path):
+    import os
+
+    from deltatok.hub import atomic_write
+
+    old = os.umask(0o027)
+    try:
+        tokenizer.save_pretrained(tmp_path / "tok")
+        atomic_write(tmp_path / "note.txt", lambda p: open(p, "w").write("x"))
+    finally:
+        os.umask(old)
+    files = [*(tmp_path / "tok").iterdir(), tmp_path / "note.txt"]
+    assert {p.name: p.stat().st_mode & 0o777 for p in files} == {p.name: 0o640 for p in files}  # not mkstemp's 0600

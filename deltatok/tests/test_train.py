@@ -107,10 +107,14 @@ def test_training_beats_copy_previous(video_folder, tmp_path):
 
 def test_resume_continues_exactly(video_folder, tmp_path):
     straight = tmp_path / "straight"
-    train(tiny_run(video_folder, straight, steps=6, save_every=3))
+    train(tiny_run(video_folder, straight, steps=6, save_every=3, log_every=1))
     split = tmp_path / "split"
-    train(tiny_run(video_folder, split, steps=3, save_every=3))
-    train(tiny_run(video_folder, split, steps=6, save_every=3, resume=True))
+    train(tiny_run(video_folder, split, steps=3, save_every=3, log_every=1))
+    with (split / "metrics.jsonl").open("a") as f:  # what a run killed after logging step 4 leaves, and a torn line
+        f.write(json.dumps({"step": 4, "loss": 1.0}) + "\n" + '{"step": 5, "lo')
+    train(tiny_run(video_folder, split, steps=6, save_every=3, log_every=1, resume=True))
+    logged = [json.loads(x)["step"] for x in (split / "metrics.jsonl").read_text().splitlines()]
+    assert logged == [1, 2, 3, 4, 5, 6]  # every step once, the resumed run's own
     a = load_file(straight / "model" / "model.safetensors")
     b = load_file(split / "model" / "model.safetensors")
     assert all(torch.equal(a[k], b[k]) for k in a)

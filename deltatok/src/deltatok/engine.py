@@ -7,6 +7,7 @@ the model is then wrapped in DDP.
 
 import dataclasses
 import json
+import math
 import os
 import random
 import time
@@ -170,17 +171,29 @@ class Checkpointer:
 
 
 class JsonlLogger:
-    """One JSON object per line, flushed at once, so metrics survive a crash; only the main process writes."""
+    """One JSON object per line, flushed at once, so metrics survive a crash; only the main process writes. A run
+    that starts at `start_step` (a resume; 0: from scratch) first drops the lines of later steps, which the steps it
+    is about to run replace: every step is logged once."""
 
-    def __init__(self, path: str | Path, enabled: bool = True):
+    def __init__(self, path: str | Path, enabled: bool = True, start_step: int = 0):
         self.path, self.enabled = Path(path), enabled
         if enabled:
             self.path.parent.mkdir(parents=True, exist_ok=True)
+            if self.path.is_file():
+                kept = [line for line in self.path.read_text().splitlines(keepends=True) if _step_of(line) <= start_step]
+                atomic_write(self.path, lambda p: Path(p).write_text("".join(kept)))
 
     def log(self, **record: Any) -> None:
         if self.enabled:
             with self.path.open("a") as f:
                 f.write(json.dumps({"time": round(time.time(), 3), **record}) + "\n")
+
+
+def _step_of(line: str) -> float:
+    try:
+        return float(json.loads(line).get("step", 0))
+    except (ValueError, AttributeError):
+        return math.inf  # a line cut short by a crash: dropped
 
 
 class ResumableSampler(Sampler[int]):
@@ -256,7 +269,7 @@ class TrainingRun:
         self.checkpoints = Checkpointer(self.out)
         self.start = self.checkpoints.load(model, self.optimizer, self.scheduler)["step"] if config.resume else 0
         self.net = distribute(model, procs)
-        self.metrics = JsonlLogger(self.out / "metrics.jsonl", procs.is_main)
+        self.metrics = JsonlLogger(self.out / "metrics.jsonl", procs.is_main, self.start)
         self.autocast = torch.autocast(procs.device.type, torch.bfloat16, enabled=config.bf16)
         self.bar: tqdm | None = None
         self.tick = time.perf_counter()

@@ -12,6 +12,19 @@ from safetensors.torch import load_file, save_file
 WEIGHTS_NAME, CONFIG_NAME = "model.safetensors", "config.json"
 
 
+def follow_umask(path: str | Path) -> None:
+    """Give a file, or a folder and everything in it, the modes a plain `open` / `mkdir` would have (0644 / 0755
+    under umask 022): what `mkstemp` and `mkdtemp` make is private (0600 / 0700), and it keeps that mode when it is
+    renamed into place."""
+    mask = os.umask(0)
+    os.umask(mask)
+    path = Path(path)
+    paths = [path, *path.rglob("*")] if path.is_dir() else [path]
+    for p in paths:
+        if not p.is_symlink():
+            os.chmod(p, (0o777 if p.is_dir() else 0o666) & ~mask)
+
+
 def atomic_write(path: str | Path, write: Any) -> None:
     """Call `write(tmp_path)` and move the result into place, so `path` is never half-written."""
     path = Path(path)
@@ -20,6 +33,7 @@ def atomic_write(path: str | Path, write: Any) -> None:
     os.close(fd)
     try:
         write(tmp)
+        follow_umask(tmp)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

@@ -32,6 +32,7 @@ from deltatok.backbone import load_vit, normalise, random_vit
 from deltatok.configuration import BackboneConfig
 from deltatok.data import PairConfig, make_pairs
 from deltatok.engine import LoopConfig, TrainingRun, begin_run
+from deltatok.hub import follow_umask
 
 
 @dataclass
@@ -168,6 +169,7 @@ def pretrain(config: PretrainConfig, data: Dataset | None = None) -> Path:
         vit.save_pretrained(tmp)
         recipe = {k: v for k, v in json.loads((run.out / "config.json").read_text()).items() if k != "resume"}
         (tmp / "pretrain.json").write_text(json.dumps(recipe, indent=2) + "\n")
+        follow_umask(tmp)
         shutil.rmtree(final, ignore_errors=True)
         os.replace(tmp, final)
     return final

@@ -1,6 +1,7 @@
 """DeltaWAM: composition, conditioning modes, the stage-2 loss in both batch forms, save/load."""
 
 import dataclasses
+import os
 
 import pytest
 import torch
@@ -261,6 +262,17 @@ def test_normaliser_round_trip_and_bad_stats(model):
             norm.set_stats({"action": stats["action"]})
     finally:
         norm.load_state_dict(saved)
+
+
+def test_saved_policy_follows_the_umask(tmp_path):
+    old = os.umask(0o022)
+    try:
+        folder = tiny().save_pretrained(tmp_path / "policy")
+    finally:
+        os.umask(old)
+    modes = {p.relative_to(tmp_path).as_posix(): p.stat().st_mode & 0o777 for p in [folder, *folder.rglob("*")]}
+    assert modes["policy"] == 0o755 and modes["policy/tokenizer"] == 0o755, modes  # not mkdtemp's 0700
+    assert all(m == 0o644 for p, m in modes.items() if not (tmp_path / p).is_dir()), modes  # not mkstemp's 0600
 
 
 def test_save_load_round_trip_gives_identical_chunks(tmp_path):

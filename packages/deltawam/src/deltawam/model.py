@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 import torch
 from action_dit import ActionDiT, MemoryCache, MemoryPart
-from deltatok.hub import resolve_file
+from deltatok.hub import follow_umask, resolve_file
 from deltatok.official import load_tokenizer
 from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
 from deltaworld.language import TextEncoder, build_tiny_text_encoder
@@ -72,6 +72,7 @@ def tiny_text_folder(dim: int, seed: int = 0) -> Path:
         tmp = Path(tempfile.mkdtemp(dir=root, prefix=".tiny-t5."))
         with torch.random.fork_rng(devices=[]):
             build_tiny_text_encoder(tmp, d_model=dim, seed=seed)
+        follow_umask(tmp)
         try:
             os.replace(tmp, folder)
         except OSError:  # another process built it first
@@ -527,6 +528,7 @@ class DeltaWAM(nn.Module):
             (tmp / VERSIONS_NAME).write_text(json.dumps(versions(), indent=2) + "\n")
             if not self.config.tokenizer or Path(self.config.tokenizer).exists():  # no hub id: keep a copy
                 self.tokenizer.save_pretrained(tmp / TOKENIZER_DIR)
+            follow_umask(tmp)
             old = None
             if folder.exists():
                 old = folder.parent / f".{folder.name}.old-{os.getpid()}"
