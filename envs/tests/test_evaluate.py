@@ -122,3 +122,16 @@ def test_cli_options_map_to_config_fields(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["list", "libero_spatail"])
     assert "valid:" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("option, value", [("--trials", "0"), ("--max-steps", "0"), ("--workers", "-1"),
+                                           ("--resolution", "30"), ("--timeout-s", "0")])  # fmt: skip
+def test_cli_refuses_counts_that_mean_nothing_in_one_line(tmp_path, capsys, option, value):
+    from deltawam_envs.cli import main
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["eval", "--preset", "smoke", "--out-dir", str(tmp_path / "x"), option, value])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and option.lstrip("-").replace("-", "_") in err, err
+    assert not (tmp_path / "x").exists()  # refused before anything was written

@@ -142,3 +142,16 @@ def test_a_bad_safety_setting_is_one_line_before_the_arm_is_touched(capsys, monk
     err = capsys.readouterr().err.strip()
     assert code == 1 and len(err.splitlines()) == 1 and "must be" in err, err
     assert opened == []  # refused while building the config: no session, no frame, nothing enabled
+
+
+@pytest.mark.parametrize("option, value", [("--state-hz", "0"), ("--camera-rate-hz", "0"), ("--duration-s", "-1"),
+                                           ("--timeout-s", "nan"), ("--sim-duration-s", "-2")])  # fmt: skip
+def test_a_zero_rate_or_bad_duration_is_refused_as_usage(capsys, monkeypatch, option, value):
+    from robot_piper import session
+
+    opened = []
+    monkeypatch.setattr(session.ArmSession, "__enter__", lambda self: opened.append(self) or self)
+    code = main(["record", "--output", "r.mcap", "--duration-s", "1", option, value])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and option in err and "must be" in err, err
+    assert opened == []

@@ -63,7 +63,7 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     try:
         _run(args)
-    except (UnknownTaskError, LiberoPlusUnavailable, GLBackendError) as e:  # bad input: the message says what to do
+    except (UnknownTaskError, LiberoPlusUnavailable, GLBackendError, ValueError) as e:  # the message says what to do
         parser.exit(2, f"deltawam-envs: {e}\n")
 
 

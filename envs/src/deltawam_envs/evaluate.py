@@ -45,6 +45,22 @@ class EvalConfig:
     retry_errors: bool = False
     out_dir: str = "runs/eval"
 
+    def check(self) -> None:
+        """Refuse counts that would run and mean nothing (a zero limit used to fall back to the suite's)."""
+        positive = {"trials": self.trials, "resolution": self.resolution, "fps": self.fps, "timeout_s": self.timeout_s}
+        if self.max_steps is not None:
+            positive["max_steps"] = self.max_steps
+        for name, value in positive.items():
+            if not value > 0:
+                raise ValueError(f"{name} must be > 0, got {value}")
+        for name in ("workers", "settle_steps", "videos_per_task"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.resolution % 16:
+            raise ValueError(f"resolution must be a multiple of 16 (the backbone's patch), got {self.resolution}")
+        if not self.seeds or not self.tasks:
+            raise ValueError(f"nothing to evaluate: tasks {self.tasks}, seeds {self.seeds}")
+
     def env_config(self) -> EnvConfig:
         p = Perturbation(self.perturbation, self.severity) if self.perturbation else None
         return EnvConfig(self.resolution, self.max_steps, self.settle_steps, p, self.object_state)
@@ -93,6 +109,7 @@ def _resolve_available(specs):
 
 
 def run_evaluation(policy, cfg: EvalConfig) -> dict:
+    cfg.check()
     out = Path(cfg.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     log = out / "episodes.jsonl"

@@ -28,3 +28,17 @@ def test_unknown_command_says_what_exists():
     with pytest.raises(SystemExit) as exit_:
         cli.main(["fly"])
     assert "train policy" in str(exit_.value.code)
+
+
+@pytest.mark.parametrize("argv, option", [
+    (["eval", "--max-steps", "0"], "--max-steps"), (["eval", "--trials", "0"], "--trials"),
+    (["eval", "--workers", "-1"], "--workers"), (["data", "record", "--episodes", "0"], "--episodes"),
+    (["deploy", "--hz", "0"], "--hz"), (["deploy", "--state-hz", "0"], "--state-hz"),
+    (["deploy", "--duration-s", "-1"], "--duration-s"), (["demo", "--policy-cooldown", "2"], "policy_cooldown"),
+])  # fmt: skip
+def test_zero_and_negative_counts_are_refused_before_anything_runs(argv, option, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(argv)
+    assert exit_.value.code == 2  # bad usage, said by the config's own check
+    err = capsys.readouterr().err
+    assert option in err and "Traceback" not in err, err

@@ -5,6 +5,7 @@ and a query every 2 steps, so that a query on this shared CPU (tens of ms; secon
 has 4.4 s before its chunk is late: the tests check what the loop does and logs, not the speed of a loaded CPU."""
 
 import _thread
+import dataclasses
 import base64
 import json
 import signal
@@ -229,3 +230,11 @@ def test_dry_run_sends_no_motion_frames_and_ctrl_c_stops_it(tmp_path, checkpoint
     assert any(a["joints_raw"] != a["joints_safe"] for a in actions)  # the safety filter's targets, computed
     assert "dry run: actions are computed and logged, nothing is sent" in logs(m)
     assert "deploy stopped: interrupted (Ctrl-C)" in logs(m)
+
+
+@pytest.mark.parametrize("field, value", [("hz", 0.0), ("state_hz", 0.0), ("duration_s", -1.0), ("max_speed_rad_s", -1.0),
+                                          ("first_chunk_timeout_s", float("nan")), ("camera_width", 0),
+                                          ("pictures_every", -1)])  # fmt: skip
+def test_a_zero_rate_or_negative_setting_is_refused_where_the_config_is_built(field, value):
+    with pytest.raises(ValueError, match=field.replace("_", "-")):
+        dataclasses.replace(DeployConfig.tiny(), **{field: value})

@@ -49,6 +49,15 @@ class CliConfig:
     camera_rate_hz: float = 15.0
     sim_duration_s: float = 0.0  # sim: serve this long; 0 = until interrupted
 
+    def __post_init__(self) -> None:
+        # A zero rate would kill a logging thread (1 / hz) and a zero duration end a command that did nothing.
+        for name in ("connect_timeout_s", "timeout_s", "duration_s", "state_hz", "camera_rate_hz"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"--{name.replace('_', '-')} must be a finite number > 0, got {value}")
+        if not (math.isfinite(self.sim_duration_s) and self.sim_duration_s >= 0):
+            raise ValueError(f"--sim-duration-s must be >= 0 (0: until interrupted), got {self.sim_duration_s}")
+
     def arm_config(self) -> ArmConfig:
         safety = SafetyConfig(
             speed_pct=self.speed_pct, max_speed_rad_s=self.max_speed_rad_s, feedback_timeout_s=self.feedback_timeout_s
@@ -193,7 +202,11 @@ def parse_args(argv: list[str] | None = None) -> tuple[str, CliConfig]:
 
 def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    command, cfg = parse_args(argv)
+    try:
+        command, cfg = parse_args(argv)
+    except ValueError as e:  # a setting refused as the options are read: bad usage
+        print(f"robot-piper: {e}", file=sys.stderr)
+        return 2
     try:
         return run(command, cfg)
     except (SafetyError, ConnectionError, ValueError) as e:  # ValueError: a setting refused before anything is sent

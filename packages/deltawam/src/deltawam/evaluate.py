@@ -63,6 +63,18 @@ class EvalConfig:
     retry_errors: bool = False
     out_dir: str = ""  # empty: runs/eval/<env>-<tasks>-<conditioning>-f<future_steps>
 
+    def __post_init__(self) -> None:
+        # A zero limit used to fall back to the suite's; zero trials or negative workers ran and meant nothing.
+        for name in ("trials", "max_steps"):
+            value = getattr(self, name)
+            if value is not None and value < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 1 (or left out), got {value}")
+        for name in ("workers", "threads", "videos_per_task"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
+        if not (self.timeout_s > 0 and 0 <= self.severity <= 1):
+            raise ValueError(f"--timeout-s must be > 0 and --severity in [0, 1], got {self.timeout_s}, {self.severity}")
+
     @classmethod
     def paper(cls) -> EvalConfig:
         """The standard protocol: 50 trials per task, seed 7, the checkpoint's resolution (512 for the paper's)."""

@@ -40,6 +40,12 @@ class RecordConfig:
     repo_id: str = ""
     """the dataset's repo id in its metadata (default local/<folder name>)"""
 
+    def __post_init__(self) -> None:
+        if self.episodes < 1 or self.commit_every < 1:
+            raise ValueError(f"--episodes and --commit-every must be >= 1, got {self.episodes}, {self.commit_every}")
+        if not 0 <= self.explore <= 1:
+            raise ValueError(f"--explore is a probability in [0, 1], got {self.explore}")
+
     @classmethod
     def tiny(cls) -> "RecordConfig":
         return cls(episodes=4, resolution=32, out="runs/data/builtin-tiny", commit_every=2)

@@ -13,6 +13,7 @@ Foxglove.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Annotated, Literal
 
@@ -46,6 +47,21 @@ class DeployConfig:
     first_chunk_timeout_s: float = 30.0
     pictures_every: int = 1  # log the predicted future as a picture every N queries; 0: never
     state_hz: float = 50.0  # joint state / TF samples in the log
+
+    def __post_init__(self) -> None:
+        # Refused where the config is built, before a camera opens or the arm is enabled: a zero rate would kill a
+        # thread (1 / hz), a negative count or size would run and mean nothing.
+        for name in ("hz", "state_hz", "first_chunk_timeout_s", "max_speed_rad_s", "feedback_timeout_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"--{name.replace('_', '-')} must be a finite number > 0, got {value}")
+        if not (math.isfinite(self.duration_s) and self.duration_s >= 0):
+            raise ValueError(f"--duration-s must be >= 0 (0: until Ctrl-C), got {self.duration_s}")
+        for name in ("camera_width", "camera_height"):
+            if getattr(self, name) < 16:
+                raise ValueError(f"--{name.replace('_', '-')} must be at least 16 pixels, got {getattr(self, name)}")
+        if self.pictures_every < 0:
+            raise ValueError(f"--pictures-every must be >= 0 (0: never), got {self.pictures_every}")
 
     @classmethod
     def paper(cls) -> DeployConfig:
