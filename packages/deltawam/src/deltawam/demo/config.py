@@ -56,8 +56,10 @@ class DemoConfig:
     out: str = "runs/demo"
     """every stage's folder goes under here; the report is <out>/report/index.md"""
     model: WAMConfig = field(default_factory=demo_model)
-    episodes: int = 100
-    """successful expert episodes to train on (seeds 0, 1, ...), recorded by `deltawam data record`"""
+    episodes: int = 400
+    """successful expert episodes to train on (seeds 0, 1, ...), recorded by `deltawam data record`; a vision-only
+    policy needs the layouts: with 100 the DiT copies the training trajectories instead of finding the block (0/20
+    successes, the gripper 10 cm from the block at best), with 400 it reaches it (5/20 after 8000 steps)"""
     heldout_episodes: int = 10
     """expert episodes for the prediction metrics, seeds from `heldout_seed` on"""
     heldout_seed: int = 100_000
@@ -81,11 +83,14 @@ class DemoConfig:
     world_candidates: int = 16
     """Best-of-Many K"""
     world_lr: float = 1e-3
-    policy_steps: int = 4000
-    """Action DiT training steps per policy (`deltawam train policy`, DeltaWorld frozen); with the true object state
-    as its memory the DiT alone reaches 14/20 successes after 2000 steps and 20/20 after 4000"""
+    policy_steps: int = 6000
+    """Action DiT training steps per policy (`deltawam train policy`, DeltaWorld frozen)"""
     policy_batch: int = 32
-    policy_lr: float = 3e-4
+    policy_lr: float = 1e-3
+    policy_cooldown: float = 0.5
+    """share of `policy_steps`, at the end, over which the rate falls linearly to zero: the grasp needs the precision
+    (measured on 400 episodes: 5/20 successes after 8000 steps at a constant rate, 8/20 after 2000 more cooling down;
+    held-out action error 0.094 -> 0.053)"""
     policy_rollouts: int = 2
     """DeltaWorld branches per training sample (the paper: 8; with 4, the rollout took a fifth of a demo step)"""
     trials: int = 50
@@ -125,6 +130,8 @@ class DemoConfig:
     def __post_init__(self) -> None:
         if self.seeds < 1:
             raise ValueError(f"seeds must be >= 1, got {self.seeds}")
+        if not 0 <= self.policy_cooldown <= 1:
+            raise ValueError(f"policy_cooldown is a share of policy_steps, in [0, 1]; got {self.policy_cooldown}")
         # The state's width is the simulator's, never a choice: the robot's 9 values, then the object state if asked.
         self.model = dataclasses.replace(self.model, state_dim=PickPlaceEnv.state_width(self.object_state))
 

@@ -183,11 +183,13 @@ def policy_stage(cfg: DemoConfig, paths: Paths, model, world: Path, variant: str
         batch_size=cfg.policy_batch,
         grad_accum=1,
         lr=cfg.policy_lr,
+        cooldown_steps=round(cfg.policy_cooldown * cfg.policy_steps),
         num_rollouts=cfg.policy_rollouts,
         cache=str(paths.out / "cache" / "policy-frames"),
         **loop_fields(cfg, cfg.policy_steps, folder, max_warmup=200),
     )
-    settings = {"steps": pc.steps, "batch": pc.batch_size, "lr": pc.lr, "rollouts": pc.num_rollouts,
+    settings = {"steps": pc.steps, "batch": pc.batch_size, "lr": pc.lr, "cooldown": pc.cooldown_steps,
+                "rollouts": pc.num_rollouts,
                 "model": model.to_dict(), "world": str(world), "data": str(paths.data)}  # fmt: skip
     run_stage(f"policy ({eval_name(variant, replica)})", folder, settings, lambda: str(train_policy(pc)))
     return folder / "model"

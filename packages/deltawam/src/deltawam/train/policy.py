@@ -47,6 +47,7 @@ class PolicyStageConfig:
     lr: float = 5e-5
     weight_decay: float = 0.01
     warmup_steps: int = 500
+    cooldown_steps: int = 0  # the last steps fall linearly to a zero rate (the paper: 0, constant to the end)
     grad_clip: float = 1.0
     num_rollouts: int = 8  # DeltaWorld branches per sample (one batched rollout)
     p_oracle: float = 0.5  # probability of conditioning on the oracle branch instead of a random one
@@ -178,7 +179,7 @@ def train(config: PolicyStageConfig) -> Path:
         model.set_stats(dataset_stats(config.sources))
 
     optimizer = adamw(model, config.lr, config.weight_decay)
-    scheduler = warmup_constant(optimizer, config.warmup_steps)
+    scheduler = warmup_constant(optimizer, config.warmup_steps, config.steps, config.cooldown_steps)
     checkpoints = Checkpointer(out)
     saved = TrainedParts(model)
     start = checkpoints.load(saved, optimizer, scheduler)["step"] if config.resume else 0
@@ -199,7 +200,7 @@ def train(config: PolicyStageConfig) -> Path:
     loader = DataLoader(
         data, config.batch_size, sampler=sampler, num_workers=config.num_workers, generator=loader_rng, drop_last=True
     )
-    metrics = JsonlLogger(out / "metrics.jsonl", procs.is_main)
+    metrics = JsonlLogger(out / "metrics.jsonl", procs.is_main, start)
     autocast = torch.autocast(procs.device.type, torch.bfloat16, enabled=config.bf16)
 
     model.train()
