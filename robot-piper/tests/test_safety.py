@@ -200,6 +200,20 @@ def test_joint_that_will_not_enable_leaves_a_fault_and_a_message(arm_config):
             s.arm.move_joints(np.zeros(6))
 
 
+def test_a_failure_after_the_joints_are_enabled_leaves_the_arm_held(session, monkeypatch):
+    arm = session.arm
+    sent = []
+    monkeypatch.setattr(session.driver, "set_mode", lambda pct: sent.append(pct) or (_ for _ in ()).throw(
+        OSError("CAN write failed")) if pct != 1 else None)  # fmt: skip
+    with pytest.raises(SafetyError, match="enable did not finish.*CAN write failed"):
+        arm.enable()
+    assert sent == [arm.config.speed_pct] and arm.mode == ArmMode.FAULT and "held" in arm.reason
+    assert arm.last_target_rad is not None  # held at the measured position, not at whatever the controller had
+    assert np.max(np.abs(session.sim.q_rad() - arm.last_target_rad)) < 0.01
+    with pytest.raises(SafetyError):
+        arm.move_joints(np.zeros(6))  # nothing moves until enabled again
+
+
 def test_malformed_frames_do_not_disturb_control(session):
     arm = session.arm
     arm.enable()

@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import enum
 import logging
 import math
@@ -200,10 +201,17 @@ class SafeArm:
             except Exception as e:
                 self._enter(ArmMode.FAULT, f"enable failed: {e}", "error")
                 raise SafetyError(self.reason) from e
-            q = self._pin(self._fresh_state().q_rad)
-            self.driver.send_joint_targets(q)
-            self.driver.set_mode(self.config.speed_pct)
-            self.last_target_rad = q.copy()
+            try:  # the joints are powered from here on: whatever fails leaves the arm held, and says why
+                q = self._pin(self._fresh_state().q_rad)
+                self.driver.send_joint_targets(q)
+                self.last_target_rad = q.copy()
+                self.driver.set_mode(self.config.speed_pct)
+            except Exception as e:
+                reason = f"enable did not finish ({e}): held, no motion until enabled again"
+                with contextlib.suppress(Exception):  # the bus may be what failed: the fault stands either way
+                    self.hold(reason, "error")
+                self._enter(ArmMode.FAULT, reason, "error")
+                raise SafetyError(reason) from e
             self._last_send_t = time.monotonic()
             self._enter(ArmMode.ENABLED, "target pinned to the measured position", "info")
             return q
