@@ -3,6 +3,7 @@ LeRobot dataset through the token cache, held-out metrics, and predict."""
 
 import dataclasses
 import json
+import sys
 
 import pytest
 from deltaworld.demo import DemoConfig, demo
@@ -25,3 +26,15 @@ def test_demo_pretrain_then_finetune_runs_and_the_loss_falls(tmp_path):
         assert set(metrics["mse"]) >= {"copy_last", "best_of_k", "decoded_gt_tokens", "decoded_other_clip_tokens"}
     assert (tmp_path / "demo" / "predict" / "prediction.png").is_file()
     assert set(summary["loss_first_last"]) == {"pretrain", "finetune"}
+
+
+def test_demo_without_lerobot_runs_the_video_part_and_says_so(tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "lerobot", None)  # `pip install deltaworld` without the extra
+    config = DemoConfig(out=str(tmp_path / "demo"), num_videos=2, eval_clips=2)
+    config.tokenizer = dataclasses.replace(config.tokenizer, steps=2, batch_size=2)
+    config.pretrain = dataclasses.replace(config.pretrain, steps=4, log_every=2)
+    summary = demo(config)
+    said = [line for line in capsys.readouterr().out.splitlines() if "not installed" in line]
+    assert len(said) == 1 and "deltaworld[lerobot]" in said[0]
+    assert set(summary["loss_first_last"]) == {"pretrain"} and set(summary["beats_copy_last"]) == {"pretrain-videos"}
+    assert (tmp_path / "demo" / "predict" / "prediction.png").is_file() and not (tmp_path / "demo" / "finetune").exists()

@@ -51,6 +51,9 @@ class DemoConfig:
     num_videos: int = 48  # scene diversity: with 6 scenes the tokenizer learns them by heart and fails on new ones
     num_episodes: int = 24
     eval_clips: int = 32
+    robot: bool = True
+    """also the robot part: fine-tuning with instructions on a generated LeRobot dataset (needs `deltaworld[lerobot]`;
+    without it the demo says so in one line and runs the video part)"""
     threads: int = 1  # torch threads: the tiny models' ops are too small to split, and a 2nd thread on a busy machine
     # costs more than it gives (a tokenizer step: 0.10 s with 1 thread, 1.45 s with 2, at load ~8 on 2 cores)
 
@@ -68,7 +71,19 @@ def demo(config: DemoConfig) -> dict:
         torch.set_num_threads(threads)
 
 
+def lerobot_installed() -> bool:
+    try:
+        import lerobot  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
 def run_demo(config: DemoConfig) -> dict:
+    robot_part = config.robot and lerobot_installed()
+    if config.robot and not robot_part:
+        print("deltaworld demo: lerobot is not installed, so the robot fine-tuning part is left out "
+              "(pip install 'deltaworld[lerobot]' for it); running the video part")  # fmt: skip
     out = Path(config.out)
     res = config.pretrain.data.resolution
     per_class = config.num_videos // 2
@@ -76,10 +91,6 @@ def run_demo(config: DemoConfig) -> dict:
                                height=res * 2, width=res * 2)  # fmt: skip
     held_out = make_video_folder(out / "data" / "held-out-videos", num_classes=2, per_class=2, num_frames=60,
                                  height=res * 2, width=res * 2, seed=10_000)  # fmt: skip
-    robot = make_lerobot_dataset(out / "data" / "robot", num_episodes=config.num_episodes, length=40, size=res)
-    robot_held_out = make_lerobot_dataset(
-        out / "data" / "robot-held-out", num_episodes=4, length=40, size=res, seed=20_000
-    )
     backbone = make_tiny_backbone(out / "models" / "backbone")
     text = build_tiny_text_encoder(out / "models" / "text")
 
@@ -92,15 +103,19 @@ def run_demo(config: DemoConfig) -> dict:
                               cache=str(out / "token-cache-videos"))  # fmt: skip
     pre.data = dataclasses.replace(pre.data, sources=[str(videos)], augment=False)
     pretrained = train(pre)
-    fine = dataclasses.replace(config.finetune, backbone=backbone, tokenizer=tokenizer, init=str(pretrained),
-                               text=TextEncoderConfig(model=str(text)), cache=str(out / "token-cache-robot"),
-                               out=str(out / "finetune"))  # fmt: skip
-    fine.data = dataclasses.replace(fine.data, sources=[str(robot)])
-    finetuned = train(fine)
+    evals = [("pretrain-videos", pretrained, held_out, pre.data.gap_s)]
+    if robot_part:
+        robot = make_lerobot_dataset(out / "data" / "robot", num_episodes=config.num_episodes, length=40, size=res)
+        robot_held_out = make_lerobot_dataset(out / "data" / "robot-held-out", num_episodes=4, length=40, size=res,
+                                              seed=20_000)  # fmt: skip
+        fine = dataclasses.replace(config.finetune, backbone=backbone, tokenizer=tokenizer, init=str(pretrained),
+                                   text=TextEncoderConfig(model=str(text)), cache=str(out / "token-cache-robot"),
+                                   out=str(out / "finetune"))  # fmt: skip
+        fine.data = dataclasses.replace(fine.data, sources=[str(robot)])
+        evals.append(("finetune-robot", train(fine), robot_held_out, fine.data.gap_s))
 
     results = {}
-    for name, world, source, gaps in (("pretrain-videos", pretrained, held_out, pre.data.gap_s),
-                                      ("finetune-robot", finetuned, robot_held_out, fine.data.gap_s)):  # fmt: skip
+    for name, world, source, gaps in evals:
         ev = EvalConfig(world=str(world), context=4, horizon=2, samples=8, num_clips=config.eval_clips,
                         out=str(out / "eval" / name))  # fmt: skip
         ev.data = dataclasses.replace(ev.data, sources=[str(source)], gap_s=gaps, resolution=res)
@@ -109,7 +124,7 @@ def run_demo(config: DemoConfig) -> dict:
     predict(PredictConfig(video=str(clip), world=str(pretrained), context=4, horizon=6, samples=4, stride=2,
                           out=str(out / "predict")))  # fmt: skip
     losses = {name: [json.loads(line)["loss"] for line in (out / name / "metrics.jsonl").open()]
-              for name in ("pretrain", "finetune")}  # fmt: skip
+              for name in ("pretrain", "finetune")[: 1 + robot_part]}  # fmt: skip
     summary = {"loss_first_last": {k: (v[0], v[-1]) for k, v in losses.items()},
                "beats_copy_last": {k: r["beats_copy_last"] for k, r in results.items()}}  # fmt: skip
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
