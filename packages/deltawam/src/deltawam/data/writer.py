@@ -6,9 +6,12 @@ killed mid-recording leaves files that cannot be read back and an `info.json` th
 never flushed. Here the dataset is written in sessions of at most `commit_every` episodes: each session is a
 `LeRobotDataset.create`/`resume` followed by `finalize()`, after which a journal (`.deltawam/journal.json`, written
 atomically) records the episodes now safe, the files of the dataset and a copy of the metadata files a session rewrites
-(`info.json`, `stats.json`, `tasks.parquet`). On opening, anything not in the journal is removed and those files are
-restored: the dataset is exactly the last committed one. (`resume` starts new data, video and episode-metadata files,
-so a session never modifies the files of an earlier commit except those three.)
+(`info.json`, `stats.json`, `tasks.parquet`). The copies go into a new folder first and the journal names it: writing
+the journal is the one step that switches from one commit to the next, so a kill at any point of a commit leaves the
+old commit or the new one, whole. On opening, anything not in the journal is removed and those files are restored:
+the dataset is exactly the last committed one. (`resume` starts new data, video and episode-metadata files, so a
+session never modifies the files of an earlier commit except those three.) A journal of no episode (a first session
+that failed) pins nothing: the folder starts over.
 """
 
 import json
@@ -77,6 +80,7 @@ class EpisodeWriter:
     _pending: list[str] = field(default_factory=list, init=False)
     _saving: bool = field(default=False, init=False)
     _committed_notes: dict = field(default_factory=dict, init=False)
+    _commits: int = field(default=0, init=False)
 
     def __post_init__(self):
         self.root = Path(self.root)
@@ -84,6 +88,8 @@ class EpisodeWriter:
         if self.commit_every < 1:
             raise ValueError(f"commit_every must be >= 1, got {self.commit_every}")
         journal = self.root / JOURNAL_DIR / JOURNAL
+        if journal.is_file() and not json.loads(journal.read_text())["done"]:
+            shutil.rmtree(self.root)  # nothing was committed here: other settings may start it afresh
         if journal.is_file():
             state = json.loads(journal.read_text())
             if state["settings"] != _jsonable(self.settings) or state["fps"] != self.fps:
@@ -93,6 +99,7 @@ class EpisodeWriter:
                 )
             self.done, self.notes, self._features = state["done"], state["notes"], state["features"]
             self._committed_notes = json.loads(json.dumps(self.notes))
+            self._commits = state.get("commit", 0)
             self._rollback(state)
         elif self.root.exists() and any(self.root.iterdir()):
             raise FileExistsError(
@@ -114,10 +121,12 @@ class EpisodeWriter:
         for rel in self._files():
             if rel not in kept:
                 (self.root / rel).unlink()
+        copies = self.root / JOURNAL_DIR / state.get("committed", "committed")
         for rel in REWRITTEN:
-            saved = self.root / JOURNAL_DIR / "committed" / rel
+            saved = copies / rel
             if saved.is_file():
                 shutil.copy2(saved, self.root / rel)
+        self._drop_copies_but(copies.name)
         for d in sorted((p for p in self.root.rglob("*") if p.is_dir()), reverse=True):
             if JOURNAL_DIR not in d.relative_to(self.root).parts and not any(d.iterdir()):
                 d.rmdir()
@@ -132,15 +141,24 @@ class EpisodeWriter:
             self._dataset = None
         self.done += self._pending
         self._pending = []
-        committed = self.root / JOURNAL_DIR / "committed"
-        for rel in REWRITTEN:  # copies first, journal last: a journal always has its copies
+        self._commits += 1
+        copies = self.root / JOURNAL_DIR / f"committed-{self._commits:06d}"
+        shutil.rmtree(copies, ignore_errors=True)  # left by a commit killed before its journal: never named
+        for rel in REWRITTEN:  # copies into a folder of their own first, the journal that names it last
             if (self.root / rel).is_file():
-                src = self.root / rel
-                atomic_write(committed / rel, lambda tmp, src=src: shutil.copyfile(src, tmp))
+                (copies / rel).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(self.root / rel, copies / rel)
         state = {"fps": self.fps, "settings": _jsonable(self.settings), "features": self._features,
-                 "done": self.done, "notes": self.notes, "files": self._files()}  # fmt: skip
+                 "done": self.done, "notes": self.notes, "files": self._files(), "commit": self._commits,
+                 "committed": copies.name}  # fmt: skip
         atomic_write(self.root / JOURNAL_DIR / JOURNAL, lambda p: Path(p).write_text(json.dumps(state, indent=1)))
         self._committed_notes = json.loads(json.dumps(self.notes))
+        self._drop_copies_but(copies.name)
+
+    def _drop_copies_but(self, name: str) -> None:
+        for old in (self.root / JOURNAL_DIR).glob("committed*"):
+            if old.name != name:
+                shutil.rmtree(old, ignore_errors=True)
 
     # -- writing ------------------------------------------------------------------------------------------------------
     def _open(self, features: dict):
