@@ -57,3 +57,21 @@ def test_recording_reads_back_with_channels_schemas_and_counts(session, tmp_path
         assert {t["child_frame_id"] for t in tf["transforms"]} >= {"link1", "link6", "tcp"}
         image = json.loads(next(m for _, _, m in reader.iter_messages(topics=["/camera/front/compressed"])).data)
         assert image["format"] == "jpeg" and len(image["data"]) > 100
+
+
+def test_every_schema_is_one_foxglove_parses_and_every_message_fits_it(session, tmp_path):
+    import jsonschema
+    from robot_piper.foxglove_schemas import SCHEMAS, foxglove_problems
+
+    assert {name: foxglove_problems(s) for name, s in SCHEMAS.items() if foxglove_problems(s)} == {}
+    path = tmp_path / "run.mcap"
+    with McapRecorder(path) as rec, SessionRecording(session, rec, PiperKinematics(), None, state_hz=50):
+        session.arm.enable()
+        session.arm.move_joints([9.0, 0.6, -0.5, 0.0, 0.3, 0.0])  # a clamp
+    with path.open("rb") as f:
+        seen = set()
+        for schema, _, message in make_reader(f).iter_messages():
+            payload = json.loads(message.data, parse_constant=lambda c: pytest.fail(f"{c} in {schema.name}"))
+            jsonschema.validate(payload, json.loads(schema.data))
+            seen.add(schema.name)
+    assert {"piper.Status", "piper.Command", "piper.JointState"} <= seen

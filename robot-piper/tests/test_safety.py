@@ -54,7 +54,7 @@ def test_the_filter_never_leaves_the_joint_limits_whatever_its_parameters_and_ta
     from robot_piper.limits import SDK_LIMITS
 
     rng = np.random.default_rng(0)
-    for _ in range(2000):  # parameters no valid config allows too: the filter must hold by itself
+    for _ in range(10_000):  # parameters no valid config allows too: the filter must hold by itself
         config = SimpleNamespace(limits=SDK_LIMITS, limit_margin_rad=abs(rng.normal(0, 0.05)),
                                  max_step_rad=rng.normal(0, 1), max_speed_rad_s=rng.normal(0, 5))  # fmt: skip
         shrunk = SDK_LIMITS.shrunk(config.limit_margin_rad)

@@ -57,11 +57,20 @@ def config(tmp_path, checkpoint, **changes) -> DeployConfig:
 
 
 def read_log(path) -> tuple[dict[str, list], dict]:
+    """Every message of the log, each checked as Foxglove reads it: its schema parses (`foxglove_problems`), the
+    message fits the schema, and it holds no NaN or infinity (which JSON has not)."""
+    import jsonschema
+    from robot_piper.foxglove_schemas import foxglove_problems
+
     with open(path, "rb") as f:
         reader = make_reader(f)
         messages: dict[str, list] = {}
-        for _, channel, message in reader.iter_messages():
-            messages.setdefault(channel.topic, []).append(json.loads(message.data))
+        for schema, channel, message in reader.iter_messages():
+            spec = json.loads(schema.data)
+            assert foxglove_problems(spec) == [], (schema.name, foxglove_problems(spec))
+            payload = json.loads(message.data, parse_constant=lambda c: pytest.fail(f"{c} on {channel.topic}"))
+            jsonschema.validate(payload, spec)
+            messages.setdefault(channel.topic, []).append(payload)
         metadata = {m.name: m.metadata for m in reader.iter_metadata()}
     return messages, metadata
 
@@ -163,7 +172,7 @@ def test_deploy_loop_on_the_simulated_arm_logs_everything(tmp_path, checkpoint):
     for q in queries:  # latency runs from the capture of the observation the chunk was predicted from
         assert q["latency_s"] >= q["query_s"] > 0 and q["observe_s"] > 0 and q["ready_step"] >= q["step"]
     assert {"backbone", "encoder", "world", "memory", "dit"} <= set(queries[0]["stages_s"])
-    assert np.asarray(queries[0]["chunk"]).shape == (24, 7)
+    assert np.asarray([step["action"] for step in queries[0]["chunk"]]).shape == (24, 7)
     # predicted futures as pictures: 2 camera rows; camera, now and 6 future steps
     pictures = m["/deltawam/future/compressed"]
     assert len(pictures) == len(queries)

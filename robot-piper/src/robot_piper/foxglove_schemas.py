@@ -31,6 +31,25 @@ FRAME_TRANSFORM = {
     },
 }
 POSE = {"type": "object", "title": "foxglove.Pose", "properties": {"position": VECTOR3, "orientation": QUATERNION}}
+# What the safety layer changed in a command (robot_piper.safety.Clamp); deltawam's deploy log uses it too.
+CLAMP = {
+    "type": "object",
+    "properties": {
+        "kind": {"type": "string", "description": "limit, step or gripper"},
+        "joint": {"type": "string"},
+        "raw": {"type": "number"},
+        "safe": {"type": "number"},
+    },
+}
+MOTOR = {
+    "type": "object",
+    "properties": {
+        "voltage_v": {"type": "number"},
+        "driver_temp_c": {"type": "number"},
+        "motor_temp_c": {"type": "number"},
+        "faults": {"type": "array", "items": {"type": "string"}},
+    },
+}
 
 SCHEMAS: dict[str, dict] = {
     "foxglove.FrameTransforms": {
@@ -92,14 +111,28 @@ SCHEMAS: dict[str, dict] = {
             "feedback_age_s": {"type": "number"},
         },
     },
-    "piper.Status": {"title": "piper.Status", "type": "object"},
+    "piper.Status": {
+        "title": "piper.Status",
+        "type": "object",
+        "properties": {
+            "ctrl_mode": {"type": "integer"},
+            "arm_status": {"type": "integer"},
+            "arm_status_name": {"type": "string"},
+            "mode_feed": {"type": "integer"},
+            "motion_status": {"type": "integer"},
+            "joint_limit_exceeded": {"type": "array", "items": {"type": "boolean"}},
+            "joint_comm_error": {"type": "array", "items": {"type": "boolean"}},
+            "motors": {"type": "array", "items": MOTOR, "description": "per joint; fields null until reported"},
+            "gripper_faults": {"type": "array", "items": {"type": "string"}},
+        },
+    },
     "piper.Command": {
         "title": "piper.Command",
         "type": "object",
         "properties": {
             "raw": {"type": "array", "items": {"type": "number"}},
             "safe": {"type": "array", "items": {"type": "number"}},
-            "clamps": {"type": "array", "items": {"type": "object"}},
+            "clamps": {"type": "array", "items": CLAMP},
         },
     },
     "piper.IK": {
@@ -118,3 +151,20 @@ SCHEMAS: dict[str, dict] = {
 }
 
 LOG_LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "critical": 5}
+
+
+def foxglove_problems(schema: dict, where: str = "") -> list[str]:
+    """What Foxglove's JSON-schema parser (the app's, and its open-source fork's) cannot read, so that it drops the
+    whole topic: an object without properties, an array of arrays."""
+    problems = []
+    if schema.get("type") == "object":
+        if not schema.get("properties"):
+            problems.append(f"{where or 'root'}: an object without properties")
+        for name, sub in schema.get("properties", {}).items():
+            problems += foxglove_problems(sub, f"{where}.{name}")
+    elif schema.get("type") == "array":
+        items = schema.get("items", {})
+        if items.get("type") == "array":
+            problems.append(f"{where}: an array of arrays")
+        problems += foxglove_problems(items, f"{where}[]")
+    return problems

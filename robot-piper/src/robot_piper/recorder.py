@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import base64
 import json
+import math
 import queue
 import threading
 import time
@@ -35,6 +36,17 @@ TOPICS = {
     "/piper/target_pose": "foxglove.PoseInFrame",
     "/log": "foxglove.Log",
 }
+
+
+def finite(value):
+    """`value` with every NaN or infinity as null: JSON has neither, and Foxglove's reader rejects the message."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite(v) for v in value]
+    return value
 
 
 @dataclass(frozen=True)
@@ -92,7 +104,7 @@ class McapRecorder:
             if kind == "message":
                 topic, schema, t_ns, payload = args
                 channel = self._channel(topic, schema)
-                self._writer.add_message(channel, t_ns, json.dumps(payload).encode(), t_ns)
+                self._writer.add_message(channel, t_ns, json.dumps(finite(payload)).encode(), t_ns)
                 self.written[topic] = self.written.get(topic, 0) + 1
             elif kind == "metadata":
                 self._writer.add_metadata(*args)
@@ -148,12 +160,12 @@ class McapRecorder:
     def joint_state(self, s: Snapshot) -> None:
         if s.q_rad is None:
             return
-        gripper = s.gripper.opening_m if s.gripper else float("nan")
+        gripper = s.gripper.opening_m if s.gripper else None  # null, not NaN: JSON readers (Foxglove's) reject NaN
         payload = {
             "name": [*JOINT_NAMES, "gripper"],
             "position": [*map(float, s.q_rad), gripper],
-            "velocity": [m.speed_rad_s if m else float("nan") for m in s.high_speed],
-            "current": [m.current_a if m else float("nan") for m in s.high_speed],
+            "velocity": [m.speed_rad_s if m else None for m in s.high_speed],
+            "current": [m.current_a if m else None for m in s.high_speed],
             "enabled": list(s.enabled_joints),
             "feedback_age_s": float(s.feedback_age_s()),
         }
@@ -176,7 +188,7 @@ class McapRecorder:
                         "faults": list(m.faults),
                     }
                     if m
-                    else None
+                    else dict.fromkeys(("voltage_v", "driver_temp_c", "motor_temp_c")) | {"faults": []}
                     for m in s.low_speed
                 ],
                 "gripper_faults": list(s.gripper.faults) if s.gripper else [],

@@ -20,7 +20,7 @@ import torch
 from deltatok.visualize import FeaturePCA, image_grid
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from robot_piper.cameras import encode_jpeg
-from robot_piper.foxglove_schemas import SCHEMAS
+from robot_piper.foxglove_schemas import CLAMP, SCHEMAS
 from robot_piper.recorder import McapRecorder, _stamp
 
 NUMBERS = {"type": "array", "items": {"type": "number"}}
@@ -35,8 +35,18 @@ DEPLOY_SCHEMAS: dict[str, dict] = {
             "latency_s": {"type": "number", "description": "capture of the observation to chunk ready"},
             "query_s": {"type": "number", "description": "the query itself: context, world, memory, DiT"},
             "observe_s": {"type": "number", "description": "observing the frames since the last query"},
-            "stages_s": {"type": "object", "description": "per stage: backbone, encoder, context, world, memory, dit"},
-            "chunk": {"type": "array", "items": NUMBERS, "description": "(H, A), dataset units"},
+            "stages_s": {
+                "type": "object",
+                "description": "seconds per stage of the query",
+                "properties": {k: {"type": "number"} for k in ("backbone", "encoder", "context", "world", "memory",
+                                                                "dit")},  # fmt: skip
+            },
+            "chunk": {
+                "type": "array",
+                "items": {"type": "object", "properties": {"action": NUMBERS}},
+                "description": "the H actions of the chunk, dataset units (an array of objects: Foxglove reads no "
+                "array of arrays)",
+            },
         },
     },
     "deltawam.Action": {
@@ -49,7 +59,7 @@ DEPLOY_SCHEMAS: dict[str, dict] = {
             "joints_safe": {**NUMBERS, "description": "rad, after the safety layer's limits and slew"},
             "gripper_raw_m": {"type": "number"},
             "gripper_safe_m": {"type": "number"},
-            "clamps": {"type": "array", "items": {"type": "object"}},
+            "clamps": {"type": "array", "items": CLAMP},
             "chunk_ages": {"type": "array", "items": {"type": "integer"}},
             "chunk_weights": NUMBERS,
             "sent": {"type": "boolean", "description": "false in --dry-run"},

@@ -145,7 +145,7 @@ class InferenceWorker(threading.Thread):
                 "query_s": query_s,
                 "observe_s": self.observe_s,
                 "stages_s": {k: float(v) for k, v in q.get("latency_s", {}).items()},
-                "chunk": units.tolist(),
+                "chunk": [{"action": a} for a in units.tolist()],
             },
             ready_ns,
         )
