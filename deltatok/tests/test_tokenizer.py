@@ -1,4 +1,5 @@
 import dataclasses
+from pathlib import Path
 
 import pytest
 import torch
@@ -113,7 +114,7 @@ def test_saved_files_follow_the_umask(tokenizer, tmp_path):
     old = os.umask(0o027)
     try:
         tokenizer.save_pretrained(tmp_path / "tok")
-        atomic_write(tmp_path / "note.txt", lambda p: open(p, "w").write("x"))
+        atomic_write(tmp_path / "note.txt", lambda p: Path(p).write_text("x"))
     finally:
         os.umask(old)
     files = [*(tmp_path / "tok").iterdir(), tmp_path / "note.txt"]

@@ -37,4 +37,5 @@ def test_demo_without_lerobot_runs_the_video_part_and_says_so(tmp_path, monkeypa
     said = [line for line in capsys.readouterr().out.splitlines() if "not installed" in line]
     assert len(said) == 1 and "deltaworld[lerobot]" in said[0]
     assert set(summary["loss_first_last"]) == {"pretrain"} and set(summary["beats_copy_last"]) == {"pretrain-videos"}
-    assert (tmp_path / "demo" / "predict" / "prediction.png").is_file() and not (tmp_path / "demo" / "finetune").exists()
+    out = tmp_path / "demo"
+    assert (out / "predict" / "prediction.png").is_file() and not (out / "finetune").exists()

@@ -180,7 +180,8 @@ class JsonlLogger:
         if enabled:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             if self.path.is_file():
-                kept = [line for line in self.path.read_text().splitlines(keepends=True) if _step_of(line) <= start_step]
+                lines = self.path.read_text().splitlines(keepends=True)
+                kept = [line for line in lines if _step_of(line) <= start_step]
                 atomic_write(self.path, lambda p: Path(p).write_text("".join(kept)))
 
     def log(self, **record: Any) -> None:
