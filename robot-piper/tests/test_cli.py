@@ -1,7 +1,9 @@
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
 from mcap.reader import make_reader
@@ -155,3 +157,46 @@ def test_a_zero_rate_or_bad_duration_is_refused_as_usage(capsys, monkeypatch, op
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and option in err and "must be" in err, err
     assert opened == []
+
+
+def test_sigterm_mid_motion_holds_the_arm_and_finalises_the_log(tmp_path):
+    # as `timeout`, systemd or `docker stop` end a command: it must unwind like Ctrl-C, not die where it stands
+    out = tmp_path / "rec.mcap"
+    argv = [
+        "record",
+        "--output",
+        str(out),
+        "--duration-s",
+        "60",
+        "--max-speed-rad-s",
+        "0.2",
+        "--feedback-timeout-s",
+        "0.5",
+        "--joints",
+        "1.5",
+        "1.5",
+        "-1.5",
+        "0",
+        "0",
+        "0",
+    ]  # fmt: skip  (a slow move: the signal lands mid-motion)
+    proc = subprocess.Popen([sys.executable, "-m", "robot_piper.cli", *argv], stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while (not out.exists() or out.stat().st_size < 200_000) and time.monotonic() < deadline:
+            time.sleep(0.1)  # until the move is well under way (CAN frames reach the log)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == 143, err
+    assert err.strip().splitlines()[-1] == (
+        "robot-piper record: interrupted (SIGTERM); the arm is held, the log (if any) finalised"
+    )
+    with out.open("rb") as f:
+        reader = make_reader(f)
+        assert reader.get_summary() is not None  # finished: indexed, with its summary
+        logs = [json.loads(m.data)["message"] for _, _, m in reader.iter_messages(topics=["/log"])]
+        states = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/piper/joint_state"])]
+    assert any("held: robot-piper: interrupted (SIGTERM)" in line for line in logs), logs
+    assert states[-1]["position"][0] < 1.4  # stopped on the way, not run to the goal

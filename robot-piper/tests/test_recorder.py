@@ -48,6 +48,8 @@ def test_recording_reads_back_with_channels_schemas_and_counts(session, tmp_path
         assert metadata["piper"]["firmware"] == "S-V1.8-8"
         assert "joint1" in json.loads(metadata["piper"]["firmware_limits"])
         assert attachments["piper.urdf"].startswith(b"<?xml") and b'<robot name="piper">' in attachments["piper.urdf"]
+        (description,) = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/robot_description"])]
+        assert description["data"].encode() == attachments["piper.urdf"]  # the 3D panel's URDF layer reads the topic
         logs = [json.loads(m.data) for _, ch, m in reader.iter_messages(topics=["/log"])]
         assert any("clamp limit joint1: raw 9.00000" in entry["message"] for entry in logs)
         assert all(set(entry) >= {"timestamp", "level", "message"} for entry in logs)
@@ -70,8 +72,13 @@ def test_every_schema_is_one_foxglove_parses_and_every_message_fits_it(session, 
         session.arm.move_joints([9.0, 0.6, -0.5, 0.0, 0.3, 0.0])  # a clamp
     with path.open("rb") as f:
         seen = set()
+        validators = {}  # one per schema: building one checks the schema (slow)
         for schema, _, message in make_reader(f).iter_messages():
-            payload = json.loads(message.data, parse_constant=lambda c: pytest.fail(f"{c} in {schema.name}"))
-            jsonschema.validate(payload, json.loads(schema.data))
+            if schema.id not in validators:
+                spec = json.loads(schema.data)
+                validators[schema.id] = jsonschema.validators.validator_for(spec)(spec)
+            validator = validators[schema.id]
+            payload = json.loads(message.data, parse_constant=lambda c, n=schema.name: pytest.fail(f"{c} in {n}"))
+            validator.validate(payload)
             seen.add(schema.name)
     assert {"piper.Status", "piper.Command", "piper.JointState"} <= seen

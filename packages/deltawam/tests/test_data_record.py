@@ -105,7 +105,6 @@ def test_record_explore_keeps_every_exploring_episode(tmp_path):
         record(RecordConfig(episodes=1, resolution=32, out=str(tmp_path / "x"), explore=0.1, object_state=True))
 
 
-
 # Two tiny episodes into a dataset of images (the commit is the same for videos), one commit per episode.
 WRITE = textwrap.dedent("""
     import numpy as np

@@ -5,9 +5,10 @@ and a query every 2 steps, so that a query on this shared CPU (tens of ms; secon
 has 4.4 s before its chunk is late: the tests check what the loop does and logs, not the speed of a loaded CPU."""
 
 import _thread
-import dataclasses
 import base64
+import dataclasses
 import json
+import os
 import signal
 
 import cv2
@@ -65,11 +66,14 @@ def read_log(path) -> tuple[dict[str, list], dict]:
     with open(path, "rb") as f:
         reader = make_reader(f)
         messages: dict[str, list] = {}
+        validators: dict[int, jsonschema.Validator] = {}  # one per schema: building one checks the schema (slow)
         for schema, channel, message in reader.iter_messages():
-            spec = json.loads(schema.data)
-            assert foxglove_problems(spec) == [], (schema.name, foxglove_problems(spec))
-            payload = json.loads(message.data, parse_constant=lambda c: pytest.fail(f"{c} on {channel.topic}"))
-            jsonschema.validate(payload, spec)
+            if schema.id not in validators:
+                spec = json.loads(schema.data)
+                assert foxglove_problems(spec) == [], (schema.name, foxglove_problems(spec))
+                validators[schema.id] = jsonschema.validators.validator_for(spec)(spec)
+            payload = json.loads(message.data, parse_constant=lambda c, t=channel.topic: pytest.fail(f"{c} on {t}"))
+            validators[schema.id].validate(payload)
             messages.setdefault(channel.topic, []).append(payload)
         metadata = {m.name: m.metadata for m in reader.iter_metadata()}
     return messages, metadata
@@ -166,6 +170,9 @@ def test_deploy_loop_on_the_simulated_arm_logs_everything(tmp_path, checkpoint):
         frames = m[f"/camera/{cam}/compressed"]
         assert len(frames) >= 10 and frames[0]["format"] == "jpeg"
         assert len(m[f"/deltawam/observation/{cam}/compressed"]) >= 2
+        captured = {(f["timestamp"]["sec"], f["timestamp"]["nsec"]) for f in frames}  # stamped at its frame's capture
+        assert all((o["timestamp"]["sec"], o["timestamp"]["nsec"]) in captured
+                   for o in m[f"/deltawam/observation/{cam}/compressed"])  # fmt: skip
     # per-query latency
     queries = m["/deltawam/query"]
     assert len(queries) >= 3 and [q["query"] for q in queries] == list(range(len(queries)))
@@ -192,8 +199,9 @@ def _raise():
         (lambda: __import__("time").sleep(6.0), 2, "late chunk: no chunk covers step", False),
         (_raise, 2, "inference failed: RuntimeError: simulated inference fault", True),
         (_raise, 0, "deploy failed: RuntimeError: simulated inference fault", True),  # in the warm-up query
+        (lambda: os.kill(os.getpid(), signal.SIGTERM), 2, "interrupted (SIGTERM)", False),  # timeout, systemd
     ],
-    ids=["late-chunk", "exception", "exception-at-start"],
+    ids=["late-chunk", "exception", "exception-at-start", "sigterm"],
 )
 def test_a_late_chunk_or_an_exception_holds_the_arm_with_the_reason_logged(tmp_path, checkpoint, fault, at, reason,
                                                                           raises):  # fmt: skip
@@ -241,9 +249,9 @@ def test_dry_run_sends_no_motion_frames_and_ctrl_c_stops_it(tmp_path, checkpoint
     assert "deploy stopped: interrupted (Ctrl-C)" in logs(m)
 
 
-@pytest.mark.parametrize("field, value", [("hz", 0.0), ("state_hz", 0.0), ("duration_s", -1.0), ("max_speed_rad_s", -1.0),
-                                          ("first_chunk_timeout_s", float("nan")), ("camera_width", 0),
-                                          ("pictures_every", -1)])  # fmt: skip
+@pytest.mark.parametrize("field, value", [("hz", 0.0), ("state_hz", 0.0), ("duration_s", -1.0),
+                                          ("max_speed_rad_s", -1.0), ("first_chunk_timeout_s", float("nan")),
+                                          ("camera_width", 0), ("pictures_every", -1)])  # fmt: skip
 def test_a_zero_rate_or_negative_setting_is_refused_where_the_config_is_built(field, value):
     with pytest.raises(ValueError, match=field.replace("_", "-")):
         dataclasses.replace(DeployConfig.tiny(), **{field: value})

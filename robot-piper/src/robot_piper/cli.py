@@ -11,6 +11,8 @@ import logging
 import math
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,8 +24,9 @@ from .kinematics import PiperKinematics
 from .limits import JOINT_NAMES, N_JOINTS
 from .recorder import McapRecorder
 from .recording import SessionRecording
-from .safety import SafetyConfig, SafetyError
+from .safety import ArmMode, SafeArm, SafetyConfig, SafetyError
 from .session import ROBOTS, ArmConfig, ArmSession
+from .signals import describe, exit_code, sigterm_as_interrupt
 from .sim import SimConfig, SimulatedPiper
 
 
@@ -130,10 +133,21 @@ def serve_sim(cfg: CliConfig) -> int:
     return 0
 
 
+@contextmanager
+def _held_on_interrupt(arm: SafeArm) -> Iterator[None]:
+    """Ctrl-C or SIGTERM mid-command: hold an enabled arm where it is, while a log still records the hold."""
+    try:
+        yield
+    except KeyboardInterrupt as e:
+        if arm.mode in (ArmMode.ENABLED, ArmMode.STREAMING):
+            arm.hold(f"robot-piper: {describe(e)}")
+        raise
+
+
 def run(command: str, cfg: CliConfig) -> int:
     if command == "sim":
         return serve_sim(cfg)
-    with ArmSession(cfg.arm_config()) as session:
+    with ArmSession(cfg.arm_config()) as session, _held_on_interrupt(session.arm):
         arm = session.arm
         if command == "status":
             _print_status(session)
@@ -156,7 +170,8 @@ def run(command: str, cfg: CliConfig) -> int:
         elif command == "record":
             kin = PiperKinematics()
             rig = CameraRig([make_camera(c) for c in cfg.camera_configs()], cfg.camera_rate_hz)
-            with McapRecorder(cfg.output) as rec, rig, SessionRecording(session, rec, kin, rig, cfg.state_hz):
+            recording = SessionRecording(session, rec := McapRecorder(cfg.output), kin, rig, cfg.state_hz)
+            with rec, recording, rig, _held_on_interrupt(arm):  # hooked before the cameras start; the hold logged
                 if cfg.joints:
                     _move(session, cfg)
                 t_end = time.monotonic() + cfg.duration_s
@@ -208,10 +223,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"robot-piper: {e}", file=sys.stderr)
         return 2
     try:
-        return run(command, cfg)
+        with sigterm_as_interrupt():
+            return run(command, cfg)
     except (SafetyError, ConnectionError, ValueError) as e:  # ValueError: a setting refused before anything is sent
         print(f"robot-piper {command}: {e}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt as e:  # Ctrl-C or SIGTERM: the session has closed, holding an enabled arm
+        print(f"robot-piper {command}: {describe(e)}; the arm is held, the log (if any) finalised", file=sys.stderr)
+        return exit_code(e)
 
 
 if __name__ == "__main__":

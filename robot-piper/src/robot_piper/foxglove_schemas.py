@@ -148,6 +148,12 @@ SCHEMAS: dict[str, dict] = {
             "message": {"type": "string"},
         },
     },
+    # The 3D panel's URDF layer reads a robot description from a topic of this type (the ROS name; JSON encoded).
+    "std_msgs/String": {
+        "title": "std_msgs/String",
+        "type": "object",
+        "properties": {"data": {"type": "string", "description": "the URDF, XML"}},
+    },
 }
 
 LOG_LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "critical": 5}

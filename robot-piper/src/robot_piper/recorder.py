@@ -35,6 +35,7 @@ TOPICS = {
     "/tf": "foxglove.FrameTransforms",
     "/piper/target_pose": "foxglove.PoseInFrame",
     "/log": "foxglove.Log",
+    "/robot_description": "std_msgs/String",
 }
 
 

@@ -62,8 +62,9 @@ class SessionRecording:
                 "driver": "robot-piper 0.1.0",
             },
         )
-        if urdf:
+        if urdf:  # as a file, and on the topic that Foxglove's 3D panel reads
             self.recorder.attachment("piper.urdf", "application/xml", urdf)
+            self.recorder.message("/robot_description", "std_msgs/String", {"data": urdf.decode()})
 
     def start(self) -> SessionRecording:
         self.write_metadata()

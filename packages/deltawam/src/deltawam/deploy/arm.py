@@ -56,6 +56,7 @@ class PiperIO:
         self._last_gripper_m: float | None = None
         self._dry_target: np.ndarray | None = None
         self._dry_t: float | None = None
+        self.captured_ns: dict[str, int] = {}  # capture time of each camera's frame in the last observation
 
     def state(self) -> tuple[np.ndarray, float]:
         snap = self.arm.driver.snapshot()
@@ -71,6 +72,7 @@ class PiperIO:
             errors = {c: self.cameras.errors.get(c, "no frame yet") for c in missing}
             raise ConnectionError(f"no frame from camera(s) {errors}")
         obs: dict = {c: square(latest[c].image_rgb, self.resolution) for c in self.camera_names}
+        self.captured_ns = {c: latest[c].t_ns for c in self.camera_names}
         obs["state"] = np.append(q, g).astype(np.float32)
         obs["instruction"] = instruction
         return obs

@@ -38,8 +38,9 @@ DEPLOY_SCHEMAS: dict[str, dict] = {
             "stages_s": {
                 "type": "object",
                 "description": "seconds per stage of the query",
-                "properties": {k: {"type": "number"} for k in ("backbone", "encoder", "context", "world", "memory",
-                                                                "dit")},  # fmt: skip
+                "properties": {
+                    k: {"type": "number"} for k in ("backbone", "encoder", "context", "world", "memory", "dit")
+                },  # fmt: skip
             },
             "chunk": {
                 "type": "array",

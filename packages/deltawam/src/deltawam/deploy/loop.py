@@ -54,6 +54,7 @@ class StepRecord:
     t_ns: int
     observation: dict
     executed: np.ndarray | None  # the action executed at step - 1 (dataset units); None when nothing was
+    captured_ns: dict[str, int]  # capture time of each camera's frame: the stamp of the pictures made from them
 
 
 @dataclass
@@ -153,12 +154,12 @@ class InferenceWorker(threading.Thread):
             return
         cameras = self.policy.model.config.cameras
         frames = [rec.observation[c] for c in cameras]
-        for c, frame in zip(cameras, frames, strict=True):
-            self.recorder.picture(f"/deltawam/observation/{c}/compressed", frame, ready_ns, c)
+        for c, frame in zip(cameras, frames, strict=True):  # at the capture time, beside the camera's own frame
+            self.recorder.picture(f"/deltawam/observation/{c}/compressed", frame, rec.captured_ns[c], c)
         now = self.policy.features[-1].float().cpu()  # (V, N, D) the current maps (the DiT's anchor)
         future = q.get("future_features")  # (L, V, N, D), decoded by the policy (decode_future=True)
         picture = self.pictures.render(frames, now, None if future is None else future.float())
-        self.recorder.picture("/deltawam/future/compressed", picture, ready_ns, "future")
+        self.recorder.picture("/deltawam/future/compressed", picture, min(rec.captured_ns.values()), "future")
 
 
 def control_loop(io: PiperIO, timeline: ChunkTimeline, worker: InferenceWorker, recorder: DeployRecorder,
@@ -178,7 +179,8 @@ def control_loop(io: PiperIO, timeline: ChunkTimeline, worker: InferenceWorker, 
                 stop.set(f"duration {duration_s:g} s reached")
                 break
             step_counter[0] = step
-            worker.inbox.put(StepRecord(step, time.time_ns(), io.observation(instruction), executed))
+            observation = io.observation(instruction)
+            worker.inbox.put(StepRecord(step, time.time_ns(), observation, executed, io.captured_ns))
             while True:
                 try:
                     chunk = worker.outbox.get_nowait()

@@ -17,6 +17,7 @@ from robot_piper.kinematics import PiperKinematics
 from robot_piper.recording import SessionRecording
 from robot_piper.safety import ArmMode, SafetyConfig
 from robot_piper.session import ArmConfig, ArmSession
+from robot_piper.signals import describe, sigterm_as_interrupt
 
 from . import DeployConfig, cameras_of
 from .arm import ACTION_DIM, STATE_DIM, PiperIO
@@ -104,16 +105,17 @@ def run(config: DeployConfig, policy=None) -> dict:
     summary: dict = {"log": str(log_path), "dry_run": config.dry_run}
     with ArmSession(arm_config) as session:
         rig = make_cameras(config, sources, session)
-        with DeployRecorder(log_path) as rec, rig, SessionRecording(session, rec, PiperKinematics(), rig,
-                                                                    config.state_hz):  # fmt: skip
+        recording = SessionRecording(session, rec := DeployRecorder(log_path), PiperKinematics(), rig, config.state_hz)
+        with rec, recording, rig:  # hooked before the cameras start, so that every frame a policy sees is logged
             meta = {"deploy_config": asdict(config), "model_config": mc.to_dict(), "checkpoint": config.checkpoint}
             rec.metadata("deltawam", {k: json.dumps(v) for k, v in meta.items()})
             counts: dict = {}
             worker = None
             try:
-                worker = _run_threads(config, policy, session, rig, rec, stop, counts)
-            except KeyboardInterrupt:  # during set-up, or a second Ctrl-C
-                stop.set("interrupted (Ctrl-C)", "warning")
+                with sigterm_as_interrupt():  # `timeout`, systemd, docker: the same stop as Ctrl-C
+                    worker = _run_threads(config, policy, session, rig, rec, stop, counts)
+            except KeyboardInterrupt as e:  # during set-up, or a second Ctrl-C
+                stop.set(describe(e), "warning")
             except BaseException as e:  # set-up failed (cameras, enable, the warm-up query)
                 stop.set(f"deploy failed: {type(e).__name__}: {e}", "error", e)
             stop.set("stopped")  # no-op when a reason is already set
@@ -164,8 +166,8 @@ def _run_threads(config: DeployConfig, policy, session: ArmSession, rig: CameraR
     try:
         while thread.is_alive():
             thread.join(0.1)
-    except KeyboardInterrupt:
-        stop.set("interrupted (Ctrl-C)", "warning")
+    except KeyboardInterrupt as e:
+        stop.set(describe(e), "warning")
         thread.join()
     finally:
         stop.set("stopped")  # releases the inference thread
