@@ -200,3 +200,42 @@ def test_sigterm_mid_motion_holds_the_arm_and_finalises_the_log(tmp_path):
         states = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/piper/joint_state"])]
     assert any("held: robot-piper: interrupted (SIGTERM)" in line for line in logs), logs
     assert states[-1]["position"][0] < 1.4  # stopped on the way, not run to the goal
+
+
+def test_recover_salvages_a_log_that_a_kill_cut_off(tmp_path, capsys):
+    killed, fixed = tmp_path / "killed.mcap", tmp_path / "fixed.mcap"
+    argv = ["record", "--output", str(killed), "--duration-s", "60", "--camera", "front=synthetic",
+            "--feedback-timeout-s", "0.5"]  # fmt: skip
+    proc = subprocess.Popen([sys.executable, "-m", "robot_piper.cli", *argv], stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while (not killed.exists() or killed.stat().st_size < 600_000) and time.monotonic() < deadline:
+            time.sleep(0.1)
+    finally:
+        proc.kill()  # SIGKILL: no handler runs, the file ends wherever the writer was
+        proc.wait(10)
+    before = killed.read_bytes()
+    with killed.open("rb") as f, pytest.raises(Exception):  # noqa: B017  (what a viewer meets: no summary to seek)
+        list(make_reader(f).iter_messages())
+    assert main(["recover", "--input", str(killed), "--output", str(fixed)]) == 0
+    assert "cut off" in capsys.readouterr().out
+    assert killed.read_bytes() == before  # the input is kept as it is
+    with fixed.open("rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        counts = {summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()}
+        assert counts["/piper/can/rx"] > 1000 and counts["/camera/front/compressed"] > 0
+        assert counts["/robot_description"] == 1 and {a.name for a in reader.iter_attachments()} == {"piper.urdf"}
+        assert sum(1 for _ in reader.iter_messages()) == sum(counts.values())  # indexed: every message reads back
+    assert fixed.stat().st_size > 0.5 * len(before)  # all but the unfinished chunk (256 KiB at most)
+
+
+@pytest.mark.parametrize("content", [b"", b"not an mcap at all", None])
+def test_recover_refuses_what_is_not_a_log_in_one_line(tmp_path, capsys, content):
+    source = tmp_path / "in.mcap"
+    if content is not None:
+        source.write_bytes(content)
+    assert main(["recover", "--input", str(source), "--output", str(tmp_path / "out.mcap")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("robot-piper recover: ") and "\n" not in err and str(source) in err
+    assert not (tmp_path / "out.mcap").exists() and not list(tmp_path.glob(".*partial"))

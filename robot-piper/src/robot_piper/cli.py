@@ -1,7 +1,8 @@
-"""`robot-piper status|enable|disable|move-to|record|sim`, against a real arm (`--robot piper --interface socketcan
---channel can0`) or the simulated one: `--robot piper-sim` (the default) starts a fresh simulated arm inside the
-command; `robot-piper sim --interface udp_multicast --channel 239.74.163.2` (or socketcan vcan0) serves one that
-outlives commands, which then talk to it with `--robot piper` and the same interface and channel."""
+"""`robot-piper status|enable|disable|move-to|record|sim|recover`, against a real arm (`--robot piper --interface
+socketcan --channel can0`) or the simulated one: `--robot piper-sim` (the default) starts a fresh simulated arm inside
+the command; `robot-piper sim --interface udp_multicast --channel 239.74.163.2` (or socketcan vcan0) serves one that
+outlives commands, which then talk to it with `--robot piper` and the same interface and channel. `robot-piper
+recover --input killed.mcap --output fixed.mcap` salvages a log (robot-piper's or deploy's) that a kill cut off."""
 
 from __future__ import annotations
 
@@ -24,6 +25,7 @@ from .kinematics import PiperKinematics
 from .limits import JOINT_NAMES, N_JOINTS
 from .recorder import McapRecorder
 from .recording import SessionRecording
+from .recover import recover
 from .safety import ArmMode, SafeArm, SafetyConfig, SafetyError
 from .session import ROBOTS, ArmConfig, ArmSession
 from .signals import describe, exit_code, sigterm_as_interrupt
@@ -45,7 +47,8 @@ class CliConfig:
     timeout_s: float = 20.0
     park: bool = True  # disable: move to the rest pose first
     yes: bool = False  # disable without parking: confirm that a raised arm will fall
-    output: str = "piper.mcap"
+    output: str = "piper.mcap"  # record: the log; recover: the salvaged log
+    input: str = ""  # recover: the log a kill cut off (kept as it is)
     duration_s: float = 5.0
     state_hz: float = 50.0
     cameras: tuple[str, ...] = ()  # name=source, e.g. front=0 wrist=/dev/video2 front=synthetic
@@ -144,9 +147,22 @@ def _held_on_interrupt(arm: SafeArm) -> Iterator[None]:
         raise
 
 
+def salvage(cfg: CliConfig) -> int:
+    if not cfg.input:
+        raise ValueError("recover needs --input, the log to salvage, and --output")
+    got = recover(cfg.input, cfg.output)
+    total = sum(got.messages.values())
+    state = "complete: nothing was lost" if got.complete else f"cut off ({got.cut}); the unfinished chunk is lost"
+    print(f"wrote {cfg.output}: {total} messages on {len(got.messages)} topics, {got.attachments} attachments; "
+          f"the input was {state}")  # fmt: skip
+    return 0
+
+
 def run(command: str, cfg: CliConfig) -> int:
     if command == "sim":
         return serve_sim(cfg)
+    if command == "recover":
+        return salvage(cfg)
     with ArmSession(cfg.arm_config()) as session, _held_on_interrupt(session.arm):
         arm = session.arm
         if command == "status":
@@ -187,7 +203,7 @@ def run(command: str, cfg: CliConfig) -> int:
 def parse_args(argv: list[str] | None = None) -> tuple[str, CliConfig]:
     d = CliConfig()
     p = argparse.ArgumentParser(prog="robot-piper", description=__doc__)
-    p.add_argument("command", choices=["status", "enable", "disable", "move-to", "record", "sim"])
+    p.add_argument("command", choices=["status", "enable", "disable", "move-to", "record", "sim", "recover"])
     p.add_argument("--preset", choices=sorted(PRESETS), default=None, help="start from a preset, then apply options")
     p.add_argument("--robot", choices=ROBOTS)
     p.add_argument("--interface", help=f"python-can interface (default {d.interface}; piper-sim uses virtual)")
@@ -202,7 +218,8 @@ def parse_args(argv: list[str] | None = None) -> tuple[str, CliConfig]:
     p.add_argument("--timeout-s", type=float, dest="timeout_s")
     p.add_argument("--no-park", action="store_false", dest="park", default=None, help="disable where the arm is")
     p.add_argument("--yes", action="store_true", default=None, help="confirm disabling without parking")
-    p.add_argument("--output", help="record: MCAP file")
+    p.add_argument("--output", help="record: MCAP file; recover: the salvaged file")
+    p.add_argument("--input", help="recover: the MCAP file a kill cut off")
     p.add_argument("--duration-s", type=float, dest="duration_s")
     p.add_argument("--state-hz", type=float, dest="state_hz")
     p.add_argument("--camera", action="append", dest="cameras", help="name=source (OpenCV index/path or synthetic)")
