@@ -47,3 +47,14 @@ def test_module_entry_points(capsys, monkeypatch):
     with pytest.raises(SystemExit):
         cli.main(["--version"])
     assert "action-dit 0.1.0" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["info", "--preset", "nonesuch"], "unknown preset 'nonesuch'"),
+    (["info", "--preset", "tiny", "--set", "depth=zero"], "override 'depth=zero'"),
+    (["info", "--preset", "tiny", "--set", "nosuch=3"], "has no field 'nosuch'"),
+])  # fmt: skip
+def test_a_bad_preset_or_override_is_one_line_of_bad_usage(capsys, argv, says):
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("action-dit: ") and says in err and len(err.splitlines()) == 1, err

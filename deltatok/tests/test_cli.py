@@ -7,6 +7,7 @@ from deltatok.cli import main, parse
 from deltatok.configuration import BackboneConfig
 from deltatok.evaluate import ReconstructConfig, reconstruct
 from deltatok.train import TrainConfig
+from deltawam_common.cli import UsageError
 
 from deltatok import DeltaTok, DeltaTokConfig
 
@@ -21,9 +22,9 @@ def test_presets_and_overrides_map_to_fields():
 
 
 def test_unknown_preset_and_command_fail_clearly():
-    with pytest.raises(SystemExit, match="unknown preset 'huge'"):
+    with pytest.raises(UsageError, match="unknown preset 'huge'"):
         parse(["train", "--preset", "huge"])
-    with pytest.raises(SystemExit, match="usage: deltatok"):
+    with pytest.raises(UsageError, match="usage: deltatok"):
         parse(["fly"])
 
 

@@ -8,6 +8,7 @@ import pytest
 import torch
 from conftest import randomise
 from deltatok.synthetic import make_moving_shapes_video
+from deltawam_common.cli import UsageError
 from deltaworld.cli import main, parse
 from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
 from deltaworld.modeling_deltaworld import DeltaWorld
@@ -44,16 +45,15 @@ def test_predict_on_a_generated_mp4(world_dir, tmp_path):
     assert imread(out / "prediction.png").shape[0] >= 5 * 16  # input, ground truth and 3 sample rows of 2x2 patches
 
 
-def test_predict_bad_input_says_what_to_change(world_dir, tmp_path):
+def test_predict_bad_input_says_what_to_change(world_dir, tmp_path, capsys):
     short = make_moving_shapes_video(tmp_path / "short.mp4", num_frames=5, height=32, width=32)
-    with pytest.raises(ValueError, match="lower --context or --stride"):
-        main(["predict", str(short), "--world", str(world_dir), "--out", str(tmp_path / "o")])
     broken = tmp_path / "broken.mp4"
     broken.write_bytes(b"\x00" * 100)
-    from deltatok.video import VideoError
-
-    with pytest.raises(VideoError):
-        main(["predict", str(broken), "--world", str(world_dir), "--out", str(tmp_path / "o")])
+    for video, says in ((short, "lower --context or --stride"), (broken, "broken.mp4")):
+        assert main(["predict", str(video), "--world", str(world_dir), "--out", str(tmp_path / "o")]) == 1
+        err = capsys.readouterr().err  # (progress bars before it, on stderr as they should be)
+        last = err.strip().splitlines()[-1]
+        assert last.startswith("deltaworld: ") and says in last and "Traceback" not in err, err
 
 
 def test_commands_presets_and_fields():
@@ -64,7 +64,7 @@ def test_commands_presets_and_fields():
     assert FinetuneConfig.paper().init == "Amazon-FAR/deltaworld-kinetics" and FinetuneConfig.paper().text.model
     config, _ = parse(["predict", "clip.mp4", "--horizon", "3"])
     assert config.video == "clip.mp4" and config.horizon == 3 and config.context == 4
-    with pytest.raises(SystemExit):
+    with pytest.raises(UsageError, match="usage: deltaworld"):
         parse(["train", "nothing"])
-    with pytest.raises(SystemExit):
+    with pytest.raises(UsageError, match="unknown preset"):
         parse(["bench", "--preset", "huge"])

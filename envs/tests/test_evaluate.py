@@ -119,8 +119,7 @@ def test_cli_options_map_to_config_fields(tmp_path, capsys):
     assert cfg["trials"] == 2 and cfg["seeds"] == [4, 5] and cfg["max_steps"] == 150 and cfg["resolution"] == 32
     assert cfg["perturbation"] == "lighting" and cfg["severity"] == 0.2 and cfg["videos_per_task"] == 1  # preset
     assert len(read_records(out / "episodes.jsonl")) == 4
-    with pytest.raises(SystemExit):
-        main(["list", "libero_spatail"])
+    assert main(["list", "libero_spatail"]) == 2  # a name that does not exist: bad usage
     assert "valid:" in capsys.readouterr().err
 
 
@@ -129,9 +128,18 @@ def test_cli_options_map_to_config_fields(tmp_path, capsys):
 def test_cli_refuses_counts_that_mean_nothing_in_one_line(tmp_path, capsys, option, value):
     from deltawam_envs.cli import main
 
-    with pytest.raises(SystemExit) as exit_:
-        main(["eval", "--preset", "smoke", "--out-dir", str(tmp_path / "x"), option, value])
-    assert exit_.value.code == 2
+    assert main(["eval", "--preset", "smoke", "--out-dir", str(tmp_path / "x"), option, value]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and option.lstrip("-").replace("-", "_") in err, err
     assert not (tmp_path / "x").exists()  # refused before anything was written
+
+
+@pytest.mark.parametrize("argv, says", [(["demos", "--n", "0"], "--n must be >= 1"),
+                                        (["list", "nosuch"], "unknown suite 'nosuch'")])  # fmt: skip
+def test_other_commands_refuse_in_one_line(tmp_path, capsys, argv, says):
+    from deltawam_envs.cli import main
+
+    assert main([*argv, *(["--out", str(tmp_path / "d.hdf5")] if argv[0] == "demos" else [])]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("deltawam-envs: ") and says in err and len(err.splitlines()) == 1, err
+    assert not (tmp_path / "d.hdf5").exists()

@@ -237,5 +237,5 @@ def test_recover_refuses_what_is_not_a_log_in_one_line(tmp_path, capsys, content
         source.write_bytes(content)
     assert main(["recover", "--input", str(source), "--output", str(tmp_path / "out.mcap")]) == 1
     err = capsys.readouterr().err.strip()
-    assert err.startswith("robot-piper recover: ") and "\n" not in err and str(source) in err
+    assert err.startswith(f"robot-piper: {source}: ") and "\n" not in err
     assert not (tmp_path / "out.mcap").exists() and not list(tmp_path.glob(".*partial"))

@@ -4,15 +4,16 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
+
+from deltawam_common.cli import run_cli
 
 from . import __version__
 
 
-def info_main(args: argparse.Namespace) -> int:
-    from .configuration_action_dit import preset
+def info_main(args: argparse.Namespace, cfg) -> int:
     from .modeling_action_dit import ActionDiT
 
-    cfg = preset(args.preset, args.overrides)
     if args.json:
         print(cfg.to_json())
         return 0
@@ -29,6 +30,10 @@ def info_main(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    return run_cli("action-dit", parse, argv)
+
+
+def parse(argv: list[str]) -> Callable[[], int]:
     parser = argparse.ArgumentParser(prog="action-dit", description="The flow-matching Action DiT.")
     parser.add_argument("--version", action="version", version=f"action-dit {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -45,9 +50,12 @@ def main(argv: list[str] | None = None) -> int:
 
     args = parser.parse_args(argv)
     if args.command == "bench":
-        run_bench(config_from_args(args))
-        return 0
-    return info_main(args)
+        config = config_from_args(args)
+        return lambda: run_bench(config)
+    from .configuration_action_dit import preset
+
+    cfg = preset(args.preset, args.overrides)  # an unknown preset or field is bad usage (exit 2)
+    return lambda: info_main(args, cfg)
 
 
 if __name__ == "__main__":

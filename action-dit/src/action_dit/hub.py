@@ -9,6 +9,7 @@ import tempfile
 from pathlib import Path
 
 import torch
+from deltawam_common.files import load_safetensors, read_json
 
 CONFIG_NAME = "config.json"
 WEIGHTS_NAME = "model.safetensors"
@@ -74,15 +75,13 @@ class PretrainedMixin:
         revision: str | None = None,
     ):
         """Loads a folder written by ``save_pretrained`` (or a Hub id); the model comes back in eval mode."""
-        from safetensors.torch import load_file
-
         folder = resolve_checkpoint(name_or_path, revision)
         for name in (CONFIG_NAME, WEIGHTS_NAME):
             if not (folder / name).is_file():
                 raise FileNotFoundError(f"{folder} has no {name}")
-        config = cls.config_class.from_json((folder / CONFIG_NAME).read_text())
+        config = cls.config_class.from_dict(read_json(folder / CONFIG_NAME))
         model = cls(config, initialize=False)
-        state = load_file(str(folder / WEIGHTS_NAME), device="cpu")
+        state = load_safetensors(folder / WEIGHTS_NAME)
         expected = set(model.state_dict())
         missing, unexpected = sorted(expected - set(state)), sorted(set(state) - expected)
         if missing or unexpected:

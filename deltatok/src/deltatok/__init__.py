@@ -1,18 +1,25 @@
-"""DeltaTok: frozen DINOv3 features and the tokenizer that turns each frame change into one token."""
+"""DeltaTok: frozen DINOv3 features and the tokenizer that turns each frame change into one token.
 
-from deltatok.backbone import DinoBackbone
-from deltatok.configuration import DINOV3_VITB16, BackboneConfig, DeltaTokConfig
-from deltatok.modeling_deltatok import DeltaTok
-from deltatok.official import load_official, load_tokenizer, read_official
+The names below are imported on first use (PEP 562), so that a command line built on `deltatok.commands` starts
+without torch."""
+
+import importlib
 
 __version__ = "0.1.0"
-__all__ = [
-    "DINOV3_VITB16",
-    "BackboneConfig",
-    "DeltaTok",
-    "DeltaTokConfig",
-    "DinoBackbone",
-    "load_official",
-    "load_tokenizer",
-    "read_official",
-]
+_EXPORTS = {
+    "DINOV3_VITB16": "deltatok.configuration",
+    "BackboneConfig": "deltatok.configuration",
+    "DeltaTokConfig": "deltatok.configuration",
+    "DeltaTok": "deltatok.modeling_deltatok",
+    "DinoBackbone": "deltatok.backbone",
+    "load_official": "deltatok.official",
+    "load_tokenizer": "deltatok.official",
+    "read_official": "deltatok.official",
+}
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'deltatok' has no attribute {name!r}")

@@ -1,80 +1,28 @@
 """`deltatok train | pretrain-backbone | eval | reconstruct | bench | demo`. Every option is a field of the command's
-config dataclass; `--preset NAME` starts from a preset in code (`paper`, `tiny`) instead of the defaults."""
+config dataclass; `--preset NAME` starts from a preset in code (`paper`, `tiny`) instead of the defaults. A command's
+module is imported only when it is the one asked for, so `deltatok --help` is instant."""
 
 import sys
-from dataclasses import dataclass, field
-from pathlib import Path
 
-from deltatok.bench import BenchConfig
-from deltatok.bench import run as bench
-from deltatok.commands import parse_command
-from deltatok.evaluate import EvalConfig, ReconstructConfig, evaluate, markdown_table, reconstruct
-from deltatok.pretrain import PretrainConfig, pretrain
-from deltatok.synthetic import make_video_folder
-from deltatok.train import TrainConfig, train
+from deltatok.commands import parse_lazy, run_command
 
-
-def demo_training() -> TrainConfig:
-    """The tiny preset at 128 px (8 x 8 patch maps), long enough to beat copy-previous clearly."""
-    config = TrainConfig.tiny()
-    config.data.resolution, config.steps = 128, 300
-    return config
-
-
-@dataclass
-class DemoConfig:
-    """The whole loop offline: generate videos, train a tiny DeltaTok on them, evaluate, and draw reconstructions."""
-
-    out: str = "runs/demo"
-    train: TrainConfig = field(default_factory=demo_training)
-    num_videos: int = 4
-
-
-def demo(config: DemoConfig) -> None:
-    out = Path(config.out)
-    videos = make_video_folder(out / "videos", num_classes=2, per_class=config.num_videos // 2, num_frames=75)
-    config.train.data.source, config.train.out = str(videos), str(out / "train")
-    model_dir = train(config.train)
-    held_out = make_video_folder(out / "held-out", num_classes=1, per_class=1, seed=config.num_videos, num_frames=75)
-    data = EvalConfig().data
-    data.source, data.resolution = str(held_out), config.train.data.resolution
-    metrics = evaluate(
-        EvalConfig(
-            tokenizer=str(model_dir), data=data, backbone=config.train.backbone, num_pairs=64, out=str(out / "eval")
-        )
-    )
-    video = next(held_out.rglob("*.mp4"))
-    recon = reconstruct(
-        ReconstructConfig(
-            video=str(video),
-            tokenizer=str(model_dir),
-            backbone=config.train.backbone,
-            resolution=config.train.data.resolution,
-            out=str(out / "reconstruct"),
-        )
-    )
-    print("\nheld-out pairs, reconstruction of the current frame's DINO features:\n" + markdown_table(metrics))
-    print(f"\npictures: {out / 'eval' / 'pairs.png'}, {recon['picture']}\nmodel: {model_dir}")
-
-
-COMMANDS = {
-    "train": (TrainConfig, train),
-    "pretrain-backbone": (PretrainConfig, pretrain),
-    "eval": (EvalConfig, evaluate),
-    "reconstruct": (ReconstructConfig, reconstruct),
-    "bench": (BenchConfig, bench),
-    "demo": (DemoConfig, demo),
+COMMANDS = {  # command words -> (module, config class, function of the config)
+    "train": ("deltatok.train", "TrainConfig", "train"),
+    "pretrain-backbone": ("deltatok.pretrain", "PretrainConfig", "pretrain"),
+    "eval": ("deltatok.evaluate", "EvalConfig", "evaluate"),
+    "reconstruct": ("deltatok.evaluate", "ReconstructConfig", "reconstruct"),
+    "bench": ("deltatok.bench", "BenchConfig", "run"),
+    "demo": ("deltatok.demo", "DemoConfig", "demo"),
 }
 
 
 def parse(argv: list[str]):
-    return parse_command("deltatok", COMMANDS, argv)
+    return parse_lazy("deltatok", COMMANDS, argv)
 
 
-def main(argv: list[str] | None = None) -> None:
-    config, run = parse(sys.argv[1:] if argv is None else argv)
-    run(config)
+def main(argv: list[str] | None = None) -> int:
+    return run_command("deltatok", COMMANDS, argv)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -1,15 +1,20 @@
 """The command-line shape every package of the project shares: `PROG COMMAND [--preset NAME] [--FIELD VALUE ...]`,
-where each command is a config dataclass and every option one of its fields (parsed by tyro)."""
+where each command is a config dataclass and every option one of its fields (parsed by tyro). A command fails as every
+command of the project does (`deltawam_common.cli`): one line, exit 2 for bad usage, 1 at run time."""
 
+import importlib
+import sys
 from collections.abc import Callable
 from typing import Any
 
 import tyro
+from deltawam_common.cli import UsageError, run_cli
 
 Commands = dict[str, tuple[type, Callable[[Any], Any]]]  # "train pretrain" -> (config class, function of the config)
+Lazy = dict[str, tuple[str, str, str]]  # "train pretrain" -> (module, config class, function): imported when asked for
 
 
-def usage(prog: str, commands: Commands) -> str:
+def usage(prog: str, commands: Commands | Lazy) -> str:
     return f"usage: {prog} {{{', '.join(commands)}}} [--preset NAME] [--FIELD VALUE ...]   ({prog} COMMAND --help)"
 
 
@@ -28,12 +33,60 @@ def parse_command(prog: str, commands: Commands, argv: list[str]) -> tuple[Any, 
     words = {name: name.split() for name in commands}
     name = next((n for n in sorted(commands, key=len, reverse=True) if argv[: len(words[n])] == words[n]), None)
     if name is None:
-        raise SystemExit(usage(prog, commands))
+        if argv[:1] in ([], ["-h"], ["--help"]):
+            print(usage(prog, commands))
+            raise SystemExit(0)
+        raise UsageError(usage(prog, commands))
     config_class, run = commands[name]
     preset, rest = pop_preset(argv[len(words[name]) :])
     presets = [p for p in ("paper", "tiny") if callable(getattr(config_class, p, None))]
     if preset is not None and preset not in presets:
-        raise SystemExit(f"{prog} {name}: unknown preset '{preset}'; presets: {presets or 'none'}")
+        raise UsageError(f"{name}: unknown preset '{preset}'; presets: {presets or 'none'}")
     start = preset or ("paper" if "paper" in presets else None)
     default = {"default": getattr(config_class, start)()} if start else {}  # else tyro asks for required fields
-    return tyro.cli(config_class, args=rest, prog=f"{prog} {name}", **default), run
+    with _refusals_as_usage_errors():
+        return tyro.cli(config_class, args=rest, prog=f"{prog} {name}", **default), run
+
+
+def _refusals_as_usage_errors():
+    """A config's own refusal (`__post_init__` raising ValueError) as the one-line UsageError every command prints,
+    not tyro's four-line box. tyro's hook for this lives in its `_errors` module; without it, the box."""
+    from contextlib import nullcontext
+
+    on_parse_error = getattr(getattr(tyro, "_errors", None), "on_parse_error", None)
+    if on_parse_error is None:
+        return nullcontext()
+
+    def refuse(event) -> None:
+        if type(event).__name__ == "InstantiationFailure":
+            raise UsageError(event.message)
+
+    return on_parse_error(refuse)
+
+
+def resolve(prog: str, commands: Lazy, argv: list[str]) -> Commands:
+    """The one command `argv` names, imported (longest match first, as `parse_command` matches): a command's heavy
+    imports (torch, transformers) happen only when it is the one asked for, so that `PROG --help` is instant."""
+    for name in sorted(commands, key=len, reverse=True):
+        if argv[: len(name.split())] == name.split():
+            module, config, run = commands[name]
+            module = importlib.import_module(module)
+            return {name: (getattr(module, config), getattr(module, run))}
+    if argv[:1] in ([], ["-h"], ["--help"]):
+        print(usage(prog, commands))
+        raise SystemExit(0)
+    raise UsageError(usage(prog, commands))
+
+
+def parse_lazy(prog: str, commands: Lazy, argv: list[str]) -> tuple[Any, Callable[[Any], Any]]:
+    return parse_command(prog, resolve(prog, commands, argv), argv)
+
+
+def run_command(prog: str, commands: Lazy, argv: list[str] | None = None) -> int:
+    """Parse `argv` into one of `commands` and run it, failing as every command of the project does."""
+
+    def parse(args: list[str]) -> Callable[[], Any]:
+        config, run = parse_lazy(prog, commands, args)
+        return lambda: run(config)
+
+    return run_cli(prog, parse, sys.argv[1:] if argv is None else argv)

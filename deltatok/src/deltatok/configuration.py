@@ -6,6 +6,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Self
 
+from deltawam_common.files import read_json
+
 DINOV3_VITB16 = "facebook/dinov3-vitb16-pretrain-lvd1689m"
 
 
@@ -28,7 +30,7 @@ class JsonConfig:
 
     @classmethod
     def load(cls, path: str | Path) -> Self:
-        return cls.from_dict(json.loads(Path(path).read_text()))
+        return cls.from_dict(read_json(path))
 
 
 @dataclass

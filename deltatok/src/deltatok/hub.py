@@ -7,7 +7,8 @@ from pathlib import Path
 from typing import Any, Self
 
 import torch
-from safetensors.torch import load_file, save_file
+from deltawam_common.files import load_safetensors
+from safetensors.torch import save_file
 
 WEIGHTS_NAME, CONFIG_NAME = "model.safetensors", "config.json"
 
@@ -95,7 +96,7 @@ class PretrainedMixin:
     def from_pretrained(cls, name_or_path: str | Path, map_location: str | torch.device = "cpu") -> Self:
         config = cls.config_class.load(resolve_file(name_or_path, CONFIG_NAME))
         model = cls(config)  # type: ignore[call-arg]
-        state = load_file(resolve_file(name_or_path, WEIGHTS_NAME), device=str(map_location))
+        state = load_safetensors(resolve_file(name_or_path, WEIGHTS_NAME), device=str(map_location))
         check_state_dict(model, state, str(name_or_path))  # type: ignore[arg-type]
         model.load_state_dict(state)  # type: ignore[attr-defined]
         return model

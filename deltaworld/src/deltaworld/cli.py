@@ -1,35 +1,28 @@
 """`deltaworld train {pretrain,finetune} | eval | predict VIDEO | bench | demo`. Every option is a field of the
-command's config dataclass; `--preset NAME` starts from a preset in code (`paper`, `tiny`) instead of `paper`."""
+command's config dataclass; `--preset NAME` starts from a preset in code (`paper`, `tiny`) instead of `paper`. A
+command's module is imported only when it is the one asked for, so `deltaworld --help` is instant."""
 
 import sys
 
-from deltatok.commands import parse_command
+from deltatok.commands import parse_lazy, run_command
 
-from deltaworld.bench import BenchConfig
-from deltaworld.bench import run as bench
-from deltaworld.demo import DemoConfig, demo
-from deltaworld.evaluate import EvalConfig, evaluate
-from deltaworld.predict import PredictConfig, predict
-from deltaworld.train import FinetuneConfig, PretrainConfig, train
-
-COMMANDS = {
-    "train pretrain": (PretrainConfig, train),
-    "train finetune": (FinetuneConfig, train),
-    "eval": (EvalConfig, evaluate),
-    "predict": (PredictConfig, predict),
-    "bench": (BenchConfig, bench),
-    "demo": (DemoConfig, demo),
+COMMANDS = {  # command words -> (module, config class, function of the config)
+    "train pretrain": ("deltaworld.train", "PretrainConfig", "train"),
+    "train finetune": ("deltaworld.train", "FinetuneConfig", "train"),
+    "eval": ("deltaworld.evaluate", "EvalConfig", "evaluate"),
+    "predict": ("deltaworld.predict", "PredictConfig", "predict"),
+    "bench": ("deltaworld.bench", "BenchConfig", "run"),
+    "demo": ("deltaworld.demo", "DemoConfig", "demo"),
 }
 
 
 def parse(argv: list[str]):
-    return parse_command("deltaworld", COMMANDS, argv)
+    return parse_lazy("deltaworld", COMMANDS, argv)
 
 
-def main(argv: list[str] | None = None) -> None:
-    config, run = parse(sys.argv[1:] if argv is None else argv)
-    run(config)
+def main(argv: list[str] | None = None) -> int:
+    return run_command("deltaworld", COMMANDS, argv)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -12,6 +12,7 @@ import torch
 from deltatok.hub import atomic_write, check_state_dict
 from deltatok.modeling_deltatok import DeltaTok
 from deltatok.official import load_tokenizer
+from deltawam_common.files import load_safetensors
 
 from deltatok import BackboneConfig, DinoBackbone
 from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
@@ -59,9 +60,7 @@ def init_world(init: str | None, config: DeltaWorldConfig) -> DeltaWorld:
         return model
     path = Path(init)
     if path.is_dir() and (path / "model.safetensors").is_file():
-        from safetensors.torch import load_file
-
-        state = load_file(path / "model.safetensors")
+        state = load_safetensors(path / "model.safetensors")
         if config.text_dim and not any(k.startswith("language.") for k in state):
             state |= {k: v for k, v in model.state_dict().items() if k.startswith("language.")}
         check_state_dict(model, state, init)

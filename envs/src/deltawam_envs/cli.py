@@ -10,10 +10,9 @@ import json
 import types
 import typing
 
-from ._gl import GLBackendError
+from deltawam_common.cli import run_cli
+
 from .evaluate import PRESETS, EvalConfig, run_evaluation
-from .libero_plus import LiberoPlusUnavailable
-from .libero_suites import UnknownTaskError
 
 POLICIES = ("expert", "random")
 
@@ -47,7 +46,12 @@ def make_policy(name: str, seed: int = 0):
     return RandomPolicy(seed)
 
 
-def main(argv=None) -> None:
+def main(argv=None) -> int:
+    return run_cli("deltawam-envs", parse, argv)
+
+
+def parse(argv: list[str]):
+    """The command `argv` asks for, ready to run; an eval's settings are checked here, before anything is written."""
     parser = argparse.ArgumentParser(prog="deltawam-envs", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     ls = sub.add_parser("list", help="suites, or the tasks of one suite")
@@ -61,10 +65,13 @@ def main(argv=None) -> None:
     dm.add_argument("--seed", type=int, default=0)
     dm.add_argument("--out", default="runs/demos/pick_place.hdf5")
     args = parser.parse_args(argv)
-    try:
-        _run(args)
-    except (UnknownTaskError, LiberoPlusUnavailable, GLBackendError, ValueError) as e:  # the message says what to do
-        parser.exit(2, f"deltawam-envs: {e}\n")
+    if args.command == "eval":
+        config = config_from_args(args, EvalConfig, PRESETS[args.preset] if args.preset else EvalConfig())
+        config.check()
+        return lambda: run_evaluation(make_policy(args.policy), config)
+    if args.command == "demos" and args.n < 1:
+        raise ValueError(f"--n must be >= 1 (episodes to record), got {args.n}")
+    return lambda: _run(args)
 
 
 def _run(args) -> None:
@@ -76,9 +83,6 @@ def _run(args) -> None:
         else:
             for t in resolve_tasks(args.suite):
                 print(f"{t.key}\t{t.instruction}")
-    elif args.command == "eval":
-        cfg = config_from_args(args, EvalConfig, PRESETS[args.preset] if args.preset else EvalConfig())
-        run_evaluation(make_policy(args.policy), cfg)
     else:
         from .demos import expert_episodes, write_hdf5
 
@@ -88,4 +92,4 @@ def _run(args) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -8,6 +8,7 @@ from functools import cache
 from pathlib import Path
 
 import numpy as np
+from deltawam_common.cli import UsageError
 
 from .libero_setup import CONFIG_DIR, libero_modules
 
@@ -25,8 +26,8 @@ PRO_SUITES = tuple(f"{b}_{s}" for b in PRO_BASES for s in PRO_PERTURBATIONS.valu
 _NEW_LANGUAGE = ("_task", "_lan")
 
 
-class UnknownTaskError(ValueError):
-    pass
+class UnknownTaskError(UsageError):
+    """A suite or task name that does not exist: bad usage, and the message lists the valid ones."""
 
 
 @dataclass(frozen=True)

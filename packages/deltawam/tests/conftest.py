@@ -1,8 +1,12 @@
 """What every deltawam test shares: one torch thread (on a shared 2-core machine more threads only spin against each
 other), and the tiny random T5 built once per session into a test folder, never under the home directory."""
 
-import pytest
-import torch
+import os
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")  # tests never reach the network, whatever the machine allows
+
+import pytest  # noqa: E402
+import torch  # noqa: E402
 
 torch.set_num_threads(1)
 

@@ -24,10 +24,10 @@ def test_help_lists_every_field(name, capsys):
         assert field.name.replace("_", "-") in shown, f"{name} --help does not show --{field.name}"
 
 
-def test_unknown_command_says_what_exists():
-    with pytest.raises(SystemExit) as exit_:
-        cli.main(["fly"])
-    assert "train policy" in str(exit_.value.code)
+def test_unknown_command_says_what_exists(capsys):
+    assert cli.main(["fly"]) == 2
+    err = capsys.readouterr().err
+    assert "train policy" in err and len(err.strip().splitlines()) == 1
 
 
 @pytest.mark.parametrize("argv, option", [
@@ -37,8 +37,6 @@ def test_unknown_command_says_what_exists():
     (["deploy", "--duration-s", "-1"], "--duration-s"), (["demo", "--policy-cooldown", "2"], "policy_cooldown"),
 ])  # fmt: skip
 def test_zero_and_negative_counts_are_refused_before_anything_runs(argv, option, capsys):
-    with pytest.raises(SystemExit) as exit_:
-        cli.main(argv)
-    assert exit_.value.code == 2  # bad usage, said by the config's own check
+    assert cli.main(argv) == 2  # bad usage, said by the config's own check
     err = capsys.readouterr().err
-    assert option in err and "Traceback" not in err, err
+    assert option in err and err.startswith("deltawam: ") and len(err.strip().splitlines()) == 1, err

@@ -4,6 +4,7 @@ built-in task and on LIBERO; task selection for the protocols, ablation flags, p
 import dataclasses
 import json
 import pickle
+import re
 
 import numpy as np
 import pytest
@@ -79,7 +80,7 @@ def test_what_travels_to_a_worker_is_the_settings_not_the_model(checkpoint):
     assert copy.policy.model.config.future_steps == 3  # and loads itself there
 
 
-def test_builtin_eval_then_resumes_and_refuses_another_policy(checkpoint, tmp_path):
+def test_builtin_eval_then_resumes_and_refuses_another_policy(checkpoint, tmp_path, capsys):
     out = tmp_path / "builtin"
     summary = evaluate(EvalConfig(checkpoint=checkpoint, env="builtin", trials=2, seeds=(0,), workers=0,
                                   max_steps=12, device="cpu", out_dir=str(out)))  # fmt: skip
@@ -97,8 +98,8 @@ def test_builtin_eval_then_resumes_and_refuses_another_policy(checkpoint, tmp_pa
             "--max-steps", "12", "--device", "cpu", "--out-dir", str(out)]  # fmt: skip
     cli.main(argv)
     assert len((out / "episodes.jsonl").read_text().splitlines()) == 2
-    with pytest.raises(ValueError, match="another policy.*future_steps: 6 -> 2"):  # an ablation needs its own folder
-        cli.main([*argv, "--future-steps", "2"])
+    assert cli.main([*argv, "--future-steps", "2"]) == 1  # an ablation needs its own folder
+    assert re.search("another policy.*future_steps: 6 -> 2", capsys.readouterr().err)
 
 
 def test_an_object_state_policy_runs_with_object_state_and_says_so_without(tmp_path):

@@ -17,6 +17,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
+from deltawam_common.cli import run_cli
 from tqdm import tqdm
 
 from .cameras import CameraConfig, CameraRig, make_camera
@@ -26,7 +27,7 @@ from .limits import JOINT_NAMES, N_JOINTS
 from .recorder import McapRecorder
 from .recording import SessionRecording
 from .recover import recover
-from .safety import ArmMode, SafeArm, SafetyConfig, SafetyError
+from .safety import ArmMode, SafeArm, SafetyConfig
 from .session import ROBOTS, ArmConfig, ArmSession
 from .signals import describe, exit_code, sigterm_as_interrupt
 from .sim import SimConfig, SimulatedPiper
@@ -234,17 +235,18 @@ def parse_args(argv: list[str] | None = None) -> tuple[str, CliConfig]:
 
 def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    try:
-        command, cfg = parse_args(argv)
-    except ValueError as e:  # a setting refused as the options are read: bad usage
-        print(f"robot-piper: {e}", file=sys.stderr)
-        return 2
+
+    def parse(args: list[str]):
+        command, cfg = parse_args(args)
+        return lambda: run_interruptible(command, cfg)
+
+    return run_cli("robot-piper", parse, argv)
+
+
+def run_interruptible(command: str, cfg: CliConfig) -> int:
     try:
         with sigterm_as_interrupt():
             return run(command, cfg)
-    except (SafetyError, ConnectionError, ValueError) as e:  # ValueError: a setting refused before anything is sent
-        print(f"robot-piper {command}: {e}", file=sys.stderr)
-        return 1
     except KeyboardInterrupt as e:  # Ctrl-C or SIGTERM: the session has closed, holding an enabled arm
         print(f"robot-piper {command}: {describe(e)}; the arm is held, the log (if any) finalised", file=sys.stderr)
         return exit_code(e)

@@ -4,6 +4,7 @@ Every whole record up to the cut is streamed into a new, indexed file; only the 
 from __future__ import annotations
 
 import os
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,9 +27,9 @@ def recover(source: str | Path, destination: str | Path) -> Recovered:
     """Rewrite `source` into `destination` (written aside, then renamed into place; `source` is left as it is)."""
     source, destination = Path(source), Path(destination)
     if source.resolve() == destination.resolve():
-        raise ValueError(f"recover: the output must differ from the input ({source}), which is kept as it is")
+        raise ValueError(f"the output must differ from the input ({source}), which is kept as it is")
     if not source.is_file():
-        raise ValueError(f"recover: no such file: {source}")
+        raise ValueError(f"{source}: no such file")
     result = Recovered()
     partial = destination.with_name(f".{destination.name}.partial")
     try:
@@ -71,8 +72,9 @@ def _rewrite(source: Path, partial: Path, result: Recovered) -> None:
                     result.metadata += 1
                 elif isinstance(record, Footer):
                     result.complete = True
-        except (McapError, ValueError, EOFError) as e:  # the cut: a record or chunk the kill left unfinished
+        except (McapError, ValueError, EOFError, struct.error) as e:  # the cut: what the kill left unfinished
             if not channels and not result.attachments:
-                raise ValueError(f"recover: {source} is not an MCAP log or holds no whole record ({e})") from None
+                why = f" ({e})" if str(e) else ""
+                raise ValueError(f"{source}: not an MCAP log, or it holds no whole record{why}") from None
             result.cut = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
         writer.finish()

@@ -5,10 +5,10 @@ Every option is a field of the command's config dataclass; `--preset NAME` start
 `tiny`). A command's module is imported only when it is the one asked for, so `deltawam --help` stays instant.
 """
 
-import importlib
 import sys
 
-from deltatok.commands import parse_command, usage
+from deltatok.commands import resolve as resolve_command
+from deltatok.commands import run_command
 
 # command words -> (module, config class, function of the config)
 COMMANDS = {
@@ -27,20 +27,12 @@ COMMANDS = {
 
 
 def resolve(argv: list[str]) -> dict:
-    """The one command `argv` names, imported (longest match first, as `parse_command` matches)."""
-    for name in sorted(COMMANDS, key=len, reverse=True):
-        if argv[: len(name.split())] == name.split():
-            module, config, run = COMMANDS[name]
-            module = importlib.import_module(module)
-            return {name: (getattr(module, config), getattr(module, run))}
-    raise SystemExit(usage("deltawam", COMMANDS))
+    return resolve_command("deltawam", COMMANDS, argv)
 
 
-def main(argv: list[str] | None = None) -> None:
-    argv = sys.argv[1:] if argv is None else argv
-    config, run = parse_command("deltawam", resolve(argv), argv)
-    run(config)
+def main(argv: list[str] | None = None) -> int:
+    return run_command("deltawam", COMMANDS, argv)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

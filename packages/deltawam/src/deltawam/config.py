@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any, Literal, Self
 
 from action_dit import ActionDiTConfig, FlowConfig, MemoryPartConfig
+from deltawam_common.files import read_json
 from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
 from deltaworld.pipeline import DELTATOK_KINETICS, DELTAWORLD_KINETICS
 
@@ -233,7 +234,7 @@ class WAMConfig:
 
     @classmethod
     def load(cls, path: str | Path) -> Self:
-        return cls.from_dict(json.loads(Path(path).read_text()))
+        return cls.from_dict(read_json(path))
 
     def replace(self, **changes: Any) -> Self:
         return dataclasses.replace(self, **changes)

@@ -37,11 +37,12 @@ import torch
 from action_dit import ActionDiT, MemoryCache, MemoryPart
 from deltatok.hub import follow_umask, resolve_file
 from deltatok.official import load_tokenizer
+from deltawam_common.files import load_safetensors
 from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
 from deltaworld.language import TextEncoder, build_tiny_text_encoder
 from deltaworld.pipeline import init_world, read_pipeline
 from deltaworld.rollout import rollout as world_rollout
-from safetensors.torch import load_file, save_file
+from safetensors.torch import save_file
 from torch import nn
 
 from deltatok import BackboneConfig, DeltaTok, DeltaTokConfig, DinoBackbone
@@ -569,7 +570,7 @@ class DeltaWAM(nn.Module):
         if overrides:
             config = dataclasses.replace(config, **overrides)
         model = cls(config, load_world=False)
-        state = load_file(str(resolve_file(name_or_path, WEIGHTS_NAME)))
+        state = load_safetensors(resolve_file(name_or_path, WEIGHTS_NAME))
         model.load_trained_state(state, str(name_or_path))
         if runtime:
             model.configure(**runtime)

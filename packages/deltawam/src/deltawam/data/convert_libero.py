@@ -64,7 +64,11 @@ def find_demo_files(sources: list[str]) -> list[Path]:
 
 
 def demo_names(path: Path) -> list[str]:
-    with h5py.File(path, "r") as f:
+    try:
+        f = h5py.File(path, "r")
+    except OSError as e:  # h5py's "file signature not found" names no file
+        raise ValueError(f"{path}: not an HDF5 file ({e}); pass LIBERO's demo .hdf5 files or their folder") from None
+    with f:
         if "data" not in f:
             raise ValueError(f"{path} is not a LIBERO/robomimic demo file (no 'data' group)")
         return sorted(f["data"].keys(), key=lambda k: int(k.split("_")[-1]))

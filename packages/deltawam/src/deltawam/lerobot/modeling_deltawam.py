@@ -13,8 +13,9 @@
 
 import numpy as np
 import torch
+from deltawam_common.files import load_safetensors
 from lerobot.policies.pretrained import PreTrainedPolicy
-from safetensors.torch import load_file, save_file
+from safetensors.torch import save_file
 
 from deltawam.data.layout import IMAGE_PREFIX, SampleLayout, from_lerobot, to_uint8
 from deltawam.lerobot.configuration_deltawam import DeltaWAMConfig
@@ -120,7 +121,7 @@ class DeltaWAMPolicy(PreTrainedPolicy):
 
     @classmethod
     def _load_as_safetensor(cls, model: "DeltaWAMPolicy", model_file: str, map_location: str, strict: bool):
-        state = load_file(model_file)
+        state = load_safetensors(model_file)
         foreign = sorted(k for k in state if not k.startswith(PREFIX))
         if foreign:
             raise ValueError(f"{model_file} is not a DeltaWAMPolicy checkpoint (keys {foreign[:4]} ...)")
