@@ -63,3 +63,24 @@ def test_files_name_themselves_when_they_cannot_be_read(tmp_path):
                        (tmp_path, "a folder")]:  # fmt: skip
         with pytest.raises(BadInput, match=f"{path}: {says}"):
             read_json(path)
+
+
+def test_checks_refuse_what_is_not_a_finite_positive_number():
+    from dataclasses import dataclass
+
+    from deltawam_common.checks import require_non_negative, require_positive
+
+    @dataclass
+    class Config:
+        hz: float = 10.0
+        duration_s: float = 0.0
+
+    require_positive(Config(), "hz")
+    require_non_negative(Config(), "duration_s", "forever")
+    for bad in (0.0, -1.0, float("nan"), float("inf"), True, "3"):
+        with pytest.raises(ValueError, match=r"--hz must be a finite number > 0"):
+            require_positive(Config(hz=bad), "hz")
+    with pytest.raises(ValueError, match=r"safety: hz must be"):
+        require_positive(Config(hz=-2.0), "hz", label=lambda f: f"safety: {f}")
+    with pytest.raises(ValueError, match=r"--duration-s must be >= 0 \(0: forever\), got -1"):
+        require_non_negative(Config(duration_s=-1), "duration_s", "forever")

@@ -17,6 +17,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
+from deltawam_common.checks import require_non_negative, require_positive
 from deltawam_common.cli import run_cli
 from tqdm import tqdm
 
@@ -58,12 +59,8 @@ class CliConfig:
 
     def __post_init__(self) -> None:
         # A zero rate would kill a logging thread (1 / hz) and a zero duration end a command that did nothing.
-        for name in ("connect_timeout_s", "timeout_s", "duration_s", "state_hz", "camera_rate_hz"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"--{name.replace('_', '-')} must be a finite number > 0, got {value}")
-        if not (math.isfinite(self.sim_duration_s) and self.sim_duration_s >= 0):
-            raise ValueError(f"--sim-duration-s must be >= 0 (0: until interrupted), got {self.sim_duration_s}")
+        require_positive(self, "connect_timeout_s", "timeout_s", "duration_s", "state_hz", "camera_rate_hz")
+        require_non_negative(self, "sim_duration_s", "until interrupted")
 
     def arm_config(self) -> ArmConfig:
         safety = SafetyConfig(

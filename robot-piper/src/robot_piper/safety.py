@@ -21,6 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from deltawam_common.checks import require_positive
 
 from .driver import PiperDriver
 from .limits import (
@@ -72,10 +73,7 @@ class SafetyConfig:
         sent or the arm is enabled (a negative speed limit once inverted the slew clip into a lunge)."""
         positive = ("max_speed_rad_s", "max_step_rad", "max_gripper_effort_nm", "command_timeout_s",
                     "feedback_timeout_s", "stop_after_s", "watchdog_period_s", "enable_timeout_s")  # fmt: skip
-        for name in positive:
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-                raise ValueError(f"safety: {name} must be a finite number > 0, got {value!r}")
+        require_positive(self, *positive, label=lambda name: f"safety: {name}")
         if not (math.isfinite(self.limit_margin_rad) and 0 <= self.limit_margin_rad < 0.5):
             raise ValueError(f"safety: limit_margin_rad must be in [0, 0.5), got {self.limit_margin_rad!r}")
         if isinstance(self.speed_pct, bool) or not isinstance(self.speed_pct, int) or not 1 <= self.speed_pct <= 100:

@@ -13,11 +13,11 @@ Foxglove.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Annotated, Literal
 
 import tyro
+from deltawam_common.checks import require_non_negative, require_positive
 
 
 @dataclass
@@ -51,12 +51,8 @@ class DeployConfig:
     def __post_init__(self) -> None:
         # Refused where the config is built, before a camera opens or the arm is enabled: a zero rate would kill a
         # thread (1 / hz), a negative count or size would run and mean nothing.
-        for name in ("hz", "state_hz", "first_chunk_timeout_s", "max_speed_rad_s", "feedback_timeout_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"--{name.replace('_', '-')} must be a finite number > 0, got {value}")
-        if not (math.isfinite(self.duration_s) and self.duration_s >= 0):
-            raise ValueError(f"--duration-s must be >= 0 (0: until Ctrl-C), got {self.duration_s}")
+        require_positive(self, "hz", "state_hz", "first_chunk_timeout_s", "max_speed_rad_s", "feedback_timeout_s")
+        require_non_negative(self, "duration_s", "until Ctrl-C")
         for name in ("camera_width", "camera_height"):
             if getattr(self, name) < 16:
                 raise ValueError(f"--{name.replace('_', '-')} must be at least 16 pixels, got {getattr(self, name)}")
