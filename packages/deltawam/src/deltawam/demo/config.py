@@ -73,8 +73,9 @@ class DemoConfig:
     probe: bool = True
     """probe the backbone the policies use, and random init beside it (`deltawam probe`), for the report"""
     probe_stage: ProbeConfig = field(default_factory=lambda: ProbeConfig(fit_episodes=30, test_episodes=15))
-    tokenizer_steps: int = 300
-    """DeltaTok training steps (`deltatok train` on the recorded frames)"""
+    tokenizer_steps: int = 3000
+    """DeltaTok training steps (`deltatok train` on the recorded frames); at 300 its token carried nothing (another
+    pair's token decoded as well as the pair's own), at 3000 it does (docs/experiments/, 2026-12-17)"""
     tokenizer_batch: int = 16
     tokenizer_lr: float = 1e-3
     world_steps: int = 300
