@@ -93,4 +93,4 @@ def test_a_run_killed_while_saving_leaves_the_previous_checkpoint_as_latest(asse
     monkeypatch.setattr(deltatok.engine, "save_file", real_save)
     train(dataclasses.replace(pretrain_config(assets, tmp_path / "k", 2), resume=True))  # resumes from step 1
     logs = [json.loads(line)["step"] for line in (tmp_path / "k" / "metrics.jsonl").open()]
-    assert logs[-1] == 2 and logs.count(2) == 2  # step 2 ran again after the kill
+    assert logs[-1] == 2 and logs == sorted(set(logs))  # step 2 ran again after the kill, and is logged once
