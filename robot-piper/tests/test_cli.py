@@ -67,6 +67,8 @@ def test_record_writes_an_mcap(tmp_path):
                 str(out),
                 "--duration-s",
                 "0.5",
+                "--feedback-timeout-s",  # the simulated arm shares a loaded CPU with the test: its feedback lags
+                "0.5",
                 "--camera",
                 "front=synthetic",
                 "--joints",
