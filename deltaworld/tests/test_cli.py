@@ -7,6 +7,8 @@ from pathlib import Path
 import pytest
 import torch
 from conftest import randomise
+from deltatok.configuration import RGBHeadConfig
+from deltatok.modeling_rgb_head import RGBHead
 from deltatok.synthetic import make_moving_shapes_video
 from deltawam_common.cli import UsageError
 from deltaworld.cli import main, parse
@@ -43,6 +45,25 @@ def test_predict_on_a_generated_mp4(world_dir, tmp_path):
     from matplotlib.image import imread
 
     assert imread(out / "prediction.png").shape[0] >= 5 * 16  # input, ground truth and 3 sample rows of 2x2 patches
+
+
+def test_predict_draws_rgb_futures_with_a_head(world_dir, tmp_path):
+    head = RGBHead(RGBHeadConfig.tiny())
+    head.save_pretrained(tmp_path / "head")
+    video = make_moving_shapes_video(tmp_path / "clip.mp4", num_frames=16, height=48, width=64)
+    out = tmp_path / "pred"
+    main(["predict", str(video), "--context", "4", "--horizon", "6", "--samples", "2", "--world", str(world_dir),
+          "--rgb-head", str(tmp_path / "head"), "--out", str(out)])  # fmt: skip
+    scores = json.loads((out / "metrics.json").read_text())["psnr_db"]
+    assert scores["horizon"] == [1, 2, 3, 4]  # the video holds 4 future frames of the 6 predicted
+    for name in ("mean_of_k", "best_of_k", "copy_last", "truth_via_head"):
+        assert len(scores[name]) == 4 and all(0 < v < 100 for v in scores[name]), name
+    assert all(b >= m for b, m in zip(scores["best_of_k"], scores["mean_of_k"], strict=True))
+    from matplotlib.image import imread
+
+    strip = imread(out / "prediction-rgb.png")
+    assert strip.shape[0] >= 4 * 128 and strip.shape[1] >= 10 * 128  # 4 rows (truth, via head, 2 samples), 10 steps
+    assert (out / "prediction-rgb.mp4").stat().st_size > 0
 
 
 def test_predict_bad_input_says_what_to_change(world_dir, tmp_path, capsys):

@@ -10,10 +10,13 @@ _EXPORTS = {
     "DINOV3_VITB16": "deltatok.configuration",
     "BackboneConfig": "deltatok.configuration",
     "DeltaTokConfig": "deltatok.configuration",
+    "RGBHeadConfig": "deltatok.configuration",
+    "RGBHead": "deltatok.modeling_rgb_head",
     "DeltaTok": "deltatok.modeling_deltatok",
     "DinoBackbone": "deltatok.backbone",
     "load_official": "deltatok.official",
     "load_tokenizer": "deltatok.official",
+    "load_rgb_head": "deltatok.official",
     "read_official": "deltatok.official",
 }
 __all__ = sorted(_EXPORTS)

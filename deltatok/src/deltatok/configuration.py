@@ -102,3 +102,30 @@ class DeltaTokConfig(JsonConfig):
             mlp_hidden=128,
             layer_scale_init=0.1,
         )
+
+
+@dataclass
+class RGBHeadConfig(JsonConfig):
+    """The DINO-to-RGB decoder (the official `RGBHead`, from RAE): a ViT from backbone features back to pixels, for
+    looking at features and predicted futures. Trained on the square grid `image_size / patch_size`; other grids
+    interpolate its position table."""
+
+    in_size: int = 768  # the backbone's width
+    hidden_size: int = 1152
+    depth: int = 28
+    num_heads: int = 16
+    mlp_size: int = 4096
+    patch_size: int = 16
+    image_size: int = 512
+    layer_norm_eps: float = 1e-12
+    initializer_range: float = 0.02
+
+    @classmethod
+    def official(cls) -> Self:
+        """`Amazon-FAR/rgb-head-imagenet`, for the DINOv3 ViT-B/16 backbone."""
+        return cls()
+
+    @classmethod
+    def tiny(cls) -> Self:
+        """For `BackboneConfig.tiny()`: a CPU run of minutes."""
+        return cls(in_size=64, hidden_size=64, depth=2, num_heads=2, mlp_size=160, image_size=64)

@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -14,7 +15,7 @@ from deltatok.configuration import BackboneConfig
 from deltatok.data import PairConfig, make_pairs
 from deltatok.hub import atomic_write
 from deltatok.modeling_deltatok import DeltaTok
-from deltatok.official import load_tokenizer
+from deltatok.official import load_rgb_head, load_tokenizer
 from deltatok.video import read_video
 from deltatok.visualize import FeaturePCA, image_grid, save_png
 
@@ -25,6 +26,12 @@ def map_metrics(pred_nd: torch.Tensor, target_nd: torch.Tensor) -> dict[str, flo
         "mse": F.mse_loss(pred_nd.float(), target_nd.float()).item(),
         "cosine": F.cosine_similarity(pred_nd.float(), target_nd.float(), dim=-1).mean().item(),
     }
+
+
+def psnr(pred_uint8: torch.Tensor, target_uint8: torch.Tensor) -> float:
+    """Peak signal-to-noise ratio in dB of uint8 pictures, over all of them."""
+    mse = (pred_uint8.float() - target_uint8.float()).div(255).pow(2).mean().item()
+    return 10 * math.log10(1 / max(mse, 1e-10))
 
 
 def write_json(path: Path, data: dict) -> None:
@@ -110,12 +117,16 @@ class ReconstructConfig:
     stride: int = 3  # take every stride-th frame of the video
     out: str = "runs/deltatok-reconstruct"
     device: str = "cpu"
+    # A DINO-to-RGB head (a `deltatok train-rgb` folder, an official .bin, or a hub id such as
+    # Amazon-FAR/rgb-head-imagenet): the maps are then also drawn as pictures, with their PSNR against the frames.
+    rgb_head: str = ""
 
 
 @torch.no_grad()
 def reconstruct(config: ReconstructConfig, tokenizer: DeltaTok | None = None) -> dict:
     """Tokenise a clip (token 0 from black, then one token per change), decode every token against the previous
-    ground-truth map (one step) and recurrently from black (the tokens alone), and draw all three as PCA pictures."""
+    ground-truth map (one step) and recurrently from black (the tokens alone), and draw all three as PCA pictures
+    (and as RGB, with `rgb_head`)."""
     device = torch.device(config.device)
     backbone = DinoBackbone.from_config(config.backbone).to(device)
     tokenizer = (tokenizer or load_tokenizer(config.tokenizer)).to(device).eval()
@@ -138,15 +149,23 @@ def reconstruct(config: ReconstructConfig, tokenizer: DeltaTok | None = None) ->
         }
         for t in range(len(frames))
     ]
+    grid = backbone.grid(*size)
+    maps = {"DINO features": features[0], "one-step decode": one_step[0], "recurrent decode": recurrent[0]}
+    pictures = {}
+    if config.rgb_head:
+        head = load_rgb_head(config.rgb_head).to(device)
+        head.use_backbone_norm(backbone.vit.norm.weight, backbone.vit.norm.bias)
+        pictures = {f"{name} -> RGB": head.decode(m, grid).cpu() for name, m in maps.items()}
+        for t, record in enumerate(per_frame):
+            record["psnr_db"] = {name: psnr(p[t : t + 1], frames[t : t + 1]) for name, p in pictures.items()}
     out = Path(config.out)
     write_json(out / "metrics.json", {"frames": per_frame, "config": dataclasses.asdict(config)})
-    grid = backbone.grid(*size)
     pca = FeaturePCA.fit(features[0])
     scale = max(1, 96 // grid[0])
-    rgb = thumbnails(frames, grid, scale)
-    rows = [rgb] + [
-        [pca.rgb(m[0, t], grid, scale) for t in range(len(frames))] for m in (features, one_step, recurrent)
+    rows = [thumbnails(frames, grid, scale)] + [
+        [pca.rgb(m[t], grid, scale) for t in range(len(frames))] for m in maps.values()
     ]
-    labels = ["video", "DINO features", "one-step decode", "recurrent decode"]
+    rows += [thumbnails(p, grid, scale) for p in pictures.values()]
+    labels = ["video", *maps, *pictures]
     save_png(image_grid(rows, labels, [f"t={float(s):.2f}s" for s in times]), out / "reconstruction.png")
     return {"frames": per_frame, "picture": str(out / "reconstruction.png")}

@@ -1,4 +1,5 @@
-"""Loading the released checkpoints of the official implementation (`Amazon-FAR/deltatok-kinetics`).
+"""Loading the released checkpoints of the official implementation (`Amazon-FAR/deltatok-kinetics`,
+`Amazon-FAR/rgb-head-imagenet`).
 
 They are pickled `pytorch_model.bin` dicts, optionally nested under "state_dict", read with
 `torch.load(weights_only=True)` (never unpickled). Their names already match this project's modules, except that some
@@ -9,9 +10,10 @@ from pathlib import Path
 
 import torch
 
-from deltatok.configuration import DeltaTokConfig
+from deltatok.configuration import DeltaTokConfig, RGBHeadConfig
 from deltatok.hub import check_state_dict, resolve_file
 from deltatok.modeling_deltatok import DeltaTok
+from deltatok.modeling_rgb_head import RGBHead
 
 OFFICIAL_FILE = "pytorch_model.bin"
 ALIASES = {".attention.q_norm_prerope.": ".attention.q_norm.", ".attention.k_norm_prerope.": ".attention.k_norm."}
@@ -67,3 +69,31 @@ def load_tokenizer(name_or_path: str | Path, official_config: DeltaTokConfig | N
         return DeltaTok.from_pretrained(name_or_path).eval()
     except OSError:
         return load_official(name_or_path, official_config)
+
+
+def strip_leading_prefix(state: dict[str, torch.Tensor], anchor: str) -> dict[str, torch.Tensor]:
+    """Drop the prefix a wrapper put before every name (`model.`, `head.`, ...), found from the key ending in
+    `anchor`; a state without such a key is returned as it is, for `check_state_dict` to report."""
+    prefix = next((k.removesuffix(anchor) for k in state if k.endswith(anchor)), "")
+    return {k.removeprefix(prefix): v for k, v in state.items() if k.startswith(prefix)}
+
+
+def load_rgb_head(name_or_path: str | Path, official_config: RGBHeadConfig | None = None) -> RGBHead:
+    """Any RGB head: a save_pretrained folder or hub id, or official weights (a `pytorch_model.bin`, a folder holding
+    one, or a hub id such as `Amazon-FAR/rgb-head-imagenet`), read at `official_config` (default: the released size).
+    The caller sets the backbone's final norm (`RGBHead.use_backbone_norm`), which no file holds."""
+    if not str(name_or_path):
+        raise ValueError("no RGB head given: pass a head folder, an official .bin, or a hub id")
+    path = Path(name_or_path)
+    if (path / "model.safetensors").is_file():
+        return RGBHead.from_pretrained(path).eval()
+    if not path.exists():
+        try:  # a hub id: this project's layout first, then the official one (which has no config.json)
+            return RGBHead.from_pretrained(name_or_path).eval()
+        except OSError:
+            pass
+    model = RGBHead(official_config or RGBHeadConfig.official())
+    state = strip_leading_prefix(read_official(name_or_path), "decoder_embed.weight")
+    check_state_dict(model, state, str(name_or_path))
+    model.load_state_dict(state)
+    return model.eval()

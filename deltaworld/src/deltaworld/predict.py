@@ -2,7 +2,9 @@
 
 Writes into `--out`: `prediction.png` (rows: input frames, ground truth, each sampled future, as PCA of DINO features
 to RGB, fitted once on the clip), `prediction.mp4` (the same, one frame per time step), `metrics.json` + `metrics.png`
-(against copy-last, over the steps where the video continues) and `config.json`.
+(against copy-last, over the steps where the video continues) and `config.json`. With `--rgb-head`, also
+`prediction-rgb.png` and `prediction-rgb.mp4`: for each sample, the context | its predicted future as RGB, beside the
+true future and the true future through the head (the head's own error), with PSNR per horizon in `metrics.json`.
 """
 
 import dataclasses
@@ -14,6 +16,9 @@ from typing import Annotated
 import numpy as np
 import torch
 import tyro
+from deltatok.evaluate import psnr
+from deltatok.modeling_rgb_head import RGBHead
+from deltatok.official import load_rgb_head
 from deltatok.video import probe_video, read_frames, write_video
 from deltatok.visualize import FeaturePCA, image_grid, save_png
 
@@ -40,6 +45,9 @@ class PredictConfig:
     out: str = "predictions"
     device: str = "cpu"
     seed: int = 0
+    # A DINO-to-RGB head for the backbone in use (a `deltatok train-rgb` folder, or official weights such as
+    # Amazon-FAR/rgb-head-imagenet): predicted futures are then drawn as pictures. Empty: PCA pictures only.
+    rgb_head: str = ""
 
 
 def clip_indices(config: PredictConfig, fps: float, num_frames: int) -> list[int]:
@@ -83,6 +91,11 @@ def predict(config: PredictConfig) -> dict:
         write_metrics(summary, out)
     else:
         (out / "metrics.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if config.rgb_head:
+        head = load_rgb_head(config.rgb_head).to(wm.backbone.anchor.device)
+        head.use_backbone_norm(wm.backbone.vit.norm.weight, wm.backbone.vit.norm.bias)
+        summary["psnr_db"] = draw_rgb(head, frames, features[0, :, 0], maps[0, :, :, 0], c, grid_hw, out)
+        (out / "metrics.json").write_text(json.dumps(summary, indent=2) + "\n")
     pictures = draw(frames, features[0, :, 0], maps[0, :, :, 0], c, grid_hw, out)
     (out / "config.json").write_text(json.dumps(dataclasses.asdict(config), indent=2) + "\n")
     print(f"wrote {pictures[0]}, {pictures[1]} and {out / 'metrics.json'}")
@@ -115,3 +128,38 @@ def draw(frames_t3hw, gt_tnd, pred_klnd, context: int, grid_hw, out: Path) -> tu
     video = np.stack([np.concatenate([row[t] for row in shown], axis=1) for t in range(columns)])
     movie = write_video(out / "prediction.mp4", np.repeat(video, 5, axis=0), fps=10)
     return picture, movie
+
+
+def draw_rgb(head: RGBHead, frames_t3hw, gt_tnd, pred_klnd, context: int, grid_hw, out: Path, side: int = 128) -> dict:
+    """Predicted futures as RGB: `prediction-rgb.png` (rows: the truth, the truth through the head, each sample after
+    the true context) and `prediction-rgb.mp4`; returns PSNR per horizon step where the video has the truth."""
+    k, horizon = pred_klnd.shape[:2]
+    futures = head.decode(pred_klnd, grid_hw).cpu()  # (K, L, 3, R, R)
+    via_head = head.decode(gt_tnd, grid_hw).cpu()  # (T, 3, R, R): the best the head can draw
+    truth = frames_t3hw[context:]
+    known = len(truth)
+    steps = range(known)
+    scores = {
+        "horizon": [h + 1 for h in steps],
+        "mean_of_k": [sum(psnr(futures[s, h], truth[h]) for s in range(k)) / k for h in steps],
+        "best_of_k": [max(psnr(futures[s, h], truth[h]) for s in range(k)) for h in steps],
+        "copy_last": [psnr(frames_t3hw[context - 1], truth[h]) for h in steps],
+        "truth_via_head": [psnr(via_head[context + h], truth[h]) for h in steps],
+    }
+
+    def thumbs(images_t3hw: torch.Tensor) -> list[np.ndarray]:
+        return list(center_resize(images_t3hw, side).permute(0, 2, 3, 1).numpy())
+
+    blank = np.full((side, side, 3), 255, np.uint8)
+    ctx = thumbs(frames_t3hw[:context])
+    rows = [thumbs(frames_t3hw) + [blank] * (horizon - known), thumbs(via_head) + [blank] * (horizon - known)]
+    rows += [ctx + thumbs(futures[s]) for s in range(k)]
+    labels = ["true", "true via head"] + [f"sample {s + 1}" for s in range(k)]
+    cols = [f"ctx {i + 1}" for i in range(context)] + [
+        f"+{h + 1}" + (f" {scores['mean_of_k'][h]:.1f} dB" if h < known else " (no gt)") for h in range(horizon)
+    ]
+    save_png(image_grid(rows, labels, cols), out / "prediction-rgb.png")
+    shown = rows[:1] + rows[2 : 2 + min(k, 4)]  # the truth beside up to 4 samples, one frame per time step
+    video = np.stack([np.concatenate([row[t] for row in shown], axis=1) for t in range(context + horizon)])
+    write_video(out / "prediction-rgb.mp4", np.repeat(video, 5, axis=0), fps=10)
+    return scores

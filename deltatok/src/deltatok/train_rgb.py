@@ -1,0 +1,151 @@
+"""`deltatok train-rgb`: fit the DINO-to-RGB head on frames through the frozen backbone, with a pixel L1 loss; the
+held-out PSNR (against the frame, in RGB) is measured at the end and written to `out/results.json`."""
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Self
+
+import torch
+from tqdm import tqdm
+
+from deltatok.backbone import DinoBackbone
+from deltatok.configuration import BackboneConfig, RGBHeadConfig
+from deltatok.data import PairConfig, make_pairs
+from deltatok.engine import LoopConfig, TrainingRun, begin_run
+from deltatok.evaluate import psnr, write_json
+from deltatok.modeling_rgb_head import RGBHead
+from deltatok.official import load_rgb_head
+from deltatok.visualize import image_grid, save_png
+
+
+@dataclass
+class TrainRGBConfig(LoopConfig):
+    """`init` starts from weights: a save_pretrained folder, an official .bin, or a hub id. The frames come as the
+    pairs `deltatok train` reads (both frames of each pair are used), so any video folder or LeRobot dataset serves.
+    `eval_source` holds the frames the PSNR is measured on; empty: other draws from `data.source`, which are not
+    held out (the results say which)."""
+
+    data: PairConfig = field(default_factory=lambda: PairConfig(resolution=512))
+    backbone: BackboneConfig = field(default_factory=BackboneConfig)
+    model: RGBHeadConfig = field(default_factory=RGBHeadConfig)
+    out: str = "runs/rgb-head"
+    steps: int = 100_000
+    batch_size: int = 16  # pairs per process, so 2x as many frames
+    lr: float = 2e-4
+    weight_decay: float = 0.0
+    warmup_steps: int = 1000
+    grad_clip: float = 1.0
+    eval_source: str = ""
+    eval_frames: int = 64
+    eval_batch: int = 8
+
+    def __post_init__(self) -> None:
+        if self.data.resolution != self.model.image_size:
+            raise ValueError(
+                f"--data.resolution {self.data.resolution} must equal --model.image-size {self.model.image_size}: the "
+                "head is trained on its square grid"
+            )
+        if self.model.in_size != self.backbone.hidden_size:
+            raise ValueError(
+                f"--model.in-size {self.model.in_size} != the backbone's width {self.backbone.hidden_size}"
+            )
+        if self.eval_frames < 1 or self.eval_batch < 1:
+            raise ValueError("--eval-frames and --eval-batch must be at least 1")
+
+    @classmethod
+    def paper(cls) -> Self:
+        """The released head's size on the DINOv3 ViT-B/16 backbone at 512 px; the recipe is ours (the official one
+        is not published)."""
+        return cls()
+
+    @classmethod
+    def tiny(cls) -> Self:
+        """A random-init tiny backbone and head: a CPU run of minutes on generated video."""
+        return cls(
+            data=PairConfig(resolution=64),
+            backbone=BackboneConfig.tiny(),
+            model=RGBHeadConfig.tiny(),
+            steps=300,
+            batch_size=8,
+            lr=1e-3,
+            warmup_steps=20,
+            num_workers=0,
+            save_every=100,
+            eval_frames=16,
+        )
+
+
+def pixel_l1(rgb_b3hw: torch.Tensor, frames_b3hw: torch.Tensor) -> torch.Tensor:
+    return (rgb_b3hw.float() - frames_b3hw.float() / 255).abs().mean()
+
+
+def train_rgb(config: TrainRGBConfig) -> Path:
+    """Returns the folder of the final head (save_pretrained layout)."""
+    procs = begin_run(config)
+    backbone = DinoBackbone.from_config(config.backbone).to(procs.device)
+    head = init_head(config).to(procs.device)
+    head.use_backbone_norm(backbone.vit.norm.weight, backbone.vit.norm.bias)
+    run = TrainingRun(config, procs, head)
+    data = make_pairs(config.data, length=config.steps * config.batch_size * procs.world_size)
+    grid = backbone.grid(config.data.resolution, config.data.resolution)
+
+    head.train()
+    for step, batch in run.steps(run.loader(data)):
+        frames = batch["frames"].flatten(0, 1).to(procs.device)  # (2B, 3, R, R): both frames of each pair
+        maps = to_maps(backbone(frames), grid)
+        with run.autocast:
+            rgb = run.net(maps)
+        loss = pixel_l1(rgb, frames)
+        grad_norm = run.update(loss)
+
+        done = step + 1
+        if run.log_due(done):
+            run.log(done, "frames", loss=loss.item(), grad_norm=grad_norm.item(), skipped=len(data.skipped))
+        run.save_if_due(done, head.config.to_dict())
+
+    final = run.out / "model"
+    if procs.is_main:
+        head.save_pretrained(final)
+        evaluate_rgb(config, head.eval(), backbone)
+    return final
+
+
+def to_maps(features_bnd: torch.Tensor, grid_hw: tuple[int, int]) -> torch.Tensor:
+    """(B, N, D) -> (B, D, h, w), the head's input layout."""
+    return features_bnd.transpose(1, 2).reshape(features_bnd.shape[0], -1, *grid_hw)
+
+
+@torch.no_grad()
+def evaluate_rgb(config: TrainRGBConfig, head: RGBHead, backbone: DinoBackbone) -> dict:
+    """PSNR and L1 of the head's pictures against the frames of `eval_source`, uncropped; `frames.png` shows some."""
+    source = config.eval_source or config.data.source
+    data = dataclasses.replace(config.data, source=source, crop_scale=(1.0, 1.0), flip=False, seed=config.data.seed + 1)
+    pairs = make_pairs(data, length=math.ceil(config.eval_frames / 2))
+    device = backbone.anchor.device
+    shown, truth, pictures = [], [], []
+    for first in tqdm(range(0, len(pairs), config.eval_batch), desc="rgb eval"):
+        frames = torch.cat([pairs[i]["frames"] for i in range(first, min(first + config.eval_batch, len(pairs)))])
+        features = backbone(frames.to(device))
+        truth.append(frames)
+        pictures.append(head.decode(features, backbone.grid(*frames.shape[-2:])).cpu())
+    truth_t, pictures_t = torch.cat(truth)[: config.eval_frames], torch.cat(pictures)[: config.eval_frames]
+    results = {
+        "psnr_db": psnr(pictures_t, truth_t),
+        "l1": pixel_l1(pictures_t.float() / 255, truth_t).item(),
+        "frames": len(truth_t),
+        "source": source,
+        "held_out": bool(config.eval_source) and config.eval_source != config.data.source,
+    }
+    out = Path(config.out)
+    write_json(out / "results.json", results)
+    for i in range(min(4, len(truth_t))):
+        shown.append([truth_t[i].permute(1, 2, 0).numpy(), pictures_t[i].permute(1, 2, 0).numpy()])
+    columns = ["frame", f"RGB head ({results['psnr_db']:.1f} dB over all)"]
+    save_png(image_grid(shown, [f"frame {i}" for i in range(len(shown))], columns), out / "frames.png")
+    return results
+
+
+def init_head(config: TrainRGBConfig) -> RGBHead:
+    return RGBHead(config.model) if config.init is None else load_rgb_head(config.init, config.model)
