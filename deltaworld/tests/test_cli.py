@@ -56,14 +56,32 @@ def test_predict_draws_rgb_futures_with_a_head(world_dir, tmp_path):
           "--rgb-head", str(tmp_path / "head"), "--out", str(out)])  # fmt: skip
     scores = json.loads((out / "metrics.json").read_text())["psnr_db"]
     assert scores["horizon"] == [1, 2, 3, 4]  # the video holds 4 future frames of the 6 predicted
-    for name in ("mean_of_k", "best_of_k", "copy_last", "truth_via_head"):
+    for name in ("copy_last", "best_of_k", "mean_of_k", "per_sample", "truth_via_head"):
         assert len(scores[name]) == 4 and all(0 < v < 100 for v in scores[name]), name
-    assert all(b >= m for b, m in zip(scores["best_of_k"], scores["mean_of_k"], strict=True))
     from matplotlib.image import imread
 
     strip = imread(out / "prediction-rgb.png")
     assert strip.shape[0] >= 4 * 128 and strip.shape[1] >= 10 * 128  # 4 rows (truth, via head, 2 samples), 10 steps
     assert (out / "prediction-rgb.mp4").stat().st_size > 0
+
+
+def test_eval_scores_and_draws_forecasts_as_rgb(world_dir, assets, tmp_path):
+    from deltaworld.data import ClipConfig
+    from deltaworld.evaluate import EvalConfig, evaluate
+
+    RGBHead(RGBHeadConfig.tiny()).save_pretrained(tmp_path / "head")
+    config = EvalConfig(data=ClipConfig(sources=[assets["videos"]], resolution=32, augment=False, seed=1),
+                        world=str(world_dir), context=2, horizon=3, samples=2, num_clips=3, batch_size=2,
+                        rgb_head=str(tmp_path / "head"), rgb_clips_shown=2, out=str(tmp_path / "eval"))  # fmt: skip
+    rgb = evaluate(config)["rgb"]
+    assert set(rgb) >= {"copy_last", "best_of_k", "mean_of_k", "per_sample", "truth_via_head", "beats_copy_last"}
+    assert all(len(rgb[m]) == 3 for m in ("copy_last", "best_of_k", "truth_via_head"))
+    from matplotlib.image import imread
+
+    picture = imread(rgb["picture"])
+    assert picture.shape[0] >= 2 * 3 * 96 and picture.shape[1] >= 5 * 96  # 2 clips x 3 rows, 5 frames each
+    saved = json.loads((tmp_path / "eval" / "metrics.json").read_text())
+    assert saved["rgb"]["truth_via_head"] == rgb["truth_via_head"]
 
 
 def test_predict_bad_input_says_what_to_change(world_dir, tmp_path, capsys):

@@ -2,7 +2,6 @@
 
 import dataclasses
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,10 +27,11 @@ def map_metrics(pred_nd: torch.Tensor, target_nd: torch.Tensor) -> dict[str, flo
     }
 
 
-def psnr(pred_uint8: torch.Tensor, target_uint8: torch.Tensor) -> float:
-    """Peak signal-to-noise ratio in dB of uint8 pictures, over all of them."""
-    mse = (pred_uint8.float() - target_uint8.float()).div(255).pow(2).mean().item()
-    return 10 * math.log10(1 / max(mse, 1e-10))
+def psnr(pred_uint8: torch.Tensor, target_uint8: torch.Tensor) -> torch.Tensor:
+    """Peak signal-to-noise ratio in dB of each uint8 picture: (..., 3, H, W) -> (...); averages of it are the
+    usual per-frame mean."""
+    mse = (pred_uint8.float() - target_uint8.float()).div(255).pow(2).mean(dim=(-3, -2, -1))
+    return 10 * torch.log10(1 / mse.clamp_min(1e-10))
 
 
 def write_json(path: Path, data: dict) -> None:
@@ -157,7 +157,7 @@ def reconstruct(config: ReconstructConfig, tokenizer: DeltaTok | None = None) ->
         head.use_backbone_norm(backbone.vit.norm.weight, backbone.vit.norm.bias)
         pictures = {f"{name} -> RGB": head.decode(m, grid).cpu() for name, m in maps.items()}
         for t, record in enumerate(per_frame):
-            record["psnr_db"] = {name: psnr(p[t : t + 1], frames[t : t + 1]) for name, p in pictures.items()}
+            record["psnr_db"] = {name: psnr(p[t], frames[t]).item() for name, p in pictures.items()}
     out = Path(config.out)
     write_json(out / "metrics.json", {"frames": per_frame, "config": dataclasses.asdict(config)})
     pca = FeaturePCA.fit(features[0])

@@ -132,7 +132,7 @@ def evaluate_rgb(config: TrainRGBConfig, head: RGBHead, backbone: DinoBackbone) 
         pictures.append(head.decode(features, backbone.grid(*frames.shape[-2:])).cpu())
     truth_t, pictures_t = torch.cat(truth)[: config.eval_frames], torch.cat(pictures)[: config.eval_frames]
     results = {
-        "psnr_db": psnr(pictures_t, truth_t),
+        "psnr_db": psnr(pictures_t, truth_t).mean().item(),
         "l1": pixel_l1(pictures_t.float() / 255, truth_t).item(),
         "frames": len(truth_t),
         "source": source,
@@ -142,7 +142,7 @@ def evaluate_rgb(config: TrainRGBConfig, head: RGBHead, backbone: DinoBackbone) 
     write_json(out / "results.json", results)
     for i in range(min(4, len(truth_t))):
         shown.append([truth_t[i].permute(1, 2, 0).numpy(), pictures_t[i].permute(1, 2, 0).numpy()])
-    columns = ["frame", f"RGB head ({results['psnr_db']:.1f} dB over all)"]
+    columns = ["frame", f"RGB head ({results['psnr_db']:.1f} dB mean)"]
     save_png(image_grid(shown, [f"frame {i}" for i in range(len(shown))], columns), out / "frames.png")
     return results
 

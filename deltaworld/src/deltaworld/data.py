@@ -90,6 +90,11 @@ def center_resize(frames_k3hw: torch.Tensor, size: int) -> torch.Tensor:
     return out.round().clamp(0, 255).to(torch.uint8)
 
 
+def as_pictures(frames_k3hw: torch.Tensor, side: int) -> list:
+    """Frames as (side, side, 3) uint8 arrays, for picture grids and videos."""
+    return list(center_resize(frames_k3hw, side).permute(0, 2, 3, 1).numpy())
+
+
 class FrameSource:
     """Reads frames (by index within a sequence) of all views: (len, V, 3, H, W) uint8."""
 

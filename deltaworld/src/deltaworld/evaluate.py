@@ -5,12 +5,15 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import torch
+from deltatok.official import load_rgb_head
+from deltatok.visualize import image_grid, save_png
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
-from deltaworld.data import ClipConfig, ClipDataset
-from deltaworld.metrics import ForecastMetrics, write_metrics
+from deltaworld.data import ClipConfig, ClipDataset, as_pictures
+from deltaworld.metrics import ForecastMetrics, RGBMetrics, write_metrics
 from deltaworld.pipeline import DELTAWORLD_KINETICS
 from deltaworld.world import WorldModel
 
@@ -29,6 +32,10 @@ class EvalConfig:
     batch_size: int = 8
     out: str = "runs/deltaworld-eval"
     device: str = "cpu"
+    # A DINO-to-RGB head for the backbone in use (a `deltatok train-rgb` folder, or official weights): the forecasts
+    # are then also scored as pictures (PSNR per horizon, `rgb` in metrics.json) and drawn (`futures-rgb.png`).
+    rgb_head: str = ""
+    rgb_clips_shown: int = 4
 
 
 def evaluate(config: EvalConfig) -> dict:
@@ -40,6 +47,7 @@ def evaluate(config: EvalConfig) -> dict:
     )
     data = ClipDataset(data_config, config.num_clips)
     metrics = ForecastMetrics()
+    pictures = RGBPictures(config, wm) if config.rgb_head else None
     for batch in tqdm(DataLoader(data, config.batch_size), desc="eval", unit="batch"):
         features = wm.features(batch["frames"])  # (B, T, V, N, D)
         times = batch["times"]
@@ -48,12 +56,51 @@ def evaluate(config: EvalConfig) -> dict:
         _, maps = wm.forecast(features[:, :c], times[:, :c], times[:, c:], config.samples, instructions)
         other = wm.decode_truth(features, c, shift=1) if len(features) > 1 else None  # another clip's tokens
         metrics.update(maps, features[:, c:], features[:, c - 1], wm.decode_truth(features, c), other)
+        if pictures is not None:
+            pictures.update(maps, features[:, c:], batch["frames"], c)
     summary = metrics.summary() | {"skipped_unreadable": len(data.skipped), "world": config.world}
     out = Path(config.out)
+    if pictures is not None:
+        summary["rgb"] = pictures.summary() | {"picture": str(pictures.draw(out / "futures-rgb.png"))}
     write_metrics(summary, out)
     (out / "config.json").write_text(json.dumps(dataclasses.asdict(config), indent=2) + "\n")
     print(table(summary))
     return summary
+
+
+class RGBPictures:
+    """The RGB side of the evaluation: PSNR per horizon (`RGBMetrics`), and the first clips' first view kept for
+    `futures-rgb.png` (per clip: the true frames, the true future through the head, the best-of-K forecast)."""
+
+    def __init__(self, config: EvalConfig, wm: WorldModel):
+        head = load_rgb_head(config.rgb_head).to(wm.backbone.anchor.device)
+        self.metrics = RGBMetrics(head.use_backbone_norm(wm.backbone.vit.norm.weight, wm.backbone.vit.norm.bias))
+        self.grid = wm.backbone.grid(wm.resolution, wm.resolution)
+        self.wanted, self.context = config.rgb_clips_shown, config.context
+        self.rows: list[list[np.ndarray]] = []
+        self.labels: list[str] = []
+
+    def update(self, maps_bklvnd, target_blvnd, frames_btv3hw, context: int) -> None:
+        frames = frames_btv3hw.cpu()
+        drawn = self.metrics.update(maps_bklvnd, target_blvnd, frames[:, context:], frames[:, context - 1], self.grid)
+        for i in range(len(frames)):
+            if len(self.rows) // 3 >= self.wanted:
+                break
+            clip, side = len(self.rows) // 3 + 1, 96
+            true = as_pictures(frames[i, :, 0], side)
+            self.rows += [true, true[:context] + as_pictures(drawn["truth_via_head"][i, :, 0], side),
+                          true[:context] + as_pictures(drawn["samples"][i, drawn["best"][i], :, 0], side)]  # fmt: skip
+            self.labels += [f"clip {clip}: true", "true via head", "forecast"]
+
+    def summary(self) -> dict:
+        return self.metrics.summary()
+
+    def draw(self, path: Path) -> Path:
+        scores = self.metrics.summary()
+        cols = [f"ctx {i + 1}" for i in range(self.context)] + [
+            f"+{h + 1} {db:.1f} dB" for h, db in enumerate(scores["best_of_k"])
+        ]
+        return save_png(image_grid(self.rows, self.labels, cols), path)
 
 
 def table(summary: dict) -> str:

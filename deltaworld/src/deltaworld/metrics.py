@@ -94,6 +94,55 @@ class ForecastMetrics:
         return out
 
 
+RGB_METHODS = ("copy_last", "best_of_k", "mean_of_k", "per_sample", "truth_via_head")
+
+
+class RGBMetrics:
+    """Forecasts as pictures: each map drawn by a DINO-to-RGB head and scored by PSNR (dB, per-frame mean) against
+    the true frame, per horizon. `best_of_k` is the sample `ForecastMetrics` picks (lowest feature MSE at the last
+    step); `mean_of_k` draws the mean map; `truth_via_head` draws the true future's features: the head's own ceiling,
+    which no forecast drawn through it can pass."""
+
+    def __init__(self, head):
+        self.head = head
+        self.sums: dict[str, torch.Tensor] = {}
+        self.count = 0
+
+    @torch.no_grad()
+    def update(self, pred_bklvnd, target_blvnd, frames_blv3hw, last_bv3hw, grid_hw) -> dict[str, torch.Tensor]:
+        """Predicted and true future maps, the true future frames and the last context frame (uint8); returns
+        the pictures drawn (`samples` (B, K, L, V, 3, H, W), `truth_via_head` (B, L, V, 3, H, W)) and the best-of-K
+        sample of each clip (`best` (B,))."""
+        from deltatok.evaluate import psnr
+
+        b, k = pred_bklvnd.shape[:2]
+        samples = self.head.decode(pred_bklvnd, grid_hw).cpu()
+        via_head = self.head.decode(target_blvnd, grid_hw).cpu()
+        frames = frames_blv3hw.cpu()
+        per_sample = psnr(samples, frames[:, None])  # (B, K, L, V)
+        best = mse(pred_bklvnd, target_blvnd[:, None].float())[:, :, -1].mean(-1).argmin(dim=1).cpu()
+        values = {
+            "copy_last": psnr(last_bv3hw.cpu()[:, None].expand_as(frames), frames),
+            "best_of_k": per_sample[torch.arange(b), best],
+            "mean_of_k": psnr(self.head.decode(pred_bklvnd.float().mean(1), grid_hw).cpu(), frames),
+            "per_sample": per_sample.mean(1),
+            "truth_via_head": psnr(via_head, frames),
+        }
+        for method, v_blv in values.items():
+            self.sums[method] = self.sums.get(method, 0) + v_blv.mean(-1).sum(0)
+        self.count += b
+        return {"samples": samples, "truth_via_head": via_head, "best": best}
+
+    def summary(self) -> dict:
+        if not self.count:
+            raise ValueError("no clips were evaluated")
+        out = {m: (self.sums[m] / self.count).tolist() for m in RGB_METHODS}
+        out["beats_copy_last"] = {
+            m: all(a > c for a, c in zip(out[m], out["copy_last"], strict=True)) for m in ("best_of_k", "mean_of_k")
+        }
+        return out
+
+
 def write_metrics(summary: dict, out_dir: str | Path, name: str = "metrics") -> tuple[Path, Path]:
     """`name.json` and `name.png` (MSE and cosine against the horizon, one line per method)."""
     import matplotlib

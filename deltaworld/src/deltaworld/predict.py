@@ -16,14 +16,13 @@ from typing import Annotated
 import numpy as np
 import torch
 import tyro
-from deltatok.evaluate import psnr
 from deltatok.modeling_rgb_head import RGBHead
 from deltatok.official import load_rgb_head
 from deltatok.video import probe_video, read_frames, write_video
 from deltatok.visualize import FeaturePCA, image_grid, save_png
 
-from deltaworld.data import center_resize
-from deltaworld.metrics import ForecastMetrics, write_metrics
+from deltaworld.data import as_pictures, center_resize
+from deltaworld.metrics import ForecastMetrics, RGBMetrics, write_metrics
 from deltaworld.pipeline import DELTAWORLD_KINETICS
 from deltaworld.world import WorldModel
 
@@ -107,8 +106,7 @@ def draw(frames_t3hw, gt_tnd, pred_klnd, context: int, grid_hw, out: Path) -> tu
     k, horizon = pred_klnd.shape[:2]
     pca = FeaturePCA.fit(gt_tnd)
     blank = np.full((grid_hw[0] * 8, grid_hw[1] * 8, 3), 255, np.uint8)
-    side = blank.shape[0]
-    rgb = [center_resize(f[None], side)[0].permute(1, 2, 0).numpy() for f in frames_t3hw]
+    rgb = as_pictures(frames_t3hw, blank.shape[0])
     known = len(rgb) - context
     columns = context + horizon
 
@@ -134,29 +132,24 @@ def draw_rgb(head: RGBHead, frames_t3hw, gt_tnd, pred_klnd, context: int, grid_h
     """Predicted futures as RGB: `prediction-rgb.png` (rows: the truth, the truth through the head, each sample after
     the true context) and `prediction-rgb.mp4`; returns PSNR per horizon step where the video has the truth."""
     k, horizon = pred_klnd.shape[:2]
+    known = len(frames_t3hw) - context
     futures = head.decode(pred_klnd, grid_hw).cpu()  # (K, L, 3, R, R)
-    via_head = head.decode(gt_tnd, grid_hw).cpu()  # (T, 3, R, R): the best the head can draw
-    truth = frames_t3hw[context:]
-    known = len(truth)
-    steps = range(known)
-    scores = {
-        "horizon": [h + 1 for h in steps],
-        "mean_of_k": [sum(psnr(futures[s, h], truth[h]) for s in range(k)) / k for h in steps],
-        "best_of_k": [max(psnr(futures[s, h], truth[h]) for s in range(k)) for h in steps],
-        "copy_last": [psnr(frames_t3hw[context - 1], truth[h]) for h in steps],
-        "truth_via_head": [psnr(via_head[context + h], truth[h]) for h in steps],
-    }
-
-    def thumbs(images_t3hw: torch.Tensor) -> list[np.ndarray]:
-        return list(center_resize(images_t3hw, side).permute(0, 2, 3, 1).numpy())
-
+    via_head = head.decode(gt_tnd, grid_hw).cpu()  # (T, 3, R, R)
+    scores = {"horizon": list(range(1, known + 1))}
+    if known:
+        metrics = RGBMetrics(head)
+        pred = pred_klnd[None, :, :known, None]  # (1, K, L, 1, N, D)
+        metrics.update(pred, gt_tnd[None, context:, None], frames_t3hw[None, context:, None],
+                       frames_t3hw[None, context - 1 : context], grid_hw)  # fmt: skip
+        scores |= metrics.summary()
     blank = np.full((side, side, 3), 255, np.uint8)
-    ctx = thumbs(frames_t3hw[:context])
-    rows = [thumbs(frames_t3hw) + [blank] * (horizon - known), thumbs(via_head) + [blank] * (horizon - known)]
-    rows += [ctx + thumbs(futures[s]) for s in range(k)]
+    missing = [blank] * (horizon - known)
+    ctx = as_pictures(frames_t3hw[:context], side)
+    rows = [as_pictures(frames_t3hw, side) + missing, as_pictures(via_head, side) + missing]
+    rows += [ctx + as_pictures(futures[s], side) for s in range(k)]
     labels = ["true", "true via head"] + [f"sample {s + 1}" for s in range(k)]
     cols = [f"ctx {i + 1}" for i in range(context)] + [
-        f"+{h + 1}" + (f" {scores['mean_of_k'][h]:.1f} dB" if h < known else " (no gt)") for h in range(horizon)
+        f"+{h + 1}" + (f" {scores['per_sample'][h]:.1f} dB" if h < known else " (no gt)") for h in range(horizon)
     ]
     save_png(image_grid(rows, labels, cols), out / "prediction-rgb.png")
     shown = rows[:1] + rows[2 : 2 + min(k, 4)]  # the truth beside up to 4 samples, one frame per time step
