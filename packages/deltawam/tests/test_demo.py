@@ -42,7 +42,15 @@ def test_wilson_interval():
 def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, capsys):
     cfg = dataclasses.replace(DemoConfig.tiny(), out=str(tmp_path / "demo"), pretrain_backbone=True, seeds=2)
     report = demo(dataclasses.replace(cfg, workers=2))  # policies and evaluations in spawned processes
-    for name in ("index.md", "results.json", "success.png", "curves.png", "prediction.png", "probe.png"):
+    for name in (
+        "index.md",
+        "results.json",
+        "success.png",
+        "curves.png",
+        "prediction.png",
+        "probe.png",
+        "futures-rgb.png",
+    ):
         assert (report / name).is_file() and (report / name).stat().st_size > 0, name
     results = json.loads((report / "results.json").read_text())
     assert set(results["success"]) == {"expert", "deltawam", "current-dino"}
@@ -59,7 +67,7 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
             "tokenizer-eval", "world", "policy", "policy-current-dino", "eval/expert", "eval/deltawam",
             "eval/current-dino", "eval/deltawam-lighting", "eval/current-dino-lighting", "policy-seed1",
             "policy-current-dino-seed1", "eval/deltawam-seed1", "eval/current-dino-seed1",
-            "prediction"} == set(results["stage_wall_s"])  # fmt: skip
+            "rgb-head", "prediction"} == set(results["stage_wall_s"])  # fmt: skip
     assert set(results["seeds"]) == {"deltawam", "current-dino"} and len(results["seeds"]["deltawam"]["rates"]) == 2
     assert results["seeds"]["deltawam"]["episodes"] == 2 * cfg.trials and "## Training seeds" in page
     assert results["robustness"]["deltawam-lighting"]["episodes"] == 1 and "## Robustness" in page
@@ -69,6 +77,11 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
     assert set(results["backbone_probe"]) == {"random init", "policies' backbone"}
     assert set(results["tokenizer_heldout"]) == {"deltatok", "copy_previous", "other_pair_token"}
     assert "Vision only" in page and "DeltaTok on held-out pairs" in page and "pretrained inside this run" in page
+    # the forecasts as pictures: a head trained on the recorded frames, scored on the held-out episodes
+    assert results["rgb_head_heldout"]["held_out"] and results["rgb_head_heldout"]["frames"] == 4
+    rgb = results["prediction"]["rgb"]
+    assert len(rgb["truth_via_head"]) == len(rgb["copy_last"]) == cfg.model.max_future_steps
+    assert "### As pictures" in page and "futures-rgb.png" in page
 
     # --ablations on the same folder: every finished stage is skipped, only the ablation stages run
     capsys.readouterr()
@@ -79,7 +92,7 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
     assert ran == ["[demo] eval decoded-future-dino", "[demo] eval decoded-future-dino-seed1",
                    "[demo] eval deltawam-f0", "[demo] policy (decoded-future-dino)",
                    "[demo] policy (decoded-future-dino-seed1)"]  # fmt: skip
-    assert out.count("done before") == 20
+    assert out.count("done before") == 21
     results = json.loads((report / "results.json").read_text())
     assert sorted(results["future_steps_sweep"]) == ["0", "6"]
     assert results["future_steps_sweep"]["0"]["episodes"] == 1  # sweep_trials

@@ -9,7 +9,7 @@ from typing import Self
 from deltawam_envs.pickplace import PickPlaceEnv
 from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
 
-from deltatok import BackboneConfig, DeltaTokConfig
+from deltatok import BackboneConfig, DeltaTokConfig, RGBHeadConfig
 from deltawam.backbone import BackboneStageConfig
 from deltawam.config import TINY_TEXT, WAMConfig
 from deltawam.probe import ProbeConfig
@@ -48,6 +48,13 @@ def demo_model(resolution: int = 96, backbone: BackboneConfig | None = None) -> 
     )
 
 
+def demo_rgb_head(model: WAMConfig) -> RGBHeadConfig:
+    """A small DINO-to-RGB head for the demo's backbone, on its square grid (4 blocks of width 128)."""
+    b = model.backbone
+    return RGBHeadConfig(in_size=b.hidden_size, hidden_size=128, depth=4, num_heads=4, mlp_size=512,
+                         patch_size=b.patch_size, image_size=model.resolution)  # fmt: skip
+
+
 @dataclass
 class DemoConfig:
     """`deltawam demo`: expert demonstrations -> DeltaTok -> DeltaWorld -> policy -> closed-loop evaluation -> report.
@@ -84,6 +91,10 @@ class DemoConfig:
     world_candidates: int = 16
     """Best-of-Many K"""
     world_lr: float = 1e-3
+    rgb_head_steps: int = 2000
+    """DINO-to-RGB head training steps (`deltatok train-rgb` on the recorded frames), to show DeltaWorld's forecasts
+    as pictures; 0: no head, feature metrics only"""
+    rgb_head_batch: int = 8
     policy_steps: int = 6000
     """Action DiT training steps per policy (`deltawam train policy`, DeltaWorld frozen)"""
     policy_batch: int = 32
@@ -154,6 +165,8 @@ class DemoConfig:
             world_steps=4,
             world_batch=2,
             world_candidates=2,
+            rgb_head_steps=4,
+            rgb_head_batch=2,
             policy_steps=4,
             policy_batch=4,
             policy_rollouts=2,

@@ -1,5 +1,6 @@
 """The demo's report folder: `index.md` (the page), `results.json` (every figure on the page), `success.png`,
-`curves.png`, `prediction.png`, `future_steps.png` (with `--ablations`) and `videos/` (rollouts of each policy)."""
+`curves.png`, `prediction.png`, `futures-rgb.png` (with the RGB head), `future_steps.png` (with `--ablations`) and
+`videos/` (rollouts of each policy)."""
 
 import json
 import math
@@ -10,6 +11,7 @@ from deltatok.hub import atomic_write
 from deltawam_envs.pickplace import OBJECT_STATE
 
 from deltawam.demo.config import SHIPPED_BACKBONE
+from deltawam.demo.stages import finished
 from deltawam.probe import markdown as probe_markdown
 
 GOAL = 0.8  # the issue's goal: the DeltaWAM policy succeeds in at least 80% of episodes
@@ -208,6 +210,10 @@ def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: 
     plot_curves(curves, report / "curves.png")
     pred = prediction["result"]
     shutil.copyfile(paths.prediction / "metrics.png", report / "prediction.png")
+    head = finished(paths.rgb_head)
+    rgb_head = head["result"] if head else None
+    if "rgb" in pred:
+        shutil.copyfile(pred["rgb"]["picture"], report / "futures-rgb.png")
     if sweep_results:
         plot_future_steps(sweep_results, results["sweep_trained_steps"], report / "future_steps.png")
     videos = {name: copy_videos(paths.evaluation(name), name, report / "videos") for name in policies}
@@ -222,6 +228,7 @@ def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: 
         "prediction": pred,
         "backbone_probe": {k: {m: v[m] for m in PROBE_METRICS} for k, v in probes.items()},
         "tokenizer_heldout": tokenizer_eval,
+        "rgb_head_heldout": rgb_head,
         "stage_wall_s": stages,
         "this_run": run,
         "videos": videos,
@@ -232,7 +239,7 @@ def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: 
     if "policies' backbone" in probes:
         shutil.copyfile(paths.probe("backbone") / "probe.png", report / "probe.png")
     page = render_page(cfg, policies, sweep_results, results.get("sweep_trained_steps"), pred, stages, run, videos,
-                       tail, probes, tokenizer_eval, seeds, robustness)  # fmt: skip
+                       tail, probes, tokenizer_eval, seeds, robustness, rgb_head)  # fmt: skip
     atomic_write(report / "index.md", lambda p: Path(p).write_text(page))
     return report
 
@@ -318,8 +325,33 @@ def robustness_lines(cfg, policies: dict, robustness: dict) -> list[str]:
     return [*lines, ""]
 
 
+def rgb_lines(cfg, pred: dict, head: dict | None) -> list[str]:  # head: the rgb-head stage's result
+    """The forecasts as pictures: PSNR per horizon through the demo's RGB head, and held-out clips drawn."""
+    if "rgb" not in pred or head is None:
+        return []
+    rgb, k = pred["rgb"], pred["num_samples"]
+    names = {"copy_last": "copy last", "best_of_k": f"best of {k}", "mean_of_k": f"mean of {k} (one map)",
+             "per_sample": "one sample", "truth_via_head": "the true future through the head (ceiling)"}  # fmt: skip
+    lines = ["### As pictures", "",
+             f"Every map drawn by a DINO-to-RGB head (`deltatok train-rgb`, {cfg.rgb_head_steps} steps on the recorded "
+             f"frames; {head['psnr_db']:.1f} dB on {head['frames']} frames of the held-out "
+             "episodes) and scored by PSNR against the true frame (dB, higher is better). The head's own error bounds "
+             "every drawn forecast: compare a forecast with the ceiling row as much as with copy-last.", "",
+             "| method | " + " | ".join(f"+{h}" for h in pred["horizon"]) + " |",
+             "|---|" + "---|" * len(pred["horizon"])]  # fmt: skip
+    lines += [f"| {label} | " + " | ".join(f"{v:.2f}" for v in rgb[m]) + " |" for m, label in names.items()]
+    return lines + [
+        "",
+        "Per clip: the true frames, the true future through the head, and the best-of-K forecast "
+        "after the true context (the first view).",
+        "",
+        "![forecasts as pictures](futures-rgb.png)",
+        "",
+    ]
+
+
 def render_page(cfg, policies, sweep, trained, pred, stages, run, videos, curves_tail, probes, tokenizer_eval,
-                seeds, robustness) -> str:  # fmt: skip
+                seeds, robustness, rgb_head) -> str:  # fmt: skip
     m = cfg.model
     lines = ["# DeltaWAM demo: the built-in pick-and-place task", "",
              verdict(policies, cfg.object_state), "",
@@ -370,6 +402,7 @@ def render_page(cfg, policies, sweep, trained, pred, stages, run, videos, curves
         "",
         "![prediction vs copy-last](prediction.png)",
         "",
+        *rgb_lines(cfg, pred, rgb_head),
     ]
     if sweep:
         lines += ["## Future steps at test time", "",

@@ -4,7 +4,8 @@
     random init (deltawam probe)  ->  record (deltawam data record)  ->  DeltaTok (deltatok train)
     ->  DeltaWorld (deltawam train world)
     ->  policy, and the current-DINO-only policy (deltawam train policy)  ->  closed loop (deltawam eval; the expert
-    through deltawam_envs.evaluate)  ->  prediction quality against copy-last (deltaworld eval)  ->  report
+    through deltawam_envs.evaluate)  ->  a DINO-to-RGB head (deltatok train-rgb)  ->  prediction quality against
+    copy-last, in features and as pictures (deltaworld eval)  ->  report
 
 Each stage writes its own folder under `out` and is skipped once finished (`stages.run_stage`); an interrupted stage
 resumes through its command's own resume (checkpoints, dataset journal, episode log). `--ablations` adds the paper's
@@ -21,8 +22,9 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import torch
+from deltawam_common.files import read_json
 
-from deltawam.demo.config import DemoConfig
+from deltawam.demo.config import DemoConfig, demo_rgb_head
 from deltawam.demo.stages import finished, run_stage
 
 VARIANTS = {"deltawam": "delta_tokens", "current-dino": "current_dino", "decoded-future-dino": "decoded_future_dino"}
@@ -38,6 +40,7 @@ class Paths:
         self.prediction = self.out / "prediction"
         self.report = self.out / "report"
         self.backbone = self.out / "backbone"
+        self.rgb_head = self.out / "rgb-head"
 
     def probe(self, name: str) -> Path:
         return self.out / "probe" / name
@@ -135,6 +138,39 @@ def tokenizer_eval_stage(cfg: DemoConfig, paths: Paths, tokenizer: Path) -> dict
                     out=str(paths.out / "tokenizer-eval"), device=cfg.device)  # fmt: skip
     settings = {"tokenizer": str(tokenizer), "trained": finished(paths.tokenizer)["finished"], "pairs": ec.num_pairs}
     return run_stage("tokenizer eval", paths.out / "tokenizer-eval", settings, lambda: evaluate(ec))
+
+
+def rgb_head_stage(cfg: DemoConfig, paths: Paths) -> Path | None:
+    """`deltatok train-rgb` on the recorded frames through the policies' backbone, its PSNR on held-out episodes."""
+    from deltatok.data import PairConfig
+    from deltatok.train_rgb import TrainRGBConfig, train_rgb
+
+    if not cfg.rgb_head_steps:
+        return None
+    m = cfg.model
+    tc = TrainRGBConfig(
+        data=PairConfig(
+            source=str(paths.data), resolution=m.resolution, crop_scale=(0.8, 1.0), flip=False, seed=cfg.seed
+        ),  # fmt: skip
+        backbone=m.backbone,
+        model=demo_rgb_head(m),
+        out=str(paths.rgb_head),
+        steps=cfg.rgb_head_steps,
+        batch_size=cfg.rgb_head_batch,
+        lr=1e-3,
+        eval_source=str(paths.heldout),
+        eval_frames=64 if cfg.trials >= 10 else 4,
+        **loop_fields(cfg, cfg.rgb_head_steps, paths.rgb_head),
+    )
+    settings = {"steps": tc.steps, "batch": tc.batch_size, "lr": tc.lr, "head": tc.model.to_dict(),
+                "backbone": dataclasses.asdict(m.backbone), "data": str(paths.data)}  # fmt: skip
+
+    def work() -> dict:
+        train_rgb(tc)
+        return read_json(paths.rgb_head / "results.json")
+
+    run_stage("rgb head", paths.rgb_head, settings, work)
+    return paths.rgb_head / "model"
 
 
 def world_stage(cfg: DemoConfig, paths: Paths, model) -> Path:
@@ -249,8 +285,9 @@ def policy_eval_stage(cfg: DemoConfig, paths: Paths, name: str, checkpoint: Path
     return run_stage(f"eval {name}", folder, settings, work)
 
 
-def prediction_stage(cfg: DemoConfig, paths: Paths, world: Path) -> dict:
-    """DeltaWorld's forecasts on the held-out episodes against copy-last, per horizon (deltaworld eval)."""
+def prediction_stage(cfg: DemoConfig, paths: Paths, world: Path, rgb_head: Path | None) -> dict:
+    """DeltaWorld's forecasts on the held-out episodes against copy-last, per horizon (deltaworld eval), in DINO
+    features and, with the RGB head, as pictures."""
     from deltaworld.data import ClipConfig
     from deltaworld.evaluate import EvalConfig, evaluate
 
@@ -273,9 +310,10 @@ def prediction_stage(cfg: DemoConfig, paths: Paths, world: Path) -> dict:
         num_clips=32 if cfg.trials >= 10 else 4,
         batch_size=8,
         out=str(paths.prediction),
+        rgb_head=str(rgb_head or ""),
     )
     settings = {"world": str(world), "trained": finished(paths.world)["finished"], "clips": ec.num_clips,
-                "samples": ec.samples}  # fmt: skip
+                "samples": ec.samples, "rgb_head": ec.rgb_head}  # fmt: skip
     return run_stage("prediction", paths.prediction, settings, lambda: evaluate(ec))
 
 
@@ -381,7 +419,7 @@ def run_demo(cfg: DemoConfig) -> Path:
                 else policy_eval_stage(cfg, paths, name, policies["deltawam"], steps, cfg.sweep_trials)
             )
         results["sweep_trained_steps"] = trained
-    prediction = prediction_stage(cfg, paths, world)
+    prediction = prediction_stage(cfg, paths, world, rgb_head_stage(cfg, paths))
 
     cpu = [a - b for a, b in zip(os.times()[:4], cpu0[:4], strict=True)]
     run = {"wall_s": time.perf_counter() - start, "cpu_s": sum(cpu),
