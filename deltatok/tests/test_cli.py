@@ -1,3 +1,4 @@
+import dataclasses
 import json
 
 import pytest
@@ -66,7 +67,9 @@ def test_train_command_end_to_end(video_folder, tmp_path):
 
 
 def test_bench_prints_a_table(capsys):
-    rows = bench(BenchConfig.tiny())
-    assert {r["part"] for r in rows} == {"backbone", "encoder", "decoder"}
+    rows = bench(dataclasses.replace(BenchConfig.tiny(), parts=["backbone", "encoder", "decoder", "rgb_head"]))
+    assert {r["part"] for r in rows} == {"backbone", "encoder", "decoder", "rgb_head"}
     assert all(r["ms_per_frame"] > 0 and r["gflop_per_frame"] > 0 and r["of_matmul"] > 0 for r in rows)
     assert "| part | px | batch |" in capsys.readouterr().out
+    with pytest.raises(UsageError, match="unknown --parts"):
+        parse(["bench", "--parts", "backbone", "painter"])

@@ -1,5 +1,6 @@
-"""`deltatok bench`: time per frame of the backbone, encoder and decoder, their FLOPs, and how close they come to the
-matrix-product rate of the same machine, measured in the same run."""
+"""`deltatok bench`: time per frame of the backbone, encoder and decoder (and, asked for, the DINO-to-RGB head), their
+FLOPs, how close they come to the matrix-product rate of the same machine, measured in the same run, and on CUDA the
+peak memory of a call."""
 
 import contextlib
 import os
@@ -15,8 +16,11 @@ from torch.utils.flop_counter import FlopCounterMode
 from tqdm import tqdm
 
 from deltatok.backbone import DinoBackbone
-from deltatok.configuration import BackboneConfig, DeltaTokConfig
+from deltatok.configuration import BackboneConfig, DeltaTokConfig, RGBHeadConfig
 from deltatok.modeling_deltatok import DeltaTok
+from deltatok.modeling_rgb_head import RGBHead
+
+PARTS = ("backbone", "encoder", "decoder", "rgb_head")
 
 
 @dataclass
@@ -24,13 +28,19 @@ class BenchConfig:
     resolutions: list[int] = field(default_factory=lambda: [224, 512])
     batch_sizes: list[int] = field(default_factory=lambda: [1, 8])
     dtypes: list[str] = field(default_factory=lambda: ["fp32", "bf16"])
-    parts: list[str] = field(default_factory=lambda: ["backbone", "encoder", "decoder"])
+    parts: list[str] = field(default_factory=lambda: ["backbone", "encoder", "decoder"])  # and rgb_head
     backbone: BackboneConfig = field(default_factory=lambda: BackboneConfig(random_init=True))  # paper size
     model: DeltaTokConfig = field(default_factory=DeltaTokConfig)
+    rgb_head: RGBHeadConfig = field(default_factory=RGBHeadConfig)
     warmup: int = 1
     repeats: int = 3
     matmul_size: int = 2048
     device: str = "auto"
+
+    def __post_init__(self) -> None:
+        unknown = sorted(set(self.parts) - set(PARTS))
+        if unknown:
+            raise ValueError(f"unknown --parts {unknown}; parts are {list(PARTS)}")
 
     @classmethod
     def paper(cls) -> "BenchConfig":
@@ -40,7 +50,8 @@ class BenchConfig:
     def tiny(cls) -> "BenchConfig":
         """Seconds, not minutes: checks that the benchmark runs, measures nothing worth reporting."""
         backbone = BackboneConfig.tiny()
-        return cls([32], [2], backbone=backbone, model=DeltaTokConfig.tiny(), warmup=0, repeats=1, matmul_size=128)
+        return cls([32], [2], backbone=backbone, model=DeltaTokConfig.tiny(), rgb_head=RGBHeadConfig.tiny(), warmup=0,
+                   repeats=1, matmul_size=128)  # fmt: skip
 
 
 def median_seconds(fn: Callable[[], object], warmup: int, repeats: int, device: torch.device) -> float:
@@ -96,6 +107,10 @@ def run(config: BenchConfig) -> list[dict]:
     )
     backbone = DinoBackbone.from_config(config.backbone).to(device)
     tokenizer = DeltaTok(config.model).to(device).eval()
+    head = None
+    if "rgb_head" in config.parts:
+        head = RGBHead(config.rgb_head).to(device).eval()
+        head.use_backbone_norm(backbone.vit.norm.weight, backbone.vit.norm.bias)
 
     def rates_now() -> dict[str, float]:
         return {dt: matmul_rate(config.matmul_size, dt, device, config.warmup, config.repeats) for dt in config.dtypes}
@@ -111,8 +126,9 @@ def run(config: BenchConfig) -> list[dict]:
     ]
     for res, batch, dtype, part in tqdm(cases, desc="bench"):
         backbone.bf16 = dtype == "bf16"
-        call = workload(part, dtype, res, batch, backbone, tokenizer, device)
+        call = workload(part, dtype, res, batch, backbone, tokenizer, head, device)
         seconds = median_seconds(call, config.warmup, config.repeats, device)
+        peak = peak_mb(call, device)
         flops = count_flops(call)
         achieved = flops / seconds
         rows.append(
@@ -124,6 +140,7 @@ def run(config: BenchConfig) -> list[dict]:
                 "ms_per_frame": 1e3 * seconds / batch,
                 "gflop_per_frame": flops / batch / 1e9,
                 "tflop_s": achieved / 1e12,
+                "peak_mb": peak,
             }
         )
     load = ", load average {:.1f} {:.1f} {:.1f}".format(*os.getloadavg()) if hasattr(os, "getloadavg") else ""
@@ -139,28 +156,45 @@ def run(config: BenchConfig) -> list[dict]:
             f"matmul {config.matmul_size}^3 {dt}: {rate / 1e12:.3f} TFLOP/s "
             f"(before {before[dt] / 1e12:.3f}, after {after[dt] / 1e12:.3f})"
         )
-    print("\n| part | px | batch | dtype | ms / frame | GFLOP / frame | TFLOP/s | of matmul rate |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("\n| part | px | batch | dtype | ms / frame | GFLOP / frame | TFLOP/s | of matmul rate | peak MB (CUDA) |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
+        peak = "-" if r["peak_mb"] is None else f"{r['peak_mb']:.0f}"
         print(
             f"| {r['part']} | {r['px']} | {r['batch']} | {r['dtype']} | {r['ms_per_frame']:.1f} | "
-            f"{r['gflop_per_frame']:.1f} | {r['tflop_s']:.3f} | {r['of_matmul']:.0%} |"
+            f"{r['gflop_per_frame']:.1f} | {r['tflop_s']:.3f} | {r['of_matmul']:.0%} | {peak} |"
         )
     return rows
 
 
+def peak_mb(call: Callable[[], object], device: torch.device) -> float | None:
+    """Peak memory one call allocates beyond what is held before it (CUDA only: the CPU allocator keeps no count)."""
+    if device.type != "cuda":
+        return None
+    torch.cuda.synchronize()
+    held = torch.cuda.memory_allocated(device)
+    torch.cuda.reset_peak_memory_stats(device)
+    call()
+    torch.cuda.synchronize()
+    return (torch.cuda.max_memory_allocated(device) - held) / 2**20
+
+
 def workload(
-    part: str, dtype: str, res: int, batch: int, backbone: DinoBackbone, tokenizer: DeltaTok, device: torch.device
-) -> Callable[[], torch.Tensor]:
+    part: str, dtype: str, res: int, batch: int, backbone: DinoBackbone, tokenizer: DeltaTok, head: RGBHead | None,
+    device: torch.device,
+) -> Callable[[], torch.Tensor]:  # fmt: skip
     """One call of `part` on random inputs of this size."""
-    n, d = (res // backbone.patch_size) ** 2, tokenizer.config.hidden_size
+    g, d = res // backbone.patch_size, tokenizer.config.hidden_size
     images = torch.randint(0, 256, (batch, 3, res, res), dtype=torch.uint8, device=device)
-    prev, cur, token = (torch.randn(batch, *shape, device=device) for shape in ((n, d), (n, d), (d,)))
+    prev, cur, token = (torch.randn(batch, *shape, device=device) for shape in ((g * g, d), (g * g, d), (d,)))
     calls = {
         "backbone": lambda: backbone(images),
         "encoder": lambda: tokenizer.encode(prev, cur),
         "decoder": lambda: tokenizer.decode(token, prev),
     }
+    if head is not None:
+        maps = torch.randn(batch, head.config.in_size, g, g, device=device)
+        calls["rgb_head"] = lambda: head(maps)
 
     def call() -> torch.Tensor:
         with autocast(dtype, device):
