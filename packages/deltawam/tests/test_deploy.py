@@ -17,6 +17,8 @@ import pytest
 import torch
 from action_dit import ChunkExecutor, ExecutorConfig
 from deltatok.commands import parse_command
+from deltatok.configuration import RGBHeadConfig
+from deltatok.modeling_rgb_head import RGBHead
 from deltawam import cli
 from deltawam.config import WAMConfig
 from deltawam.deploy import DeployConfig, cameras_of, deploy
@@ -144,7 +146,8 @@ def test_cameras_are_named_for_the_policy():
 
 @pytest.mark.slow
 def test_deploy_loop_on_the_simulated_arm_logs_everything(tmp_path, checkpoint):
-    summary = deploy(config(tmp_path, checkpoint))
+    RGBHead(RGBHeadConfig.tiny()).save_pretrained(tmp_path / "head")
+    summary = deploy(config(tmp_path, checkpoint, rgb_head=str(tmp_path / "head")))
     assert summary["stop_reason"] == "duration 4 s reached" and summary["arm_mode"] == "held"
     m, meta = read_log(tmp_path / "run.mcap")
     # states
@@ -185,8 +188,22 @@ def test_deploy_loop_on_the_simulated_arm_logs_everything(tmp_path, checkpoint):
     assert len(pictures) == len(queries)
     image = cv2.imdecode(np.frombuffer(base64.b64decode(pictures[-1]["data"]), np.uint8), cv2.IMREAD_COLOR)
     assert image.shape[0] > 2 * 128 and image.shape[1] > 8 * 128 and image.std() > 10
+    drawn = m["/deltawam/future_rgb/compressed"]  # the same futures as pictures, by the RGB head
+    assert len(drawn) == len(queries) and drawn[-1]["timestamp"] == pictures[-1]["timestamp"]
+    image = cv2.imdecode(np.frombuffer(base64.b64decode(drawn[-1]["data"]), np.uint8), cv2.IMREAD_COLOR)
+    assert image.shape[0] > 2 * 128 and image.shape[1] > 8 * 128
     assert "deploy stopped: duration 4 s reached" in logs(m)
     assert "piper" in meta and json.loads(meta["deltawam"]["deploy_config"])["hz"] == 5.0
+
+
+def test_a_head_for_another_backbone_is_refused_before_the_arm_is_touched(tmp_path, checkpoint, monkeypatch):
+    wide = RGBHeadConfig(in_size=96, hidden_size=32, depth=1, num_heads=2, mlp_size=64, image_size=64)
+    RGBHead(wide).save_pretrained(tmp_path / "head")
+    monkeypatch.setattr("deltawam.deploy.run.ArmSession", None)  # reaching the arm would fail differently
+    with pytest.raises(ValueError, match="reads 96-wide features; the checkpoint's backbone gives 64"):
+        deploy(config(tmp_path, checkpoint, rgb_head=str(tmp_path / "head")))
+    with pytest.raises(ValueError, match="needs --pictures-every"):
+        config(tmp_path, checkpoint, rgb_head=str(tmp_path / "head"), pictures_every=0)
 
 
 def _raise():

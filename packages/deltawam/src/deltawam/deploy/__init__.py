@@ -46,6 +46,9 @@ class DeployConfig:
     feedback_timeout_s: float = 0.05  # joint feedback older than this: the safety layer holds and refuses commands
     first_chunk_timeout_s: float = 30.0
     pictures_every: int = 1  # log the predicted future as a picture every N queries; 0: never
+    rgb_head: str = ""
+    """a DINO-to-RGB head for the checkpoint's backbone (a `deltatok train-rgb` folder, or official weights such as
+    Amazon-FAR/rgb-head-imagenet): the predicted futures are then also logged as RGB pictures"""
     state_hz: float = 50.0  # joint state / TF samples in the log
 
     def __post_init__(self) -> None:
@@ -58,6 +61,8 @@ class DeployConfig:
                 raise ValueError(f"--{name.replace('_', '-')} must be at least 16 pixels, got {getattr(self, name)}")
         if self.pictures_every < 0:
             raise ValueError(f"--pictures-every must be >= 0 (0: never), got {self.pictures_every}")
+        if self.rgb_head and not self.pictures_every:
+            raise ValueError("--rgb-head draws the logged pictures: it needs --pictures-every >= 1")
 
     @classmethod
     def paper(cls) -> DeployConfig:

@@ -7,12 +7,15 @@ topics, and each query's predicted future as pictures.
   and gripper targets with the clamps, the ages and weights of the chunks in the ensemble, whether it was sent;
 - `/deltawam/future/compressed` (`foxglove.CompressedImage`), per query: a row per camera with the model's input
   frame, its DINO map and the decoded predicted maps of each future step, PCA to RGB;
+- `/deltawam/future_rgb/compressed` (`foxglove.CompressedImage`), per query with `--rgb-head`: the same rows drawn
+  as pictures by the DINO-to-RGB head (the input frame, the current map through the head, each predicted future);
 - `/deltawam/observation/<camera>/compressed` (`foxglove.CompressedImage`): the square frames the model was given.
 """
 
 from __future__ import annotations
 
 import json
+import math
 
 import cv2
 import numpy as np
@@ -93,8 +96,8 @@ class FuturePictures:
     map and the decoded predicted maps of each future step, all through one PCA fitted on the first query's maps
     (so a colour means the same feature in every picture of the run)."""
 
-    def __init__(self, cameras: tuple[str, ...], dt_s: float, side_px: int = 128):
-        self.cameras, self.dt_s, self.side_px = cameras, dt_s, side_px
+    def __init__(self, cameras: tuple[str, ...], dt_s: float, side_px: int = 128, rgb_head=None):
+        self.cameras, self.dt_s, self.side_px, self.rgb_head = cameras, dt_s, side_px, rgb_head
         self.pca: FeaturePCA | None = None
 
     def render(self, frames_vhw3: list[np.ndarray], now_vnd: torch.Tensor, future_lvnd: torch.Tensor | None):
@@ -115,4 +118,25 @@ class FuturePictures:
             row += [self.pca.rgb(future_lvnd[k, i], (side, side), scale) for k in range(steps)]
             rows.append(row)
         labels = ["camera", "now (DINO)"] + [f"+{(k + 1) * self.dt_s:.2f} s" for k in range(steps)]
+        return np.asarray(image_grid(rows, list(self.cameras), labels))
+
+    def render_rgb(self, frames_vhw3: list[np.ndarray], now_vnd: torch.Tensor, future_lvnd: torch.Tensor | None):
+        """The same rows drawn by the RGB head (None without one): the frame, the current map and each decoded
+        predicted map as pictures."""
+        if self.rgb_head is None:
+            return None
+        v, n, _ = now_vnd.shape
+        grid, cell = (math.isqrt(n), math.isqrt(n)), self.side_px
+        device = self.rgb_head.norm_weight.device
+
+        def pictures(maps: torch.Tensor) -> np.ndarray:  # (..., N, D) -> (..., cell, cell, 3)
+            rgb = self.rgb_head.decode(maps.to(device), grid).cpu().movedim(-3, -1).numpy()
+            flat = [cv2.resize(p, (cell, cell), interpolation=cv2.INTER_AREA) for p in rgb.reshape(-1, *rgb.shape[-3:])]
+            return np.stack(flat).reshape(*rgb.shape[:-3], cell, cell, 3)
+
+        now = pictures(now_vnd)
+        future = pictures(future_lvnd) if future_lvnd is not None else np.zeros((0, v, cell, cell, 3), np.uint8)
+        rows = [[cv2.resize(np.asarray(frames_vhw3[i]), (cell, cell), interpolation=cv2.INTER_AREA), now[i],
+                 *future[:, i]] for i in range(v)]  # fmt: skip
+        labels = ["camera", "now (via head)"] + [f"+{(k + 1) * self.dt_s:.2f} s" for k in range(len(future))]
         return np.asarray(image_grid(rows, list(self.cameras), labels))

@@ -158,8 +158,13 @@ class InferenceWorker(threading.Thread):
             self.recorder.picture(f"/deltawam/observation/{c}/compressed", frame, rec.captured_ns[c], c)
         now = self.policy.features[-1].float().cpu()  # (V, N, D) the current maps (the DiT's anchor)
         future = q.get("future_features")  # (L, V, N, D), decoded by the policy (decode_future=True)
-        picture = self.pictures.render(frames, now, None if future is None else future.float())
-        self.recorder.picture("/deltawam/future/compressed", picture, min(rec.captured_ns.values()), "future")
+        future = None if future is None else future.float()
+        captured = min(rec.captured_ns.values())
+        self.recorder.picture("/deltawam/future/compressed", self.pictures.render(frames, now, future), captured,
+                              "future")  # fmt: skip
+        drawn = self.pictures.render_rgb(frames, now, future)
+        if drawn is not None:
+            self.recorder.picture("/deltawam/future_rgb/compressed", drawn, captured, "future_rgb")
 
 
 def control_loop(io: PiperIO, timeline: ChunkTimeline, worker: InferenceWorker, recorder: DeployRecorder,

@@ -48,6 +48,22 @@ def load_policy(config: DeployConfig):
                               seed=config.seed, decode_future=config.pictures_every > 0)  # fmt: skip
 
 
+def load_rgb_head_for(config: DeployConfig, policy):
+    """The RGB head of `--rgb-head` on the policy's device, reading its backbone's final norm; None without one.
+    Loaded before the arm is enabled, so that a wrong head fails with the arm untouched."""
+    if not config.rgb_head:
+        return None
+    from deltatok.official import load_rgb_head
+
+    backbone = policy.model.backbone
+    head = load_rgb_head(config.rgb_head)
+    if head.config.in_size != backbone.hidden_size:
+        raise ValueError(f"--rgb-head {config.rgb_head} reads {head.config.in_size}-wide features; the checkpoint's "
+                         f"backbone gives {backbone.hidden_size}")  # fmt: skip
+    head = head.to(backbone.anchor.device)
+    return head.use_backbone_norm(backbone.vit.norm.weight, backbone.vit.norm.bias)
+
+
 def make_cameras(config: DeployConfig, sources: dict[str, str], session: ArmSession) -> CameraRig:
     def state():
         snap = session.driver.snapshot()
@@ -88,6 +104,7 @@ def run(config: DeployConfig, policy=None) -> dict:
     policy = policy if policy is not None else load_policy(config)
     mc = policy.model.config
     check_policy(mc, config)
+    rgb_head = load_rgb_head_for(config, policy)
     sources = cameras_of(config, mc.cameras)
     stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%d-%H%M%S")
     log_path = Path(config.log or f"runs/deploy/{stamp}.mcap")
@@ -113,7 +130,7 @@ def run(config: DeployConfig, policy=None) -> dict:
             worker = None
             try:
                 with sigterm_as_interrupt():  # `timeout`, systemd, docker: the same stop as Ctrl-C
-                    worker = _run_threads(config, policy, session, rig, rec, stop, counts)
+                    worker = _run_threads(config, policy, session, rig, rec, stop, counts, rgb_head)
             except KeyboardInterrupt as e:  # during set-up, or a second Ctrl-C
                 stop.set(describe(e), "warning")
             except BaseException as e:  # set-up failed (cameras, enable, the warm-up query)
@@ -138,7 +155,7 @@ def run(config: DeployConfig, policy=None) -> dict:
 
 
 def _run_threads(config: DeployConfig, policy, session: ArmSession, rig: CameraRig, rec: DeployRecorder, stop: Stop,
-                 counts: dict) -> InferenceWorker:  # fmt: skip
+                 counts: dict, rgb_head=None) -> InferenceWorker:  # fmt: skip
     mc = policy.model.config
     _wait_for_frames(rig, mc.cameras)
     io = PiperIO(session.arm, rig, mc.cameras, mc.resolution, config.dry_run, config.gripper_effort_nm)
@@ -152,7 +169,7 @@ def _run_threads(config: DeployConfig, policy, session: ArmSession, rig: CameraR
     rec.log("info", f"warm-up query {time.perf_counter() - tick:.3f} s", "deltawam.deploy")
     policy.reset(config.instruction)
     step = [0]
-    pictures = FuturePictures(mc.cameras, mc.dt) if config.pictures_every > 0 else None
+    pictures = FuturePictures(mc.cameras, mc.dt, rgb_head=rgb_head) if config.pictures_every > 0 else None
     worker = InferenceWorker(policy, rec, pictures, max(config.pictures_every, 1), lambda: step[0], stop)
     timeline = ChunkTimeline(policy.executor.config)
 
