@@ -1,4 +1,4 @@
-"""`deltawam demo | train {world,policy} | eval | deploy | bench | pretrain-backbone | probe | info |
+"""`deltawam demo | train {world,policy} | eval | deploy | bench | gpu-check | pretrain-backbone | probe | info |
 data {record,convert-libero}`.
 
 Every option is a field of the command's config dataclass; `--preset NAME` starts from a preset in code (`paper`,
@@ -7,8 +7,8 @@ Every option is a field of the command's config dataclass; `--preset NAME` start
 
 import sys
 
+from deltatok.commands import parse_lazy, run_command
 from deltatok.commands import resolve as resolve_command
-from deltatok.commands import run_command
 
 # command words -> (module, config class, function of the config)
 COMMANDS = {
@@ -18,12 +18,17 @@ COMMANDS = {
     "eval": ("deltawam.evaluate", "EvalConfig", "evaluate"),
     "deploy": ("deltawam.deploy", "DeployConfig", "deploy"),
     "bench": ("deltawam.bench", "BenchConfig", "bench"),
+    "gpu-check": ("deltawam.gpu_check", "GpuCheckConfig", "gpu_check"),
     "pretrain-backbone": ("deltawam.backbone", "BackboneStageConfig", "pretrain_backbone"),
     "probe": ("deltawam.probe", "ProbeConfig", "probe"),
     "info": ("deltawam.info", "InfoConfig", "info"),
     "data record": ("deltawam.data.record", "RecordConfig", "record"),
     "data convert-libero": ("deltawam.data.convert_libero", "ConvertConfig", "convert"),
 }
+
+
+def parse(argv: list[str]):
+    return parse_lazy("deltawam", COMMANDS, argv)
 
 
 def resolve(argv: list[str]) -> dict:
