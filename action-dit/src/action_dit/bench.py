@@ -22,7 +22,6 @@ call); everything else is ``ActionDiT``'s own code path (``precompute``, then th
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import datetime
 import json
@@ -32,7 +31,6 @@ import statistics
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
@@ -42,35 +40,11 @@ from tqdm import tqdm
 from . import __version__
 from . import flow_matching as fm
 from .configuration_action_dit import preset
+from .configuration_bench import MODES, BenchConfig, build_parser, config_from_args
 from .memory import MemoryPart
 from .modeling_action_dit import ActionDiT
 
 DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16}
-MODES = ("eager", "compile", "cuda_graph")
-
-
-@dataclass
-class BenchConfig:
-    preset: str = "paper"
-    overrides: list[str] = field(default_factory=list)
-    device: str = "auto"
-    batch: int = 1
-    steps: int = 10
-    cameras: int = 2
-    patches: int = 1024
-    summary: int = 6
-    history: int = 8
-    dtypes: list[str] = field(default_factory=lambda: ["fp32", "bf16"])
-    modes: list[str] = field(default_factory=lambda: list(MODES))
-    uncached: bool = True
-    warmup: int | None = None
-    """Untimed calls before timing; default 5 on CUDA, 1 on CPU."""
-    iters: int | None = None
-    """Timed calls; default 20 on CUDA, 3 on CPU."""
-    threads: int | None = None
-    out: str | None = None
-    """A JSONL file to append one record per measurement to (each with the resolved bench and model configs)."""
-    seed: int = 0
 
 
 # -- the thing measured ------------------------------------------------------------------------------------------------
@@ -377,32 +351,6 @@ def markdown_table(records: list[dict]) -> str:
         fl = " / ".join("-" if r is None else f"{r['flops_per_chunk'] / 1e9:.1f}" for r in (c, u))
         lines.append(f"| {dname} | {mode} | {t(c)} | {t(u)} | {speed} | {fl} | {mem(c)} / {mem(u)} |")
     return "\n".join(lines)
-
-
-def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    parser = parser or argparse.ArgumentParser(prog="action-dit bench", description=__doc__.split("\n\n")[0])
-    d = BenchConfig()
-    parser.add_argument("--preset", default=d.preset, help="model preset (paper, tiny)")
-    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                        help="override a model config field, e.g. --set depth=6 (repeatable)")  # fmt: skip
-    parser.add_argument("--device", default=d.device, help="auto, cpu, cuda, cuda:1, ...")
-    for name in ("batch", "steps", "cameras", "patches", "summary", "history", "seed"):
-        parser.add_argument(f"--{name}", type=int, default=getattr(d, name))
-    parser.add_argument("--dtypes", default=",".join(d.dtypes), help="comma list of fp32, bf16")
-    parser.add_argument("--modes", default=",".join(d.modes), help="comma list of eager, compile, cuda_graph")
-    parser.add_argument("--no-uncached", dest="uncached", action="store_false", help="skip the uncached runs")
-    parser.add_argument("--warmup", type=int, default=None, help="untimed calls (default 5 CUDA / 1 CPU)")
-    parser.add_argument("--iters", type=int, default=None, help="timed calls (default 20 CUDA / 3 CPU)")
-    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads")
-    parser.add_argument("--out", default=None, help="append one JSON record per measurement to this file")
-    return parser
-
-
-def config_from_args(args: argparse.Namespace) -> BenchConfig:
-    values = {f.name: getattr(args, f.name) for f in dataclasses.fields(BenchConfig)}
-    values["dtypes"] = [x for x in args.dtypes.split(",") if x]
-    values["modes"] = [x for x in args.modes.split(",") if x]
-    return BenchConfig(**values)
 
 
 def main(argv: list[str] | None = None) -> int:

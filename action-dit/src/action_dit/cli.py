@@ -38,7 +38,7 @@ def parse(argv: list[str]) -> Callable[[], int]:
     parser.add_argument("--version", action="version", version=f"action-dit {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    from .bench import build_parser, config_from_args, run_bench
+    from .configuration_bench import build_parser, config_from_args
 
     bench = sub.add_parser("bench", help="time one chunk at the paper size: cache on/off, fp32/bf16, eager/compile")
     build_parser(bench)
@@ -51,7 +51,13 @@ def parse(argv: list[str]) -> Callable[[], int]:
     args = parser.parse_args(argv)
     if args.command == "bench":
         config = config_from_args(args)
-        return lambda: run_bench(config)
+
+        def bench() -> list[dict]:
+            from .bench import run_bench
+
+            return run_bench(config)
+
+        return bench
     from .configuration_action_dit import preset
 
     cfg = preset(args.preset, args.overrides)  # an unknown preset or field is bad usage (exit 2)

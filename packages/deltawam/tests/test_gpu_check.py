@@ -1,5 +1,6 @@
 """`./run gpu-check`: its plan, its refusal to measure nothing, and its report."""
 
+import sys
 from pathlib import Path
 
 import torch
@@ -26,7 +27,7 @@ def test_dry_run_through_the_cli_runs_nothing(capsys, tmp_path):
 
 
 def test_every_step_parses_with_its_command_so_no_window_is_lost_to_a_renamed_option():
-    from action_dit.bench import build_parser, config_from_args
+    from action_dit.configuration_bench import build_parser, config_from_args
     from deltatok.cli import parse as deltatok_parse
     from deltawam.cli import parse as deltawam_parse
     from deltaworld.cli import parse as deltaworld_parse
@@ -43,8 +44,8 @@ def test_every_step_parses_with_its_command_so_no_window_is_lost_to_a_renamed_op
 
 
 def test_a_failing_or_slow_step_is_reported_and_the_report_keeps_the_tables(tmp_path):
-    ok = run_step(Step("prints a table", ("python", "-c", "print('| a | b |'); print('noise')"), 30))
-    slow = run_step(Step("sleeps", ("python", "-c", "import time; time.sleep(5)"), 1))
+    ok = run_step(Step("prints a table", (sys.executable, "-c", "print('| a | b |'); print('noise')"), 30))
+    slow = run_step(Step("sleeps", (sys.executable, "-c", "import time; time.sleep(5)"), 1))
     missing = run_step(Step("absent", ("no-such-command-here",), 5))
     assert (ok["rc"], ok["tables"]) == (0, ["| a | b |"])
     assert slow["rc"] == "timeout" and missing["rc"] == "not run"
