@@ -143,3 +143,31 @@ def test_other_commands_refuse_in_one_line(tmp_path, capsys, argv, says):
     err = capsys.readouterr().err.strip()
     assert err.startswith("deltawam-envs: ") and says in err and len(err.splitlines()) == 1, err
     assert not (tmp_path / "d.hdf5").exists()
+
+
+def test_two_shards_merge_into_the_unsharded_run(tmp_path, capsys):
+    from deltawam_envs.cli import main
+
+    common = ["eval", "--preset", "smoke", "--tasks", "builtin", "--trials", "3", "--seeds", "0", "1", "--workers", "0",
+              "--resolution", "32", "--max-steps", "150"]  # fmt: skip
+    assert main([*common, "--out-dir", str(tmp_path / "all")]) == 0
+    for k in (1, 2):
+        assert main([*common, "--shard", f"{k}/2", "--out-dir", str(tmp_path / f"s{k}")]) == 0
+    sizes = [len(read_records(tmp_path / f"s{k}" / "episodes.jsonl")) for k in (1, 2)]
+    assert sizes == [3, 3]  # every second episode each, none twice
+    assert main(["merge", str(tmp_path / "merged"), str(tmp_path / "s2"), str(tmp_path / "s1")]) == 0
+
+    def outcome(folder):
+        return {r["key"]: (r["success"], r["steps"]) for r in read_records(tmp_path / folder / "episodes.jsonl")}
+
+    assert outcome("merged") == outcome("all") and len(outcome("all")) == 6
+    merged, single = (json.loads((tmp_path / f / "summary.json").read_text()) for f in ("merged", "all"))
+    assert merged["tasks"] == single["tasks"]
+    assert sorted(p.name for p in (tmp_path / "merged" / "videos").iterdir()) == sorted(
+        p.name for p in (tmp_path / "all" / "videos").iterdir()
+    )
+    capsys.readouterr()
+    assert main(["merge", str(tmp_path / "again"), str(tmp_path / "s1")]) == 1  # a shard is missing
+    assert "every shard 1/N .. N/N" in capsys.readouterr().err
+    assert main([*common, "--shard", "3/2", "--out-dir", str(tmp_path / "bad")]) == 2
+    assert "1 <= K <= N" in capsys.readouterr().err and not (tmp_path / "bad").exists()

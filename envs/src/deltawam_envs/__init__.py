@@ -6,7 +6,7 @@ default_gl_backend()  # before anything imports mujoco
 
 from .base import EnvConfig  # noqa: E402
 from .demos import Episode, HDF5Replay, expert_episodes, exploring_episodes, write_hdf5  # noqa: E402
-from .evaluate import EvalConfig, evaluate, run_evaluation  # noqa: E402
+from .evaluate import EvalConfig, evaluate, merge, run_evaluation  # noqa: E402
 from .gym_ids import register  # noqa: E402
 from .perturb import Perturbation  # noqa: E402
 from .pickplace import PickPlaceEnv  # noqa: E402
@@ -33,6 +33,7 @@ __all__ = [
     "exploring_episodes",
     "make_env",
     "resolve_tasks",
+    "merge",
     "run_evaluation",
     "write_hdf5",
 ]

@@ -1,4 +1,5 @@
-"""``deltawam-envs``: list tasks, evaluate a policy, record expert demonstrations.
+"""``deltawam-envs``: list tasks, evaluate a policy (or a share of it, ``--shard K/N``), merge shards, record expert
+demonstrations.
 
 Every ``eval`` option is a field of ``EvalConfig`` (``--preset`` picks the starting values), e.g.
 ``deltawam-envs eval --tasks libero_spatial --policy random --trials 2 --workers 2 --out-dir runs/x``.
@@ -60,6 +61,9 @@ def parse(argv: list[str]):
     ev.add_argument("--preset", choices=sorted(PRESETS), default=None)
     ev.add_argument("--policy", choices=POLICIES, default="expert", help="expert works on the built-in task only")
     add_dataclass_options(ev, EvalConfig)
+    mg = sub.add_parser("merge", help="join the folders of an evaluation's shards (--shard K/N) into one")
+    mg.add_argument("out_dir", help="a new folder for the merged evaluation")
+    mg.add_argument("folders", nargs="+", help="the shards' folders, 1/N .. N/N")
     dm = sub.add_parser("demos", help="record successful built-in expert episodes to an HDF5 file")
     dm.add_argument("--n", type=int, default=50)
     dm.add_argument("--seed", type=int, default=0)
@@ -69,6 +73,10 @@ def parse(argv: list[str]):
         config = config_from_args(args, EvalConfig, PRESETS[args.preset] if args.preset else EvalConfig())
         config.check()
         return lambda: run_evaluation(make_policy(args.policy), config)
+    if args.command == "merge":
+        from .evaluate import merge
+
+        return lambda: merge(args.folders, args.out_dir)
     if args.command == "demos" and args.n < 1:
         raise ValueError(f"--n must be >= 1 (episodes to record), got {args.n}")
     return lambda: _run(args)

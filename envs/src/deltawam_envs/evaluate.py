@@ -6,6 +6,10 @@ episode is appended to ``<out_dir>/episodes.jsonl`` at once; running the same co
 there (and, with ``retry_errors``, re-runs the failed ones). ``config.json`` (the resolved config and the package
 versions), ``summary.json``, ``summary.md`` and ``videos/`` (the first ``videos_per_task`` trials of the first seed of
 every task) are written beside it.
+
+``shard="K/N"`` runs the K-th of N deterministic shares of the planned episodes (every N-th, from the K-th), so N
+machines can share one protocol; ``merge(folders, out_dir)`` joins the shards' folders into one, as if one run had
+done them all.
 """
 
 import contextlib
@@ -43,6 +47,7 @@ class EvalConfig:
     videos_per_task: int = 1
     fps: int = 20
     retry_errors: bool = False
+    shard: str = ""  # "K/N": the K-th of N deterministic shares of the episodes (1 <= K <= N); empty: all of them
     out_dir: str = "runs/eval"
 
     def check(self) -> None:
@@ -60,6 +65,7 @@ class EvalConfig:
             raise ValueError(f"resolution must be a multiple of 16 (the backbone's patch), got {self.resolution}")
         if not self.seeds or not self.tasks:
             raise ValueError(f"nothing to evaluate: tasks {self.tasks}, seeds {self.seeds}")
+        parse_shard(self.shard)
 
     def env_config(self) -> EnvConfig:
         p = Perturbation(self.perturbation, self.severity) if self.perturbation else None
@@ -84,7 +90,26 @@ def evaluate(policy, tasks="builtin", trials: int = 50, seeds=(7,), workers: int
     return run_evaluation(policy, cfg)
 
 
+def parse_shard(shard: str) -> tuple[int, int]:
+    """ "K/N" -> (K, N); empty -> (1, 1)."""
+    if not shard:
+        return 1, 1
+    try:
+        k, n = (int(x) for x in shard.split("/"))
+    except ValueError:
+        k = n = 0
+    if not 1 <= k <= n:
+        raise ValueError(f"shard must be K/N with 1 <= K <= N (e.g. 2/4), got {shard!r}")
+    return k, n
+
+
 def plan(cfg: EvalConfig) -> list[EpisodeSpec]:
+    """The episodes of this run, in a fixed order (task, seed, trial); a shard takes every N-th from its K-th."""
+    k, n = parse_shard(cfg.shard)
+    return full_plan(cfg)[k - 1 :: n]
+
+
+def full_plan(cfg: EvalConfig) -> list[EpisodeSpec]:
     out, video_dir = [], Path(cfg.out_dir) / "videos"
     for ref in _resolve_available(cfg.tasks):
         for si, seed in enumerate(cfg.seeds):
@@ -148,13 +173,13 @@ def run_evaluation(policy, cfg: EvalConfig) -> dict:
 
 
 # Settings that change what an episode's result means: a resumed run must not mix them.
-_EPISODE_FIELDS = ("resolution", "max_steps", "settle_steps", "perturbation", "severity")
+_EPISODE_FIELDS = ("resolution", "max_steps", "settle_steps", "perturbation", "severity", "object_state", "shard")
 
 
 def _check_resumable(path: Path, cfg: EvalConfig) -> None:
     if not path.is_file():
         return
-    before = json.loads(path.read_text())["config"]
+    before = {**asdict(EvalConfig()), **json.loads(path.read_text())["config"]}  # fields added since: their defaults
     changed = [f for f in _EPISODE_FIELDS if before.get(f) != getattr(cfg, f)]
     if changed:
         diff = ", ".join(f"{f}: {before.get(f)} -> {getattr(cfg, f)}" for f in changed)
@@ -242,3 +267,58 @@ def _run_pool(policy, cfg: EvalConfig, todo: list[EpisodeSpec], record) -> None:
                 s.proc.join(10)
                 if s.proc.is_alive():
                     s.kill()
+
+
+# Settings the shards of one protocol must share to be merged.
+_PROTOCOL_FIELDS = ("tasks", "trials", "seeds", "resolution", "max_steps", "settle_steps", "perturbation", "severity",
+                    "object_state", "fps")  # fmt: skip
+
+
+def merge(folders: list[str], out_dir: str) -> dict:
+    """One evaluation folder from the folders of its shards (1/N .. N/N of the same protocol, each run to the end):
+    their episodes, videos and the summary, which is then that of the unsharded run."""
+    import shutil
+
+    configs = []
+    for folder in folders:
+        path = Path(folder) / "config.json"
+        if not path.is_file():
+            raise FileNotFoundError(f"{folder} is not an evaluation folder (no config.json)")
+        configs.append(json.loads(path.read_text())["config"])
+    base = configs[0]
+    for folder, c in zip(folders[1:], configs[1:], strict=True):
+        differ = [f for f in _PROTOCOL_FIELDS if c.get(f) != base.get(f)]
+        if differ:
+            raise ValueError(f"{folder} ran another protocol than {folders[0]} ({', '.join(differ)} differ)")
+    shards = sorted(parse_shard(c.get("shard", "")) for c in configs)
+    n = shards[0][1]
+    if shards != [(k, n) for k in range(1, n + 1)]:
+        got = ", ".join(c.get("shard") or "(unsharded)" for c in configs)
+        raise ValueError(f"merge needs every shard 1/N .. N/N of one run exactly once; got {got}")
+    known = {f for f in asdict(EvalConfig())}
+    cfg = EvalConfig(**{**{k: v for k, v in base.items() if k in known}, "shard": "", "out_dir": out_dir})
+    expected = {s.key for s in full_plan(cfg)}
+    records = {}
+    for folder in folders:
+        records |= latest_by_key(read_records(Path(folder) / "episodes.jsonl"))
+    missing = sorted(expected - set(records))
+    if missing:
+        raise ValueError(f"{len(missing)} of {len(expected)} episodes are in no shard (e.g. {missing[0]}): "
+                         "finish the shards first (rerun the same command to resume)")  # fmt: skip
+    out = Path(out_dir)
+    if (out / "episodes.jsonl").exists():
+        raise FileExistsError(f"{out} already holds an evaluation: merge into a new folder")
+    (out / "videos").mkdir(parents=True, exist_ok=True)
+    for folder in folders:
+        for video in sorted((Path(folder) / "videos").glob("*.mp4")):
+            shutil.copyfile(video, out / "videos" / video.name)
+    kept = [records[key] for key in sorted(expected)]
+    (out / "episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in kept))
+    (out / "config.json").write_text(json.dumps({"config": asdict(cfg), "merged_from": list(folders),
+                                                 "versions": versions()}, indent=2))  # fmt: skip
+    summary = summarize(kept) | {"versions": versions()}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    table = format_table(summary)
+    (out / "summary.md").write_text(table + "\n")
+    print(table)
+    return summary

@@ -102,6 +102,22 @@ def test_builtin_eval_then_resumes_and_refuses_another_policy(checkpoint, tmp_pa
     assert re.search("another policy.*future_steps: 6 -> 2", capsys.readouterr().err)
 
 
+def test_shards_through_the_cli_merge_into_one_folder(checkpoint, tmp_path, capsys):
+    argv = ["eval", "--checkpoint", checkpoint, "--env", "builtin", "--trials", "2", "--seeds", "0", "--workers", "0",
+            "--max-steps", "6", "--device", "cpu", "--videos-per-task", "0"]  # fmt: skip
+    for k in (1, 2):
+        assert cli.main([*argv, "--shard", f"{k}/2", "--out-dir", str(tmp_path / f"s{k}")]) == 0
+        assert len((tmp_path / f"s{k}" / "episodes.jsonl").read_text().splitlines()) == 1
+    assert cli.main(["eval", "merge", str(tmp_path / "s1"), str(tmp_path / "s2"), "--out", str(tmp_path / "m")]) == 0
+    keys = {json.loads(line)["key"] for line in (tmp_path / "m" / "episodes.jsonl").read_text().splitlines()}
+    assert len(keys) == 2 and json.loads((tmp_path / "m" / "summary.json").read_text())["suites"]["builtin"]
+    assert json.loads((tmp_path / "m" / "deltawam_eval.json").read_text())["merged_from"] == [
+        str(tmp_path / "s1"), str(tmp_path / "s2")]  # fmt: skip
+    capsys.readouterr()
+    assert cli.main([*argv, "--shard", "0/2", "--out-dir", str(tmp_path / "bad")]) == 2
+    assert "1 <= K <= N" in capsys.readouterr().err
+
+
 def test_an_object_state_policy_runs_with_object_state_and_says_so_without(tmp_path):
     from deltawam_envs.pickplace import OBJECT_STATE
 

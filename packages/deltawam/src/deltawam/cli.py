@@ -1,5 +1,5 @@
-"""`deltawam demo | train {world,policy} | eval | deploy | bench | gpu-check | pretrain-backbone | probe | info |
-data {record,convert-libero}`.
+"""`deltawam demo | train {world,policy} | eval [merge] | deploy | bench | gpu-check | pretrain-backbone | probe |
+info | data {record,convert-libero}`.
 
 Every option is a field of the command's config dataclass; `--preset NAME` starts from a preset in code (`paper`,
 `tiny`). A command's module is imported only when it is the one asked for, so `deltawam --help` stays instant.
@@ -16,6 +16,7 @@ COMMANDS = {
     "train world": ("deltawam.train.world", "WorldStageConfig", "train"),
     "train policy": ("deltawam.train.policy", "PolicyStageConfig", "train"),
     "eval": ("deltawam.evaluate", "EvalConfig", "evaluate"),
+    "eval merge": ("deltawam.evaluate", "MergeConfig", "merge"),
     "deploy": ("deltawam.deploy", "DeployConfig", "deploy"),
     "bench": ("deltawam.bench", "BenchConfig", "bench"),
     "gpu-check": ("deltawam.gpu_check", "GpuCheckConfig", "gpu_check"),

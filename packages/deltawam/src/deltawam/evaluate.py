@@ -25,9 +25,10 @@ import math
 import zlib
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
+import tyro
 from deltatok.hub import CONFIG_NAME, WEIGHTS_NAME, resolve_file
 
 HEADLINE_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10")  # LIBERO average = their mean
@@ -61,7 +62,10 @@ class EvalConfig:
     videos_per_task: int = 1
     timeout_s: float = 900.0  # per episode, including a fresh worker's start-up and model load
     retry_errors: bool = False
-    out_dir: str = ""  # empty: runs/eval/<env>-<tasks>-<conditioning>-f<future_steps>
+    shard: str = (
+        ""  # "K/N": the K-th of N deterministic shares of the episodes, for N machines; `eval merge` joins them
+    )
+    out_dir: str = ""  # empty: runs/eval/<env>-<tasks>-<conditioning>-f<future_steps>[-shard-K-of-N]
 
     def __post_init__(self) -> None:
         # A zero limit used to fall back to the suite's; zero trials or negative workers ran and meant nothing.
@@ -74,6 +78,10 @@ class EvalConfig:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
         if not (self.timeout_s > 0 and 0 <= self.severity <= 1):
             raise ValueError(f"--timeout-s must be > 0 and --severity in [0, 1], got {self.timeout_s}, {self.severity}")
+        if self.shard:
+            from deltawam_envs.evaluate import parse_shard
+
+            parse_shard(self.shard)
 
     @classmethod
     def paper(cls) -> EvalConfig:
@@ -175,7 +183,8 @@ def _default_out_dir(cfg: EvalConfig, tasks: list[str], model_config: dict) -> s
     future = cfg.future_steps if cfg.future_steps is not None else model_config.get("future_steps", "d")
     name = "+".join(t.replace(":", "_") for t in tasks)[:80]
     extra = f"-{cfg.perturbation}{cfg.severity:g}" if cfg.perturbation else ""
-    return str(Path("runs/eval") / f"{cfg.env}-{name}{extra}-{conditioning}-f{future}")
+    shard = "-shard-{}-of-{}".format(*cfg.shard.split("/")) if cfg.shard else ""
+    return str(Path("runs/eval") / f"{cfg.env}-{name}{extra}-{conditioning}-f{future}{shard}")
 
 
 def _check_same_policy(path: Path, run: dict) -> None:
@@ -187,6 +196,32 @@ def _check_same_policy(path: Path, run: dict) -> None:
     if changed:
         diff = ", ".join(f"{k}: {before.get(k)} -> {run.get(k)}" for k in changed)
         raise ValueError(f"{path.parent} holds episodes of another policy ({diff}); use another --out-dir")
+
+
+@dataclass
+class MergeConfig:
+    """`deltawam eval merge --out DIR SHARD_DIR...`: one evaluation folder from its shards' (`--shard 1/N` .. `N/N`)."""
+
+    folders: Annotated[tuple[str, ...], tyro.conf.Positional]
+    out: str = "runs/eval/merged"
+
+
+def merge(cfg: MergeConfig) -> dict:
+    from deltawam_envs import merge as merge_shards
+
+    identities = {json.loads((Path(f) / "deltawam_eval.json").read_text())["sha256"]
+                  for f in cfg.folders if (Path(f) / "deltawam_eval.json").is_file()}  # fmt: skip
+    if len(identities) > 1:
+        raise ValueError(f"the shards in {', '.join(cfg.folders)} evaluated different checkpoints")
+    summary = merge_shards(list(cfg.folders), cfg.out)
+    first = Path(cfg.folders[0]) / "deltawam_eval.json"
+    if first.is_file():
+        run = json.loads(first.read_text())
+        run["config"] = {**run["config"], "shard": "", "out_dir": cfg.out}
+        (Path(cfg.out) / "deltawam_eval.json").write_text(
+            json.dumps(run | {"merged_from": list(cfg.folders)}, indent=2)
+        )
+    return summary
 
 
 def evaluate(cfg: EvalConfig) -> dict:
@@ -255,6 +290,7 @@ def evaluate(cfg: EvalConfig) -> dict:
         timeout_s=cfg.timeout_s,
         videos_per_task=cfg.videos_per_task,
         retry_errors=cfg.retry_errors,
+        shard=cfg.shard,
         out_dir=str(out_dir),
     )
     policy = CheckpointPolicy(cfg.checkpoint, cfg.conditioning, cfg.future_steps, cfg.device, cfg.seed, cfg.threads)
