@@ -26,18 +26,19 @@ class Step:
 
 def plan(work: Path) -> list[Step]:
     """What a GPU window measures, most wanted first: the CUDA tests, then the chunk query at paper size in every
-    precision and mode, DeltaWorld's Best-of-Many cost, the Action DiT cache, and the tokenizer's parts."""
+    precision and mode, DeltaWorld's Best-of-Many cost, the Action DiT cache, and the tokenizer's parts. The limits
+    add up to 7 minutes, so that with a fresh machine's install the whole check fits a window of about 8."""
     py = sys.executable
     return [
         Step("CUDA tests", (py, "-m", "pytest", "-m", "gpu", "-p", "no:cacheprovider", "action-dit/tests",
-                            "packages/deltawam/tests"), 120),  # fmt: skip
+                            "packages/deltawam/tests"), 90),  # fmt: skip
         Step("deltawam bench: paper chunk query", ("deltawam", "bench", "--preset", "paper", "--device", "cuda",
              "--precisions", "fp32", "bf16", "bf16-weights", "--modes", "eager", "compile",
-             "--out", str(work / "deltawam-bench")), 240),  # fmt: skip
-        Step("deltaworld bench: Best-of-Many K = 1 vs 256", ("deltaworld", "bench", "--device", "cuda", "--bf16"), 90),
-        Step("action-dit bench: the cache", ("action-dit", "bench", "--device", "cuda"), 60),
+             "--out", str(work / "deltawam-bench")), 180),  # fmt: skip
+        Step("deltaworld bench: Best-of-Many K = 1 vs 256", ("deltaworld", "bench", "--device", "cuda", "--bf16"), 60),
+        Step("action-dit bench: the cache", ("action-dit", "bench", "--device", "cuda"), 45),
         Step("deltatok bench: backbone, tokenizer, RGB head", ("deltatok", "bench", "--device", "cuda", "--parts",
-             "backbone", "encoder", "decoder", "rgb_head", "--resolutions", "512", "--batch-sizes", "1", "8"), 60),
+             "backbone", "encoder", "decoder", "rgb_head", "--resolutions", "512", "--batch-sizes", "1", "8"), 45),
     ]  # fmt: skip
 
 
