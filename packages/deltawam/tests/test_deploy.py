@@ -10,6 +10,7 @@ import dataclasses
 import json
 import os
 import signal
+import threading
 
 import cv2
 import numpy as np
@@ -22,6 +23,7 @@ from deltatok.modeling_rgb_head import RGBHead
 from deltawam import cli
 from deltawam.config import WAMConfig
 from deltawam.deploy import DeployConfig, cameras_of, deploy
+from deltawam.deploy.log import DeployRecorder
 from deltawam.deploy.timeline import ChunkTimeline, LateChunk
 from deltawam.model import DeltaWAM
 from deltawam.online import OnlinePolicy
@@ -86,17 +88,34 @@ def logs(messages) -> str:
 
 
 class FaultyPolicy(OnlinePolicy):
-    """Calls `fault()` at its `at`-th query of the run (the warm-up query is query 0)."""
+    """Calls `fault()` at its `at`-th query of the run (the warm-up query is query 0); once `acting` is set, if given,
+    so that the fault comes after the arm has been sent an action whatever the load on the CPU."""
 
-    def __init__(self, model, fault, at: int):
+    def __init__(self, model, fault, at: int, acting: threading.Event | None = None):
         super().__init__(model, decode_future=True)
-        self.fault, self.at, self.calls = fault, at, 0
+        self.fault, self.at, self.calls, self.acting = fault, at, 0, acting
 
     def query(self):
         self.calls += 1
         if self.calls == self.at + 1:
+            if self.acting is not None:
+                assert self.acting.wait(timeout=10.0), "no action was logged within 10 s"
             self.fault()
         return super().query()
+
+
+@pytest.fixture
+def acting(monkeypatch) -> threading.Event:
+    """Set when the deployment logs its first action (the control thread sent the arm a step)."""
+    event, message = threading.Event(), DeployRecorder.message
+
+    def watched(self, topic, *args, **kwargs):
+        message(self, topic, *args, **kwargs)
+        if topic == "/deltawam/action":
+            event.set()
+
+    monkeypatch.setattr(DeployRecorder, "message", watched)
+    return event
 
 
 def test_timeline_places_late_chunks_at_their_query_step():
@@ -220,9 +239,9 @@ def _raise():
     ],
     ids=["late-chunk", "exception", "exception-at-start", "sigterm"],
 )
-def test_a_late_chunk_or_an_exception_holds_the_arm_with_the_reason_logged(tmp_path, checkpoint, fault, at, reason,
-                                                                          raises):  # fmt: skip
-    policy = FaultyPolicy(DeltaWAM.from_pretrained(checkpoint), fault, at=at)
+def test_a_late_chunk_or_an_exception_holds_the_arm_with_the_reason_logged(tmp_path, checkpoint, acting, fault, at,
+                                                                          reason, raises):  # fmt: skip
+    policy = FaultyPolicy(DeltaWAM.from_pretrained(checkpoint), fault, at=at, acting=acting if at else None)
     cfg = config(tmp_path, checkpoint, duration_s=20.0)
     if raises:  # after the arm is held and the reason logged
         with pytest.raises(RuntimeError, match="simulated inference fault"):
