@@ -1,9 +1,11 @@
 """The DINO-to-RGB head computes the official function, loads the released layout by name, and trains."""
 
+import dataclasses
 import json
 
 import pytest
 import torch
+from deltatok.backbone import DinoBackbone
 from deltatok.cli import parse
 from deltatok.evaluate import ReconstructConfig, reconstruct
 from deltatok.train_rgb import TrainRGBConfig, train_rgb
@@ -71,15 +73,27 @@ def test_pictures_need_the_backbone_norm():
         head(torch.zeros(1, 64, 4, 4))
 
 
-def test_saved_head_reloads_and_decodes_the_same(tmp_path):
-    head = RGBHead(RGBHeadConfig.tiny()).eval().use_backbone_norm(torch.rand(64) + 0.5, torch.randn(64))
+def test_saved_head_reloads_ready_for_its_backbone_and_decodes_the_same(tmp_path):
+    backbone = DinoBackbone.from_config(BackboneConfig.tiny())
+    with torch.no_grad():  # a final norm unlike the default one, so that a head that skipped it would draw otherwise
+        backbone.vit.norm.weight.uniform_(0.5, 1.5), backbone.vit.norm.bias.normal_()
+    head = RGBHead(RGBHeadConfig.tiny()).eval()
     head.save_pretrained(tmp_path / "head")
-    again = load_rgb_head(tmp_path / "head").use_backbone_norm(head.norm_weight, head.norm_bias)
+    head.use_backbone_norm(backbone.vit.norm.weight, backbone.vit.norm.bias)
+    again = load_rgb_head(tmp_path / "head", backbone=backbone)
+    assert torch.equal(again.norm_weight, backbone.vit.norm.weight) and again.norm_bias.device == backbone.anchor.device
     features = torch.randn(2, 3, 16, 64)  # (batch, time, patches, width), as DinoBackbone gives them
     pictures = head.decode(features)
     assert pictures.dtype == torch.uint8 and pictures.shape == (2, 3, 3, 64, 64)
     assert torch.equal(pictures, again.decode(features))
     assert head.decode(torch.randn(1, 6, 64), grid_hw=(2, 3)).shape == (1, 3, 32, 48)
+
+
+def test_a_head_for_another_backbone_width_is_refused(tmp_path):
+    RGBHead(RGBHeadConfig.tiny()).save_pretrained(tmp_path / "head")
+    wider = DinoBackbone.from_config(dataclasses.replace(BackboneConfig.tiny(), hidden_size=96))
+    with pytest.raises(ValueError, match="reads 64-wide features; the backbone gives 96"):
+        load_rgb_head(tmp_path / "head", backbone=wider)
 
 
 def test_train_rgb_lowers_the_loss_and_reports_psnr(video_folder, tmp_path):

@@ -109,8 +109,7 @@ def run(config: BenchConfig) -> list[dict]:
     tokenizer = DeltaTok(config.model).to(device).eval()
     head = None
     if "rgb_head" in config.parts:
-        head = RGBHead(config.rgb_head).to(device).eval()
-        head.use_backbone_norm(backbone.vit.norm.weight, backbone.vit.norm.bias)
+        head = RGBHead(config.rgb_head).eval().reads_from(backbone)
 
     def rates_now() -> dict[str, float]:
         return {dt: matmul_rate(config.matmul_size, dt, device, config.warmup, config.repeats) for dt in config.dtypes}

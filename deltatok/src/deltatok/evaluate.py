@@ -153,8 +153,7 @@ def reconstruct(config: ReconstructConfig, tokenizer: DeltaTok | None = None) ->
     maps = {"DINO features": features[0], "one-step decode": one_step[0], "recurrent decode": recurrent[0]}
     pictures = {}
     if config.rgb_head:
-        head = load_rgb_head(config.rgb_head).to(device)
-        head.use_backbone_norm(backbone.vit.norm.weight, backbone.vit.norm.bias)
+        head = load_rgb_head(config.rgb_head, backbone=backbone)
         pictures = {f"{name} -> RGB": head.decode(m, grid).cpu() for name, m in maps.items()}
         for t, record in enumerate(per_frame):
             record["psnr_db"] = {name: psnr(p[t], frames[t]).item() for name, p in pictures.items()}

@@ -11,7 +11,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from deltatok.backbone import IMAGENET_MEAN, IMAGENET_STD
+from deltatok.backbone import IMAGENET_MEAN, IMAGENET_STD, DinoBackbone
 from deltatok.configuration import RGBHeadConfig
 from deltatok.hub import PretrainedMixin
 
@@ -84,7 +84,7 @@ class RGBHeadBlock(nn.Module):
 class RGBHead(nn.Module, PretrainedMixin):
     """`forward(features_bdhw)` is the official function: (B, D, h, w) -> float RGB (B, 3, h * p, w * p) in about
     [0, 1]. The backbone's final-LayerNorm weight and bias are buffers that are not saved (as in the official head):
-    `use_backbone_norm` sets them from the backbone the features come from."""
+    `reads_from(backbone)` sets them from the backbone the features come from (`use_backbone_norm` from tensors)."""
 
     config_class = RGBHeadConfig
 
@@ -126,6 +126,14 @@ class RGBHead(nn.Module, PretrainedMixin):
         self.norm_bias.copy_(bias)
         self.has_backbone_norm = True
         return self
+
+    def reads_from(self, backbone: DinoBackbone) -> "RGBHead":
+        """Ready to draw `backbone`'s features: its width checked, on its device, with its final norm."""
+        if self.config.in_size != backbone.hidden_size:
+            raise ValueError(f"the RGB head reads {self.config.in_size}-wide features; the backbone gives "
+                             f"{backbone.hidden_size}")  # fmt: skip
+        self.to(backbone.anchor.device)
+        return self.use_backbone_norm(backbone.vit.norm.weight, backbone.vit.norm.bias)
 
     def pos_embed(self, h: int, w: int) -> torch.Tensor:
         """(1, 1 + h * w, hidden): the table, its patch part resized bicubically to grids other than the trained one."""

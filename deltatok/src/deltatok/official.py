@@ -10,6 +10,7 @@ from pathlib import Path
 
 import torch
 
+from deltatok.backbone import DinoBackbone
 from deltatok.configuration import DeltaTokConfig, RGBHeadConfig
 from deltatok.hub import check_state_dict, resolve_file
 from deltatok.modeling_deltatok import DeltaTok
@@ -78,10 +79,17 @@ def strip_leading_prefix(state: dict[str, torch.Tensor], anchor: str) -> dict[st
     return {k.removeprefix(prefix): v for k, v in state.items() if k.startswith(prefix)}
 
 
-def load_rgb_head(name_or_path: str | Path, official_config: RGBHeadConfig | None = None) -> RGBHead:
+def load_rgb_head(name_or_path: str | Path, official_config: RGBHeadConfig | None = None,
+                  backbone: DinoBackbone | None = None) -> RGBHead:  # fmt: skip
     """Any RGB head: a save_pretrained folder or hub id, or official weights (a `pytorch_model.bin`, a folder holding
     one, or a hub id such as `Amazon-FAR/rgb-head-imagenet`), read at `official_config` (default: the released size).
-    The caller sets the backbone's final norm (`RGBHead.use_backbone_norm`), which no file holds."""
+    With `backbone`, it comes ready to draw that backbone's features (`RGBHead.reads_from`: the width checked, its
+    device, its final norm, which no file holds)."""
+    head = _read_rgb_head(name_or_path, official_config)
+    return head if backbone is None else head.reads_from(backbone)
+
+
+def _read_rgb_head(name_or_path: str | Path, official_config: RGBHeadConfig | None) -> RGBHead:
     if not str(name_or_path):
         raise ValueError("no RGB head given: pass a head folder, an official .bin, or a hub id")
     path = Path(name_or_path)

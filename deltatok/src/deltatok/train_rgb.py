@@ -85,8 +85,7 @@ def train_rgb(config: TrainRGBConfig) -> Path:
     """Returns the folder of the final head (save_pretrained layout)."""
     procs = begin_run(config)
     backbone = DinoBackbone.from_config(config.backbone).to(procs.device)
-    head = init_head(config).to(procs.device)
-    head.use_backbone_norm(backbone.vit.norm.weight, backbone.vit.norm.bias)
+    head = init_head(config).reads_from(backbone)
     run = TrainingRun(config, procs, head)
     data = make_pairs(config.data, length=config.steps * config.batch_size * procs.world_size)
     grid = backbone.grid(config.data.resolution, config.data.resolution)

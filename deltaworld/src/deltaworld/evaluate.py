@@ -73,8 +73,7 @@ class RGBPictures:
     `futures-rgb.png` (per clip: the true frames, the true future through the head, the best-of-K forecast)."""
 
     def __init__(self, config: EvalConfig, wm: WorldModel):
-        head = load_rgb_head(config.rgb_head).to(wm.backbone.anchor.device)
-        self.metrics = RGBMetrics(head.use_backbone_norm(wm.backbone.vit.norm.weight, wm.backbone.vit.norm.bias))
+        self.metrics = RGBMetrics(load_rgb_head(config.rgb_head, backbone=wm.backbone))
         self.grid = wm.backbone.grid(wm.resolution, wm.resolution)
         self.wanted, self.context = config.rgb_clips_shown, config.context
         self.rows: list[list[np.ndarray]] = []

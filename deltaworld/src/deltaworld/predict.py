@@ -91,8 +91,7 @@ def predict(config: PredictConfig) -> dict:
     else:
         (out / "metrics.json").write_text(json.dumps(summary, indent=2) + "\n")
     if config.rgb_head:
-        head = load_rgb_head(config.rgb_head).to(wm.backbone.anchor.device)
-        head.use_backbone_norm(wm.backbone.vit.norm.weight, wm.backbone.vit.norm.bias)
+        head = load_rgb_head(config.rgb_head, backbone=wm.backbone)
         summary["psnr_db"] = draw_rgb(head, frames, features[0, :, 0], maps[0, :, :, 0], c, grid_hw, out)
         (out / "metrics.json").write_text(json.dumps(summary, indent=2) + "\n")
     pictures = draw(frames, features[0, :, 0], maps[0, :, :, 0], c, grid_hw, out)

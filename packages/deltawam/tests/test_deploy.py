@@ -219,7 +219,8 @@ def test_a_head_for_another_backbone_is_refused_before_the_arm_is_touched(tmp_pa
     wide = RGBHeadConfig(in_size=96, hidden_size=32, depth=1, num_heads=2, mlp_size=64, image_size=64)
     RGBHead(wide).save_pretrained(tmp_path / "head")
     monkeypatch.setattr("deltawam.deploy.run.ArmSession", None)  # reaching the arm would fail differently
-    with pytest.raises(ValueError, match="reads 96-wide features; the checkpoint's backbone gives 64"):
+    fit = "does not fit the checkpoint's backbone: the RGB head reads 96-wide features; the backbone gives 64"
+    with pytest.raises(ValueError, match=fit):
         deploy(config(tmp_path, checkpoint, rgb_head=str(tmp_path / "head")))
     with pytest.raises(ValueError, match="needs --pictures-every"):
         config(tmp_path, checkpoint, rgb_head=str(tmp_path / "head"), pictures_every=0)

@@ -55,13 +55,10 @@ def load_rgb_head_for(config: DeployConfig, policy):
         return None
     from deltatok.official import load_rgb_head
 
-    backbone = policy.model.backbone
-    head = load_rgb_head(config.rgb_head)
-    if head.config.in_size != backbone.hidden_size:
-        raise ValueError(f"--rgb-head {config.rgb_head} reads {head.config.in_size}-wide features; the checkpoint's "
-                         f"backbone gives {backbone.hidden_size}")  # fmt: skip
-    head = head.to(backbone.anchor.device)
-    return head.use_backbone_norm(backbone.vit.norm.weight, backbone.vit.norm.bias)
+    try:
+        return load_rgb_head(config.rgb_head, backbone=policy.model.backbone)
+    except ValueError as e:
+        raise ValueError(f"--rgb-head {config.rgb_head} does not fit the checkpoint's backbone: {e}") from None
 
 
 def make_cameras(config: DeployConfig, sources: dict[str, str], session: ArmSession) -> CameraRig:
