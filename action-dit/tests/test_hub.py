@@ -1,10 +1,11 @@
 import json
+from pathlib import Path
 
 import pytest
 import torch
 from action_dit import ActionDiT, apply_overrides
-from action_dit import hub as hub_module
 from adit_helpers import make_memory
+from deltawam_common import hub as hub_module
 
 
 def test_save_and_load_roundtrip(model, cfg, tmp_path):
@@ -34,36 +35,32 @@ def test_load_errors(model, cfg, tmp_path):
     other = ActionDiT(apply_overrides(cfg, ["depth=3"]))
     out = other.save_pretrained(tmp_path / "b")
     (out / "config.json").write_text(cfg.to_json())
-    with pytest.raises(ValueError, match=r"unexpected \['blocks\.2\."):
+    with pytest.raises(ValueError, match=r"unexpected \(20\): blocks\.2\."):
         ActionDiT.from_pretrained(out)
 
 
 def test_hub_ids_go_through_huggingface_hub(model, tmp_path, monkeypatch):
     folder = model.save_pretrained(tmp_path / "snapshot")
-    seen = {}
+    seen = []
 
-    def fake_snapshot_download(repo_id, revision=None, allow_patterns=None):
-        seen.update(repo_id=repo_id, revision=revision, allow_patterns=allow_patterns)
-        return str(folder)
+    def fake_hf_hub_download(repo_id, filename, revision=None, **hub):
+        seen.append((repo_id, filename, revision))
+        return str(folder / filename)
 
     import huggingface_hub
 
-    monkeypatch.setattr(huggingface_hub, "snapshot_download", fake_snapshot_download)
+    monkeypatch.setattr(huggingface_hub, "hf_hub_download", fake_hf_hub_download)
     loaded = ActionDiT.from_pretrained("someone/action-dit-tiny", revision="v1")
-    assert seen == {
-        "repo_id": "someone/action-dit-tiny",
-        "revision": "v1",
-        "allow_patterns": ["config.json", "model.safetensors"],
-    }
+    assert seen == [("someone/action-dit-tiny", name, "v1") for name in ("config.json", "model.safetensors")]
     assert loaded.config == model.config
-    assert hub_module.resolve_checkpoint(folder) == folder
+    assert hub_module.resolve_file(folder, "config.json") == folder / "config.json"
 
 
 def test_atomic_write_leaves_old_file_on_failure(tmp_path):
     target = tmp_path / "f.bin"
-    hub_module.atomic_write_bytes(target, b"old")
+    hub_module.atomic_write(target, lambda tmp: Path(tmp).write_bytes(b"old"))
 
     with pytest.raises(TypeError):
-        hub_module.atomic_write_bytes(target, object())  # type: ignore[arg-type]
+        hub_module.atomic_write(target, lambda tmp: Path(tmp).write_bytes(object()))  # type: ignore[arg-type]
     assert target.read_bytes() == b"old"
     assert [p.name for p in tmp_path.iterdir()] == ["f.bin"]

@@ -21,11 +21,11 @@ from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
+from deltawam_common.hub import PretrainedMixin
 from torch import Tensor, nn
 
 from . import flow_matching as fm
 from .configuration_action_dit import ActionDiTConfig
-from .hub import PretrainedMixin
 from .memory import Memory, MemoryEncoder
 
 
@@ -193,7 +193,7 @@ class MemoryCache:
         )
 
 
-class ActionDiT(PretrainedMixin, nn.Module):
+class ActionDiT(nn.Module, PretrainedMixin):
     """The flow-matching Action DiT. ``forward`` predicts the velocity v = eps - a at flow time s; ``loss`` is the
     flow-matching loss; ``sample`` integrates with Euler from s = 1 to 0."""
 
@@ -217,6 +217,16 @@ class ActionDiT(PretrainedMixin, nn.Module):
         self.register_buffer("rope_sin", sin, persistent=False)
         if initialize:
             self.initialize_weights()
+
+    @classmethod
+    def for_loading(cls, config: ActionDiTConfig) -> ActionDiT:
+        return cls(config, initialize=False)
+
+    @classmethod
+    def _from_pretrained(cls, *, model_id: str, device: torch.device | str | None = None,
+                         dtype: torch.dtype | None = None, **hub) -> ActionDiT:  # fmt: skip
+        """In eval mode, on `device` and in `dtype` (the RoPE tables stay float32)."""
+        return super()._from_pretrained(model_id=model_id, **hub).to(device=device, dtype=dtype)
 
     def initialize_weights(self) -> None:
         """DiT's initialisation: Xavier-uniform Linears with zero bias, N(0, 0.02) for the timestep MLP and the memory

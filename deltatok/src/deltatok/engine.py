@@ -19,12 +19,11 @@ from typing import Any
 import numpy as np
 import torch
 import torch.distributed as dist
+from deltawam_common.hub import atomic_write, check_state_dict
 from safetensors.torch import load_file, save_file
 from torch import nn
 from torch.utils.data import DataLoader, Dataset, Sampler
 from tqdm import tqdm
-
-from deltatok.hub import atomic_write, check_state_dict
 
 
 @dataclass(frozen=True)

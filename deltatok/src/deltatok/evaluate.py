@@ -7,12 +7,12 @@ from pathlib import Path
 
 import torch
 import torch.nn.functional as F
+from deltawam_common.hub import atomic_write
 from tqdm import tqdm
 
 from deltatok.backbone import DinoBackbone
 from deltatok.configuration import BackboneConfig
 from deltatok.data import PairConfig, make_pairs
-from deltatok.hub import atomic_write
 from deltatok.modeling_deltatok import DeltaTok
 from deltatok.official import load_rgb_head, load_tokenizer
 from deltatok.video import read_video

@@ -8,10 +8,10 @@ Both maps of a pair share one 2D patch RoPE; the leading token is never rotated.
 import math
 
 import torch
+from deltawam_common.hub import PretrainedMixin
 from torch import nn
 
 from deltatok.configuration import DeltaTokConfig
-from deltatok.hub import PretrainedMixin
 from deltatok.layers import PatchRope2D, TokenizerBlock
 
 

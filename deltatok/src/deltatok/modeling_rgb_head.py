@@ -9,11 +9,11 @@ import math
 
 import torch
 import torch.nn.functional as F
+from deltawam_common.hub import PretrainedMixin
 from torch import nn
 
 from deltatok.backbone import IMAGENET_MEAN, IMAGENET_STD, DinoBackbone
 from deltatok.configuration import RGBHeadConfig
-from deltatok.hub import PretrainedMixin
 
 
 def sincos_table(grid: int, dim: int) -> torch.Tensor:

@@ -9,10 +9,10 @@ files call the QK-norm weights `q_norm_prerope` / `k_norm_prerope`.
 from pathlib import Path
 
 import torch
+from deltawam_common.hub import check_state_dict, resolve_file
 
 from deltatok.backbone import DinoBackbone
 from deltatok.configuration import DeltaTokConfig, RGBHeadConfig
-from deltatok.hub import check_state_dict, resolve_file
 from deltatok.modeling_deltatok import DeltaTok
 from deltatok.modeling_rgb_head import RGBHead
 

@@ -24,6 +24,7 @@ from typing import Self
 
 import torch
 import torch.nn.functional as F
+from deltawam_common.hub import follow_umask
 from torch import nn
 from torch.utils.data import Dataset
 from transformers import DINOv3ViTModel
@@ -32,7 +33,6 @@ from deltatok.backbone import load_vit, normalise, random_vit
 from deltatok.configuration import BackboneConfig
 from deltatok.data import PairConfig, make_pairs
 from deltatok.engine import LoopConfig, TrainingRun, begin_run
-from deltatok.hub import follow_umask
 
 
 @dataclass

@@ -9,8 +9,8 @@ Camera embeddings and the last language layer are zero-initialised: at init Delt
 from pathlib import Path
 
 import torch
-from deltatok.hub import PretrainedMixin, check_state_dict
 from deltatok.official import read_official
+from deltawam_common.hub import PretrainedMixin, check_state_dict
 from torch import nn
 
 from deltaworld.configuration import DeltaWorldConfig

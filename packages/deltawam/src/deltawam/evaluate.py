@@ -29,7 +29,7 @@ from typing import Annotated, Literal
 
 import numpy as np
 import tyro
-from deltatok.hub import CONFIG_NAME, WEIGHTS_NAME, resolve_file
+from deltawam_common.hub import CONFIG_NAME, WEIGHTS_NAME, resolve_file
 
 HEADLINE_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10")  # LIBERO average = their mean
 SIM_FPS = 20.0  # LIBERO and the built-in task step at 20 Hz

@@ -159,7 +159,7 @@ def film_parameters(config: WAMConfig) -> int:
 def info(config: InfoConfig) -> dict[str, Any]:
     wam = config.model
     if config.checkpoint:
-        from deltatok.hub import resolve_file
+        from deltawam_common.hub import resolve_file
 
         wam = WAMConfig.load(resolve_file(config.checkpoint, CONFIG_NAME))
     counts = count(wam)

@@ -35,20 +35,26 @@ from typing import Any
 import numpy as np
 import torch
 from action_dit import ActionDiT, MemoryCache, MemoryPart
-from deltatok.hub import follow_umask, resolve_file
 from deltatok.official import load_tokenizer
 from deltawam_common.files import load_safetensors
+from deltawam_common.hub import (
+    CONFIG_NAME,
+    WEIGHTS_NAME,
+    PretrainedMixin,
+    check_state_dict,
+    follow_umask,
+    resolve_file,
+)
 from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
 from deltaworld.language import TextEncoder, build_tiny_text_encoder
 from deltaworld.pipeline import init_world, read_pipeline
 from deltaworld.rollout import rollout as world_rollout
-from safetensors.torch import save_file
 from torch import nn
 
 from deltatok import BackboneConfig, DeltaTok, DeltaTokConfig, DinoBackbone
 from deltawam.config import CONDITIONINGS, TINY_TEXT, WAMConfig
 
-CONFIG_NAME, WEIGHTS_NAME, STATS_NAME, VERSIONS_NAME = "config.json", "model.safetensors", "stats.json", "versions.json"
+STATS_NAME, VERSIONS_NAME = "stats.json", "versions.json"
 TOKENIZER_DIR = "tokenizer"  # a checkpoint's own copy of a tokenizer that has no hub id (random or a local folder)
 SAVED_PREFIXES = ("world.", "dit.", "history_gate", "normalizer.")  # what a checkpoint holds: every trained part
 # Fields that only change how the trained model is used, so from_pretrained(..., field=value) may set them.
@@ -158,9 +164,11 @@ class Normalizer(nn.Module):
         return (actions + 1) / 2 * self.action_range() + self.action_min
 
 
-class DeltaWAM(nn.Module):
+class DeltaWAM(nn.Module, PretrainedMixin):
     """The policy. `DeltaWAM(config)` builds every part from its source (hub ids, folders, or random weights);
     `DeltaWAM.from_pretrained(folder_or_hub_id)` loads a trained one."""
+
+    config_class = WAMConfig
 
     def __init__(self, config: WAMConfig, *, load_world: bool = True, text_encoder: nn.Module | None = None):
         """`load_world=False` starts DeltaWorld from random weights (its trained ones are about to be loaded).
@@ -514,64 +522,39 @@ class DeltaWAM(nn.Module):
     def trained_state(self) -> dict[str, torch.Tensor]:
         return {k: v for k, v in self.state_dict().items() if k.startswith(SAVED_PREFIXES)}
 
-    def save_pretrained(self, folder: str | Path) -> Path:
-        """config.json (resolved) + model.safetensors (DeltaWorld, DiT, gate, statistics) + stats.json +
-        versions.json (+ tokenizer/ when the tokenizer has no hub id: random, or a local folder), written into a
-        temporary folder that replaces `folder` whole."""
-        folder = Path(folder)
-        folder.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}."))
-        try:
-            state = {k: v.detach().contiguous().cpu() for k, v in self.trained_state().items()}
-            save_file(state, tmp / WEIGHTS_NAME, metadata={"format": "pt"})
-            self.config.save(tmp / CONFIG_NAME)
-            (tmp / STATS_NAME).write_text(json.dumps(self.normalizer.stats(), indent=2) + "\n")
-            (tmp / VERSIONS_NAME).write_text(json.dumps(versions(), indent=2) + "\n")
-            if not self.config.tokenizer or Path(self.config.tokenizer).exists():  # no hub id: keep a copy
-                self.tokenizer.save_pretrained(tmp / TOKENIZER_DIR)
-            follow_umask(tmp)
-            old = None
-            if folder.exists():
-                old = folder.parent / f".{folder.name}.old-{os.getpid()}"
-                os.replace(folder, old)
-            os.replace(tmp, folder)
-            if old is not None:
-                shutil.rmtree(old, ignore_errors=True)
-        finally:
-            if tmp.exists():
-                shutil.rmtree(tmp, ignore_errors=True)
-        return folder
+    state_to_save = trained_state  # the frozen backbone, tokenizer and text encoder are loaded from their sources
+
+    def _save_pretrained(self, save_directory: Path) -> None:
+        """config.json (resolved) + model.safetensors (DeltaWorld, DiT, gate, statistics), and stats.json +
+        versions.json (+ tokenizer/ when the tokenizer has no hub id: random, or a local folder)."""
+        super()._save_pretrained(save_directory)
+        (save_directory / STATS_NAME).write_text(json.dumps(self.normalizer.stats(), indent=2) + "\n")
+        (save_directory / VERSIONS_NAME).write_text(json.dumps(versions(), indent=2) + "\n")
+        if not self.config.tokenizer or Path(self.config.tokenizer).exists():  # no hub id: keep a copy
+            self.tokenizer.save_pretrained(save_directory / TOKENIZER_DIR)
 
     def load_trained_state(self, state: Mapping[str, torch.Tensor], source: str) -> None:
-        own = self.trained_state()
-        missing, unexpected = sorted(set(own) - set(state)), sorted(set(state) - set(own))
-        shapes = [
-            f"{k}: {tuple(state[k].shape)} vs {tuple(v.shape)}"
-            for k, v in own.items()
-            if k in state and state[k].shape != v.shape
-        ]
-        if missing or unexpected or shapes:
-            raise ValueError(
-                f"{source} does not match this DeltaWAM: missing {missing[:8]}, unexpected "
-                f"{unexpected[:8]}, shapes {shapes[:8]}"
-            )
+        check_state_dict(self, state, source, expected=self.trained_state())
         self.load_state_dict(dict(state), strict=False)
 
     @classmethod
-    def from_pretrained(cls, name_or_path: str | Path, device: str | torch.device = "cpu", **overrides: Any):
+    def _from_pretrained(cls, *, model_id: str, device: str | torch.device = "cpu", revision: str | None = None,
+                         cache_dir: Any = None, force_download: bool = False, local_files_only: bool = False,
+                         token: Any = None, **overrides: Any) -> "DeltaWAM":  # fmt: skip
         """A trained policy from a save_pretrained folder or hub id. `overrides`: runtime fields (conditioning,
         future_steps, flow_steps, execute, ensemble_decay, ensemble) or any other WAMConfig field that leaves the
         trained weights' shapes as they are (e.g. backbone=BackboneConfig(...) pointing at a local copy)."""
-        config = WAMConfig.load(resolve_file(name_or_path, CONFIG_NAME))
-        bundled = bundled_tokenizer(name_or_path)
+        hub = dict(revision=revision, cache_dir=cache_dir, force_download=force_download,
+                   local_files_only=local_files_only, token=token)  # fmt: skip
+        config = WAMConfig.load(resolve_file(model_id, CONFIG_NAME, **hub))
+        bundled = bundled_tokenizer(model_id)
         if bundled is not None:
             config = dataclasses.replace(config, tokenizer=bundled)
         runtime = {k: overrides.pop(k) for k in list(overrides) if k in RUNTIME_FIELDS}
         if overrides:
             config = dataclasses.replace(config, **overrides)
         model = cls(config, load_world=False)
-        state = load_safetensors(resolve_file(name_or_path, WEIGHTS_NAME))
-        model.load_trained_state(state, str(name_or_path))
+        model.load_trained_state(load_safetensors(resolve_file(model_id, WEIGHTS_NAME, **hub)), model_id)
         if runtime:
             model.configure(**runtime)
         return model.to(device).eval()

@@ -21,8 +21,8 @@ from typing import Self
 import numpy as np
 import torch
 from deltatok.engine import Checkpointer, JsonlLogger, adamw, init_processes, seed_everything, warmup_constant
-from deltatok.hub import atomic_write
 from deltatok.train import ResumableSampler
+from deltawam_common.hub import atomic_write
 from torch import nn
 from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm

@@ -1,0 +1,164 @@
+"""Checkpoints as Hugging Face folders (config.json + model.safetensors) on huggingface_hub's `ModelHubMixin`: one
+`save_pretrained` / `from_pretrained` / `push_to_hub` for every model of the house. A folder is written aside and
+swapped in whole, so a crash leaves the old checkpoint or the new one, never a mix of both. Nothing is unpickled."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import tempfile
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, ClassVar, Self
+
+from huggingface_hub import ModelHubMixin
+
+from deltawam_common.files import load_safetensors, read_json
+
+WEIGHTS_NAME, CONFIG_NAME = "model.safetensors", "config.json"
+_HUB_ID = re.compile(r"^[A-Za-z0-9][\w.\-]*/[\w.\-]+$")
+
+
+def follow_umask(path: str | Path) -> None:
+    """Give a file, or a folder and everything in it, the modes a plain `open` / `mkdir` would have (0644 / 0755
+    under umask 022): what `mkstemp` and `mkdtemp` make is private (0600 / 0700), and it keeps that mode when it is
+    renamed into place."""
+    mask = os.umask(0)
+    os.umask(mask)
+    path = Path(path)
+    for p in [path, *path.rglob("*")] if path.is_dir() else [path]:
+        if not p.is_symlink():
+            os.chmod(p, (0o777 if p.is_dir() else 0o666) & ~mask)
+
+
+def atomic_write(path: str | Path, write: Callable[[str], Any]) -> None:
+    """Call `write(tmp_path)` and move the result into place, so `path` is never half-written."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(tmp)
+        follow_umask(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+@contextmanager
+def replaced_folder(folder: str | Path) -> Iterator[Path]:
+    """Yields an empty folder beside `folder`; when the block ends without an error it replaces `folder` whole."""
+    folder = Path(folder)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}."))
+    try:
+        yield tmp
+        follow_umask(tmp)
+        old = None
+        if folder.exists():
+            old = folder.parent / f".{folder.name}.old-{os.getpid()}"
+            os.replace(folder, old)
+        os.replace(tmp, folder)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def resolve_file(name_or_path: str | Path, filename: str, **hub: Any) -> Path:
+    """A file of a local folder, or of a hub repo through `hf_hub_download` (`hub`: its revision, cache_dir, token,
+    force_download, local_files_only), with an error that says which and what to do."""
+    folder = Path(name_or_path).expanduser()
+    text = str(name_or_path)
+    if folder.is_dir():
+        if not (folder / filename).is_file():
+            raise FileNotFoundError(f"{folder} has no {filename}")
+        return folder / filename
+    if folder.exists() or not _HUB_ID.match(text) or text.startswith((".", "/", "~")):
+        raise FileNotFoundError(f"{text!r} is not a checkpoint folder (one with {filename}) nor a hub id")
+    from huggingface_hub import hf_hub_download
+
+    try:
+        return Path(hf_hub_download(text, filename, **hub))
+    except Exception as err:
+        raise OSError(
+            f"could not get {filename} of '{text}': not a local folder, and the hub is unreachable or the repo does "
+            f"not exist ({type(err).__name__}: {err}). Pass a local folder that holds {filename}."
+        ) from err
+
+
+def check_state_dict(model: Any, state: Mapping[str, Any], source: str, expected: Mapping[str, Any] | None = None):
+    """Fail naming every missing, unexpected or mis-shaped key of `state` against `expected` (the model's whole
+    state_dict unless given)."""
+    own = model.state_dict() if expected is None else expected
+    missing = sorted(set(own) - set(state))
+    unexpected = sorted(set(state) - set(own))
+    shapes = [f"{k}: {tuple(state[k].shape)} vs {tuple(v.shape)}" for k, v in own.items()
+              if k in state and state[k].shape != v.shape]  # fmt: skip
+    if missing or unexpected or shapes:
+        lines = [f"{source} does not match {type(model).__name__}:"]
+        for label, items in (("missing", missing), ("unexpected", unexpected), ("shape (file vs model)", shapes)):
+            if items:
+                more = " ..." if len(items) > 12 else ""
+                lines.append(f"  {label} ({len(items)}): " + ", ".join(items[:12]) + more)
+        raise ValueError("\n".join(lines))
+
+
+class PretrainedMixin(ModelHubMixin):
+    """For an nn.Module built from one `config_class` dataclass (with `to_dict` / `from_dict`). Subclasses that save
+    more than their weights and config extend `_save_pretrained` / `_from_pretrained`, as ModelHubMixin intends."""
+
+    config_class: ClassVar[type]
+
+    def save_pretrained(self, save_directory: str | Path, *, repo_id: str | None = None, push_to_hub: bool = False,
+                        **push_kwargs: Any) -> Path:  # fmt: skip
+        """Writes the folder aside and swaps it in; `push_to_hub` then uploads it (ModelHubMixin.push_to_hub)."""
+        folder = Path(save_directory)
+        push_kwargs.pop("config", None)  # ModelHubMixin.push_to_hub passes its own; ours is self.config
+        push_kwargs.pop("model_card_kwargs", None)
+        with replaced_folder(folder) as tmp:
+            self._save_pretrained(tmp)
+        if push_to_hub:
+            self.push_to_hub(repo_id or folder.name, **push_kwargs)
+        return folder
+
+    def _save_pretrained(self, save_directory: Path) -> None:
+        from safetensors.torch import save_file
+
+        state = {k: v.detach().contiguous().cpu() for k, v in self.state_to_save().items()}
+        save_file(state, str(save_directory / WEIGHTS_NAME), metadata={"format": "pt"})
+        (save_directory / CONFIG_NAME).write_text(json.dumps(self.config.to_dict(), indent=2) + "\n")
+
+    def state_to_save(self) -> Mapping[str, Any]:
+        return self.state_dict()
+
+    @classmethod
+    def from_pretrained(cls, pretrained_model_name_or_path: str | Path, *, force_download: bool = False,
+                        token: str | bool | None = None, cache_dir: str | Path | None = None,
+                        local_files_only: bool = False, revision: str | None = None,
+                        **model_kwargs: Any) -> Self:  # fmt: skip
+        """A model from a save_pretrained folder or hub id, in eval mode. The config is read by the class's own
+        `from_dict`, which refuses unknown fields and builds nested configs (ModelHubMixin's reading would drop the
+        first and leave the second as dicts)."""
+        return cls._from_pretrained(model_id=str(pretrained_model_name_or_path), revision=revision,
+                                    cache_dir=cache_dir, force_download=force_download,
+                                    local_files_only=local_files_only, token=token, **model_kwargs)  # fmt: skip
+
+    @classmethod
+    def _from_pretrained(cls, *, model_id: str, map_location: str = "cpu", **hub: Any) -> Self:
+        config = cls.config_class.from_dict(read_json(resolve_file(model_id, CONFIG_NAME, **hub)))
+        model = cls.for_loading(config)
+        state = load_safetensors(resolve_file(model_id, WEIGHTS_NAME, **hub), device=str(map_location))
+        check_state_dict(model, state, model_id)
+        model.load_state_dict(state)
+        return model.eval()
+
+    @classmethod
+    def for_loading(cls, config: Any) -> Self:
+        """The model whose weights are about to be loaded (a subclass may skip initialising them)."""
+        return cls(config)
