@@ -12,6 +12,7 @@ from deltatok.engine import Checkpointer, warmup_constant
 from deltatok.evaluate import EvalConfig, evaluate
 from deltatok.train import TrainConfig, log_cosh, train
 from safetensors.torch import load_file
+from torch import nn
 
 
 def tiny_run(source, out, steps, **overrides) -> TrainConfig:
@@ -205,3 +206,45 @@ def test_init_from_saved_or_official_weights(tmp_path):
         assert all(
             torch.equal(a, b) for a, b in zip(model.state_dict().values(), source.state_dict().values(), strict=True)
         )
+
+
+class Regression(torch.utils.data.Dataset):
+    """Sample i: a fixed random input and its target; the same data whatever the batch layout."""
+
+    def __init__(self, n: int):
+        g = torch.Generator().manual_seed(0)
+        self.x, self.y = torch.randn(n, 6, generator=g), torch.randn(n, 2, generator=g)
+
+    def __len__(self) -> int:
+        return len(self.x)
+
+    def __getitem__(self, i: int) -> dict:
+        return {"x": self.x[i], "y": self.y[i]}
+
+
+def run_steps(tmp_path, name: str, batch_size: int, grad_accum: int) -> tuple[nn.Module, list[float]]:
+    from deltatok.engine import LoopConfig, TrainingRun, begin_run
+
+    config = LoopConfig(out=str(tmp_path / name), steps=3, batch_size=batch_size, grad_accum=grad_accum, lr=1e-2,
+                        warmup_steps=1, grad_clip=1.0, bf16=False, num_workers=0, device="cpu")  # fmt: skip
+    procs = begin_run(config)
+    model = nn.Sequential(nn.Linear(6, 16), nn.Tanh(), nn.Linear(16, 2))
+    run = TrainingRun(config, procs, model)
+    norms = []
+    for _, batch in run.steps(run.loader(Regression(run.num_samples))):
+        loss = ((run.net(batch["x"]) - batch["y"]) ** 2).mean()
+        grad_norm = run.update(loss)
+        if grad_norm is not None:
+            norms.append(grad_norm.item())
+    return model, norms
+
+
+def test_accumulating_k_micro_batches_is_one_batch_k_times_larger(tmp_path):
+    whole, whole_norms = run_steps(tmp_path, "whole", batch_size=8, grad_accum=1)
+    split, split_norms = run_steps(tmp_path, "split", batch_size=2, grad_accum=4)
+    assert len(split_norms) == 3  # one optimiser step per 4 micro-batches
+    assert split_norms == pytest.approx(whole_norms, rel=1e-5)  # the same gradients, clipped alike
+    for a, b in zip(whole.parameters(), split.parameters(), strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+    fresh, _ = run_steps(tmp_path, "other", batch_size=8, grad_accum=2)  # twice the data per step: another result
+    assert not torch.allclose(fresh[0].weight, whole[0].weight)

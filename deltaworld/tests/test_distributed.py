@@ -24,7 +24,7 @@ RANK_SCRIPT = textwrap.dedent(
 
     models = []
     distribute = engine.distribute
-    engine.distribute = lambda model, procs: (models.append(model), distribute(model, procs))[1]
+    engine.distribute = lambda model, procs, *args: (models.append(model), distribute(model, procs, *args))[1]
     config, run = parse(sys.argv[1:])
     run(config)
     rank = os.environ["RANK"]

@@ -5,6 +5,7 @@ Runs single-process, or under `torchrun` / `accelerate launch` unchanged: both s
 the model is then wrapped in DDP.
 """
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -19,6 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 import torch.distributed as dist
+from deltawam_common.checks import require_positive
 from deltawam_common.hub import atomic_write, check_state_dict
 from safetensors.torch import load_file, save_file
 from torch import nn
@@ -52,11 +54,11 @@ def init_processes(device: str = "auto") -> Processes:
     return Processes(rank, world, local, dev)
 
 
-def distribute(model: nn.Module, procs: Processes) -> nn.Module:
+def distribute(model: nn.Module, procs: Processes, find_unused_parameters: bool = False) -> nn.Module:
     if procs.world_size == 1:
         return model
     ids = [procs.device.index] if procs.device.type == "cuda" else None
-    return nn.parallel.DistributedDataParallel(model, device_ids=ids)
+    return nn.parallel.DistributedDataParallel(model, device_ids=ids, find_unused_parameters=find_unused_parameters)
 
 
 def seed_everything(seed: int) -> None:
@@ -220,7 +222,8 @@ class LoopConfig:
     init: str | None = None  # None: from scratch; else weights to start from (the command says which kinds)
     out: str = "runs/train"
     steps: int = 1000
-    batch_size: int = 32  # per process
+    batch_size: int = 32  # samples per process per micro-batch
+    grad_accum: int = 1  # micro-batches per optimiser step: a step sees batch_size x grad_accum x processes samples
     lr: float = 1e-4
     weight_decay: float = 0.0
     warmup_steps: int = 5000  # linear warm-up, then constant
@@ -233,6 +236,9 @@ class LoopConfig:
     resume: bool = False  # continue from out/checkpoints/latest: weights, optimiser, schedule, RNG, data position
     device: str = "auto"
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        require_positive(self, "steps", "batch_size", "grad_accum", "lr", "log_every", "save_every")
 
 
 def begin_run(config: LoopConfig) -> Processes:
@@ -247,52 +253,75 @@ def begin_run(config: LoopConfig) -> Processes:
 
 
 class TrainingRun:
-    """The loop every training command runs: AdamW (decay on linear weights), warm-up then constant rate, exact
-    `--resume` from the latest checkpoint, DDP, bf16 autocast, tqdm, JSONL metrics every `log_every` steps and atomic
-    checkpoints every `save_every` steps (and at the end).
+    """The loop every training command runs: AdamW (decay on linear weights), warm-up then constant rate, gradient
+    accumulation, clipping, exact `--resume` from the latest checkpoint, DDP, bf16 autocast, tqdm, JSONL metrics every
+    `log_every` steps and atomic checkpoints every `save_every` steps (and at the end).
 
         run = TrainingRun(config, procs, model)
-        for step, batch in run.steps(run.loader(data)):
+        for step, batch in run.steps(run.loader(data)):  # each micro-batch, with the optimiser step it belongs to
             with run.autocast:
                 loss = ...  # through run.net, so that gradients are all-reduced
-            grad_norm = run.update(loss)
-            if run.log_due(step + 1):
+            grad_norm = run.update(loss)  # the optimiser steps after the step's last micro-batch
+            if run.log_due(step + 1):  # at a step's last micro-batch; the figures are that micro-batch's (nanoGPT's)
                 run.log(step + 1, "pairs", loss=loss.item(), grad_norm=grad_norm.item())
             run.save_if_due(step + 1, model.config.to_dict())
+
+    `checkpointed` is the module a checkpoint holds (default: `model`), e.g. a view of only its trained parts.
     """
 
-    def __init__(self, config: LoopConfig, procs: Processes, model: nn.Module):
+    def __init__(self, config: LoopConfig, procs: Processes, model: nn.Module, checkpointed: nn.Module | None = None,
+                 find_unused_parameters: bool = False):  # fmt: skip
         self.config, self.procs, self.model = config, procs, model
+        self.checkpointed = model if checkpointed is None else checkpointed
         self.out = Path(config.out)
         self.optimizer = adamw(model, config.lr, config.weight_decay)
         self.scheduler = warmup_constant(self.optimizer, config.warmup_steps, config.steps, config.cooldown_steps)
         self.checkpoints = Checkpointer(self.out)
-        self.start = self.checkpoints.load(model, self.optimizer, self.scheduler)["step"] if config.resume else 0
-        self.net = distribute(model, procs)
+        self.start = 0
+        if config.resume:
+            self.start = self.checkpoints.load(self.checkpointed, self.optimizer, self.scheduler)["step"]
+        self.net = distribute(model, procs, find_unused_parameters)
         self.metrics = JsonlLogger(self.out / "metrics.jsonl", procs.is_main, self.start)
         self.autocast = torch.autocast(procs.device.type, torch.bfloat16, enabled=config.bf16)
         self.bar: tqdm | None = None
         self.tick = time.perf_counter()
+        self.micro = 0  # index of the current micro-batch in the whole run (= the step without accumulation)
+        self.last_micro = True  # the current micro-batch is its step's last: the optimiser steps after it
+
+    @property
+    def num_samples(self) -> int:
+        """Samples the whole run draws, over every process: the length its dataset must have."""
+        c = self.config
+        return c.steps * c.batch_size * c.grad_accum * self.procs.world_size
 
     def loader(self, data: Dataset, **kwargs: Any) -> DataLoader:
-        """This process's batches of the steps still to run. The loader has its own generator: it would otherwise draw
-        from the global RNG and shift it on every resume."""
-        c, p = self.config, self.procs
-        sampler = ResumableSampler(self.start, c.steps, c.batch_size, p.rank, p.world_size)
+        """This process's micro-batches of the steps still to run. The loader has its own generator: it would
+        otherwise draw from the global RNG and shift it on every resume."""
+        c, p, k = self.config, self.procs, self.config.grad_accum
+        sampler = ResumableSampler(self.start * k, c.steps * k, c.batch_size, p.rank, p.world_size)
         generator = torch.Generator().manual_seed(c.seed)
         return DataLoader(data, c.batch_size, sampler=sampler, num_workers=c.num_workers, generator=generator, **kwargs)
 
     def steps(self, loader: DataLoader) -> Iterator[tuple[int, Any]]:
-        """(step, batch) for steps [start, steps), with a progress bar on the main process."""
-        c = self.config
-        self.bar = tqdm(zip(range(self.start, c.steps), loader, strict=False), total=c.steps, initial=self.start,
-                        disable=not self.procs.is_main)  # fmt: skip
+        """(step, micro-batch) for steps [start, steps), `grad_accum` micro-batches per step, with a progress bar on
+        the main process. Under DDP, gradients are all-reduced on each step's last micro-batch only."""
+        c, k = self.config, self.config.grad_accum
+        self.bar = tqdm(total=c.steps, initial=self.start, disable=not self.procs.is_main)
         self.tick = time.perf_counter()
-        yield from self.bar
+        for micro, batch in zip(range(self.start * k, c.steps * k), loader, strict=False):
+            self.micro, self.last_micro = micro, micro % k == k - 1
+            with contextlib.nullcontext() if self.last_micro or self.net is self.model else self.net.no_sync():
+                yield micro // k, batch
+            if self.last_micro:
+                self.bar.update(1)
+        self.bar.close()
 
-    def update(self, loss: torch.Tensor) -> torch.Tensor:
-        """Backward, gradient clipping (`grad_clip` > 0), optimiser and schedule step; returns the gradient norm."""
-        loss.backward()
+    def update(self, loss: torch.Tensor) -> torch.Tensor | None:
+        """Backward of this micro-batch's share; after a step's last micro-batch, gradient clipping (`grad_clip` > 0),
+        optimiser and schedule step. Returns the gradient norm then, None before."""
+        (loss / self.config.grad_accum).backward()
+        if not self.last_micro:
+            return None
         clip = self.config.grad_clip if self.config.grad_clip > 0 else float("inf")
         grad_norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), clip)
         self.optimizer.step()
@@ -301,13 +330,13 @@ class TrainingRun:
         return grad_norm
 
     def log_due(self, done: int) -> bool:
-        return done % self.config.log_every == 0 or done == self.config.steps
+        return self.last_micro and (done % self.config.log_every == 0 or done == self.config.steps)
 
     def log(self, done: int, unit: str, show: tuple[str, ...] = ("loss",), **values: Any) -> None:
         """One metrics record after `done` steps: `values`, the learning rate, the number of processes and the rate in
         `unit`s (samples) per second over the steps since the last record; `show` are put on the progress bar."""
         c = self.config
-        rate = c.log_every * c.batch_size * self.procs.world_size / (time.perf_counter() - self.tick)
+        rate = c.log_every * c.batch_size * c.grad_accum * self.procs.world_size / (time.perf_counter() - self.tick)
         self.metrics.log(step=done, **values, lr=self.scheduler.get_last_lr()[0], processes=self.procs.world_size,
                          **{f"{unit}_per_s": rate})  # fmt: skip
         if self.bar is not None:
@@ -318,7 +347,7 @@ class TrainingRun:
         """A checkpoint every `save_every` steps and at the last step (main process only); the whole training state
         and the resolved command config go with it."""
         c = self.config
-        if not self.procs.is_main or not (done % c.save_every == 0 or done == c.steps):
+        if not (self.procs.is_main and self.last_micro and (done % c.save_every == 0 or done == c.steps)):
             return None
         extra = {"train": dataclasses.asdict(c)}
-        return self.checkpoints.save(done, self.model, model_config, self.optimizer, self.scheduler, extra)
+        return self.checkpoints.save(done, self.checkpointed, model_config, self.optimizer, self.scheduler, extra)

@@ -20,19 +20,21 @@ import os
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Self
+from typing import TYPE_CHECKING, Self
 
 import torch
 import torch.nn.functional as F
 from deltawam_common.hub import follow_umask
 from torch import nn
 from torch.utils.data import Dataset
-from transformers import DINOv3ViTModel
 
 from deltatok.backbone import load_vit, normalise, random_vit
 from deltatok.configuration import BackboneConfig
 from deltatok.data import PairConfig, make_pairs
 from deltatok.engine import LoopConfig, TrainingRun, begin_run
+
+if TYPE_CHECKING:
+    from transformers import DINOv3ViTModel
 
 
 @dataclass
@@ -63,6 +65,7 @@ class PretrainConfig(LoopConfig):
     bf16: bool = False
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if not 0 <= self.mask_ratio < 1:
             raise ValueError(f"mask_ratio must be in [0, 1), got {self.mask_ratio}")
         if self.visible_weight < 0 or (self.mask_ratio == 0 and self.visible_weight == 0):
@@ -89,7 +92,7 @@ class MaskedImageModel(nn.Module):
     """The ViT and its pixel head; the forward pass is the loss of uint8 images (B, 3, H, W), with a mask per image
     drawn from the global generator."""
 
-    def __init__(self, vit: DINOv3ViTModel, config: PretrainConfig):
+    def __init__(self, vit: "DINOv3ViTModel", config: PretrainConfig):
         super().__init__()
         self.vit, self.config = vit, config
         self.patch = int(vit.config.patch_size)
@@ -147,7 +150,7 @@ def pretrain(config: PretrainConfig, data: Dataset | None = None) -> Path:
     model = MaskedImageModel(vit, config).to(procs.device)
     run = TrainingRun(config, procs, model)
     if data is None:
-        data = make_pairs(config.data, length=config.steps * config.batch_size * procs.world_size)
+        data = make_pairs(config.data, length=run.num_samples)
 
     model.train()
     for step, batch in run.steps(run.loader(data)):

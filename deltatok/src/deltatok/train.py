@@ -73,7 +73,7 @@ def train(config: TrainConfig) -> Path:
         raise ValueError(f"tokenizer width {model.config.hidden_size} != backbone width {backbone.hidden_size}")
     run = TrainingRun(config, procs, model)
     forward = torch.compile(run.net) if config.compile else run.net
-    data = make_pairs(config.data, length=config.steps * config.batch_size * procs.world_size)
+    data = make_pairs(config.data, length=run.num_samples)
 
     model.train()
     for step, batch in run.steps(run.loader(data)):

@@ -42,6 +42,7 @@ class TrainRGBConfig(LoopConfig):
     eval_batch: int = 8
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.data.resolution != self.model.image_size:
             raise ValueError(
                 f"--data.resolution {self.data.resolution} must equal --model.image-size {self.model.image_size}: the "
@@ -87,7 +88,7 @@ def train_rgb(config: TrainRGBConfig) -> Path:
     backbone = DinoBackbone.from_config(config.backbone).to(procs.device)
     head = init_head(config).reads_from(backbone)
     run = TrainingRun(config, procs, head)
-    data = make_pairs(config.data, length=config.steps * config.batch_size * procs.world_size)
+    data = make_pairs(config.data, length=run.num_samples)
     grid = backbone.grid(config.data.resolution, config.data.resolution)
 
     head.train()

@@ -78,13 +78,14 @@ class FinetuneConfig(TrainConfig):
     @classmethod
     def paper(cls) -> Self:
         """DeltaWAM's LIBERO adaptation: official Kinetics weights, 2 views, 10 frames at 512, gaps (1/20, 1/3) s,
-        crop (0.8, 1), no flip, T5-base instructions, lr 1e-4, 1k warm-up, clip 0.5, 50k steps."""
+        crop (0.8, 1), no flip, T5-base instructions, lr 1e-4, 1k warm-up, clip 0.5, 50k steps, 32 clips per GPU x
+        32 micro-batches per step (the paper's Table of training hyperparameters)."""
         return cls(
             data=ClipConfig(num_frames=10, gap_s=(1 / 20, 1 / 3), crop_scale=(0.8, 1.0), flip=False),
             model=DeltaWorldConfig.paper(),
             text=TextEncoderConfig.paper(),
             init=DELTAWORLD_KINETICS,
-            steps=50_000, batch_size=2, warmup_steps=1000, grad_clip=0.5,
+            steps=50_000, batch_size=32, grad_accum=32, warmup_steps=1000, grad_clip=0.5,
         )  # fmt: skip
 
     @classmethod
@@ -143,7 +144,7 @@ def train(config: TrainConfig) -> Path:
         raise ValueError(f"text encoder width {texts.dim} != --model.text-dim {config.model.text_dim}: they must match")
     model = init_world(config.init, config.model).to(procs.device).train()
     run = TrainingRun(config, procs, model)
-    data = make_dataset(config, backbone, tokenizer, procs, config.steps * config.batch_size * procs.world_size)
+    data = make_dataset(config, backbone, tokenizer, procs, run.num_samples)
 
     for step, batch in run.steps(run.loader(data, drop_last=True)):
         tokens = batch_tokens(batch, backbone, tokenizer, procs.device)
@@ -151,8 +152,8 @@ def train(config: TrainConfig) -> Path:
         text = None
         if texts is not None:
             text = tuple(x.to(procs.device) for x in texts(list(batch["instruction"])))
-        # Query noise is a function of (seed, step, rank) alone, so a resumed run draws exactly what it would have.
-        noise_rng = torch.Generator(procs.device).manual_seed(hash((config.seed, step, procs.rank)) % 2**62)
+        # Query noise is a function of (seed, micro-batch, rank) alone: a resumed run draws exactly what it would have.
+        noise_rng = torch.Generator(procs.device).manual_seed(hash((config.seed, run.micro, procs.rank)) % 2**62)
         with run.autocast:
             result = bom_loss(model, tokens, times, text, config.num_candidates, config.candidate_chunk,
                               config.loss_beta, net=run.net, generator=noise_rng)  # fmt: skip

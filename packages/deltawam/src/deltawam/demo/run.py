@@ -183,6 +183,7 @@ def world_stage(cfg: DemoConfig, paths: Paths, model) -> Path:
         out=str(paths.world),
         steps=cfg.world_steps,
         batch_size=cfg.world_batch,
+        grad_accum=1,
         lr=cfg.world_lr,
         weight_decay=0.01,
         num_candidates=cfg.world_candidates,

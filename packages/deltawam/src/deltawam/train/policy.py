@@ -4,38 +4,35 @@ Per sample: the context tokens go through ONE batched DeltaWorld rollout of K = 
 MSE against the tokens of the true future) conditions the DiT with probability 0.5, a random branch otherwise; the loss
 is action_dit's flow matching on the normalised chunk (`DeltaWAM.loss`). Data: one or more LeRobot datasets, drawn
 source-first (suite-balanced) by a pure function of (seed, sample index), so that `--resume` sees the very batches the
-uninterrupted run would have. bf16 autocast, gradient accumulation, clipping, JSONL metrics, atomic checkpoints with
-the whole training state (deltatok.engine), torchrun / accelerate data-parallel. The policy is written as a
+uninterrupted run would have. The loop is deltatok.engine's TrainingRun, as for every trainer of the house: bf16
+autocast, gradient accumulation, clipping, JSONL metrics, atomic checkpoints with the whole training state, torchrun /
+accelerate data-parallel. The policy is written as a
 save_pretrained folder under `<out>/model` at every checkpoint and at the end.
 """
 
-import contextlib
 import dataclasses
 import json
-import math
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Self
 
 import numpy as np
 import torch
-from deltatok.engine import Checkpointer, JsonlLogger, adamw, init_processes, seed_everything, warmup_constant
-from deltatok.train import ResumableSampler
+from deltatok.engine import LoopConfig, TrainingRun, begin_run
 from deltawam_common.hub import atomic_write
 from torch import nn
-from torch.utils.data import DataLoader, Dataset
-from tqdm import tqdm
+from torch.utils.data import Dataset
 
 from deltawam.config import WAMConfig
 from deltawam.data.cache import cache_for
 from deltawam.data.layout import SampleLayout
 from deltawam.data.samples import PolicySamples, open_metadata, policy_stats
-from deltawam.model import DeltaWAM, config_from_world
+from deltawam.model import DeltaWAM
+from deltawam.parts import config_from_world
 
 
 @dataclass
-class PolicyStageConfig:
+class PolicyStageConfig(LoopConfig):
     sources: list[str] = field(default_factory=list)  # LeRobot v3 datasets: local folders or hub repo ids
     model: WAMConfig = field(default_factory=WAMConfig.paper)
     world: str = ""  # a trained DeltaWorld folder (`train world` output): its weights, backbone, tokenizer, text
@@ -47,20 +44,12 @@ class PolicyStageConfig:
     lr: float = 5e-5
     weight_decay: float = 0.01
     warmup_steps: int = 500
-    cooldown_steps: int = 0  # the last steps fall linearly to a zero rate (the paper: 0, constant to the end)
     grad_clip: float = 1.0
     num_rollouts: int = 8  # DeltaWorld branches per sample (one batched rollout)
     p_oracle: float = 0.5  # probability of conditioning on the oracle branch instead of a random one
     cache: str = ""  # frame-cache root (one folder per source): anchor maps and tokens computed once, no video
     cache_dtype: str = "float16"  # dtype of the cached DINO maps
     balance_sources: bool = True  # draw the source uniformly first (suite-balanced), then a frame within it
-    bf16: bool = True
-    num_workers: int = 4
-    log_every: int = 10
-    save_every: int = 1000
-    resume: bool = False  # continue from out/checkpoints/latest: weights, optimiser, schedule, RNG, data position
-    device: str = "auto"
-    seed: int = 0
 
     @classmethod
     def paper(cls) -> Self:
@@ -161,87 +150,35 @@ def train(config: PolicyStageConfig) -> Path:
     """Returns the folder of the trained policy (`<out>/model`)."""
     if not config.sources:
         raise ValueError("no data: set --sources to one or more LeRobot datasets")
-    if config.grad_accum < 1 or config.batch_size < 1:
-        raise ValueError("batch_size and grad_accum must be >= 1")
-    procs = init_processes(config.device)
-    seed_everything(config.seed + procs.rank)
-    out = Path(config.out)
+    procs = begin_run(config)
     model = build_model(config).to(procs.device)
     model.set_stage("policy")
     wam = model.config
-    if procs.is_main:
-        resolved = dataclasses.asdict(dataclasses.replace(config, model=wam))
-        atomic_write(out / "config.json", lambda p: Path(p).write_text(json.dumps(resolved, indent=2) + "\n"))
-
-    layout = SampleLayout.of(wam)
-    datasets = open_samples(config, model, layout)
+    if procs.is_main:  # the resolved config: the model as the world folder and --init made it
+        resolved = json.dumps(dataclasses.asdict(dataclasses.replace(config, model=wam)), indent=2) + "\n"
+        atomic_write(Path(config.out) / "config.json", lambda p: Path(p).write_text(resolved))
+    datasets = open_samples(config, model, SampleLayout.of(wam))
     if not config.init:
         model.set_stats(dataset_stats(config.sources))
 
-    optimizer = adamw(model, config.lr, config.weight_decay)
-    scheduler = warmup_constant(optimizer, config.warmup_steps, config.steps, config.cooldown_steps)
-    checkpoints = Checkpointer(out)
-    saved = TrainedParts(model)
-    start = checkpoints.load(saved, optimizer, scheduler)["step"] if config.resume else 0
-    net: nn.Module = model
-    if procs.world_size > 1:
-        # a conditioning mode without the predicted tokens leaves the `summary` memory part without a gradient
-        unused = wam.conditioning != "delta_tokens" or wam.future_steps == 0
-        ids = [procs.device.index] if procs.device.type == "cuda" else None
-        net = nn.parallel.DistributedDataParallel(model, device_ids=ids, find_unused_parameters=unused)
-
-    micro = config.batch_size * config.grad_accum
-    length = config.steps * micro * procs.world_size
-    data = BalancedSamples(datasets, length, config.seed, config.balance_sources)
-    sampler = ResumableSampler(
-        start * config.grad_accum, config.steps * config.grad_accum, config.batch_size, procs.rank, procs.world_size
-    )
-    loader_rng = torch.Generator().manual_seed(config.seed)
-    loader = DataLoader(
-        data, config.batch_size, sampler=sampler, num_workers=config.num_workers, generator=loader_rng, drop_last=True
-    )
-    metrics = JsonlLogger(out / "metrics.jsonl", procs.is_main, start)
-    autocast = torch.autocast(procs.device.type, torch.bfloat16, enabled=config.bf16)
+    # a conditioning mode without the predicted tokens leaves the `summary` memory part without a gradient
+    unused = wam.conditioning != "delta_tokens" or wam.future_steps == 0
+    run = TrainingRun(config, procs, model, checkpointed=TrainedParts(model), find_unused_parameters=unused)
+    data = BalancedSamples(datasets, run.num_samples, config.seed, config.balance_sources)
 
     model.train()
-    batches = iter(loader)
-    bar = tqdm(range(start, config.steps), total=config.steps, initial=start, disable=not procs.is_main)
-    tick = time.perf_counter()
-    for step in bar:
-        totals: dict[str, float] = {}
-        for i in range(config.grad_accum):
-            batch = next(batches)
-            sync = i == config.grad_accum - 1 or procs.world_size == 1
-            with contextlib.nullcontext() if sync else net.no_sync(), autocast:
-                loss, parts = net(batch, config.num_rollouts, config.p_oracle)
-            (loss / config.grad_accum).backward()
-            for k, v in parts.items():
-                totals[k] = totals.get(k, 0.0) + v / config.grad_accum
-        grad_norm = torch.nn.utils.clip_grad_norm_(
-            [p for p in model.parameters() if p.requires_grad], config.grad_clip if config.grad_clip > 0 else math.inf
-        )
-        optimizer.step()
-        scheduler.step()
-        optimizer.zero_grad(set_to_none=True)
+    for step, batch in run.steps(run.loader(data, drop_last=True)):
+        with run.autocast:
+            loss, parts = run.net(batch, config.num_rollouts, config.p_oracle)
+        grad_norm = run.update(loss)
 
         done = step + 1
-        if done % config.log_every == 0 or done == config.steps:
-            rate = config.log_every * micro * procs.world_size / (time.perf_counter() - tick)
-            metrics.log(
-                step=done,
-                loss=totals["flow_loss"],
-                grad_norm=grad_norm.item(),
-                lr=scheduler.get_last_lr()[0],
-                history_gate=model.history_gate.item(),
-                samples_per_s=rate,
-                **{k: v for k, v in totals.items() if k != "flow_loss"},
-            )
-            bar.set_postfix(loss=f"{totals['flow_loss']:.4f}")
-            tick = time.perf_counter()
-        if procs.is_main and (done % config.save_every == 0 or done == config.steps):
-            checkpoints.save(done, saved, wam.to_dict(), optimizer, scheduler, {"train": dataclasses.asdict(config)})
-            model.save_pretrained(out / "model")
+        if run.log_due(done):
+            run.log(done, "samples", grad_norm=grad_norm.item(), history_gate=model.history_gate.item(),
+                    **{("loss" if k == "flow_loss" else k): v for k, v in parts.items()})  # fmt: skip
+        if run.save_if_due(done, wam.to_dict()) is not None:
+            model.save_pretrained(run.out / "model")
 
     if procs.world_size > 1:
         torch.distributed.barrier()
-    return out / "model"
+    return run.out / "model"

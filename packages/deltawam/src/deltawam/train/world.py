@@ -19,7 +19,7 @@ from deltaworld.train import FinetuneConfig
 from deltaworld.train import train as deltaworld_train
 
 from deltawam.config import TINY_TEXT, WAMConfig
-from deltawam.model import random_tokenizer, tiny_text_folder
+from deltawam.parts import random_tokenizer, tiny_text_folder
 
 
 @dataclass
@@ -28,7 +28,8 @@ class WorldStageConfig:
     model: WAMConfig = field(default_factory=WAMConfig.paper)  # cameras, resolution, backbone, tokenizer, world, text
     out: str = "runs/world"
     steps: int = 50_000
-    batch_size: int = 32  # clips per process (DESIGN: 32 x accum 32; deltaworld's trainer has no accumulation)
+    batch_size: int = 32  # clips per process per micro-batch
+    grad_accum: int = 32  # micro-batches per optimiser step (the paper: 32 x 32)
     lr: float = 1e-4
     weight_decay: float = 0.4
     warmup_steps: int = 1000
@@ -51,7 +52,8 @@ class WorldStageConfig:
     @classmethod
     def paper(cls) -> Self:
         """DESIGN.md section 4, stage 1 (and the official LIBERO adaptation: deltaworld-kinetics start, 2 views,
-        10 frames at 512, gaps (1/20, 1/3) s, crop (0.8, 1), T5-base): AdamW lr 1e-4, wd 0.4, warm-up 1000, clip 0.5."""
+        10 frames at 512, gaps (1/20, 1/3) s, crop (0.8, 1), T5-base): AdamW lr 1e-4, wd 0.4, warm-up 1000, clip 0.5,
+        batch 32 x accumulation 32."""
         return cls()
 
     @classmethod
@@ -60,6 +62,7 @@ class WorldStageConfig:
             model=WAMConfig.tiny(),
             steps=20,
             batch_size=4,
+            grad_accum=1,
             warmup_steps=5,
             num_candidates=8,
             candidate_chunk=8,
@@ -109,6 +112,7 @@ def finetune_config(config: WorldStageConfig) -> FinetuneConfig:
         out=str(out),
         steps=config.steps,
         batch_size=config.batch_size,
+        grad_accum=config.grad_accum,
         lr=config.lr,
         weight_decay=config.weight_decay,
         warmup_steps=config.warmup_steps,
