@@ -5,7 +5,7 @@ import json
 import torch
 from action_dit import ActionDiT, paper
 from deltawam.config import WAMConfig
-from deltawam.info import InfoConfig, count, info
+from deltawam.info import InfoConfig, count, info, parameter_counts
 from deltawam.model import DeltaWAM
 
 
@@ -24,7 +24,7 @@ def test_paper_preset_counts_match_the_published_shapes():
 
 
 def test_meta_counts_equal_a_built_model():
-    built = DeltaWAM(WAMConfig.tiny()).parameter_counts()
+    built = parameter_counts(DeltaWAM(WAMConfig.tiny()))
     assert count(WAMConfig.tiny()) == built
 
 

@@ -12,11 +12,13 @@ from pathlib import Path
 from typing import Any, Self
 
 import torch
+from deltawam_common.hub import CONFIG_NAME
 from deltaworld.configuration import T5_BASE
 from torch import nn
 
 from deltawam.config import TINY_TEXT, WAMConfig
-from deltawam.model import CONFIG_NAME, DeltaWAM, tiny_text_folder
+from deltawam.model import DeltaWAM
+from deltawam.parts import tiny_text_folder
 
 PAPER_TOTAL, PAPER_TRAINABLE = 725e6, 120.3e6
 # google-t5/t5-base, encoder side (transformers' T5Config fields), so that the count needs no download
@@ -60,11 +62,30 @@ def counting_config(config: WAMConfig) -> WAMConfig:
     return dataclasses.replace(config, backbone=backbone, tokenizer="", world="")
 
 
+def parameter_counts(model: DeltaWAM) -> dict[str, Any]:
+    """Total per part, and trainable per stage (stage 1: DeltaWorld; stage 2: the DiT + the history gate)."""
+    count = lambda m: sum(p.numel() for p in m.parameters()) if m is not None else 0  # noqa: E731
+    parts = {
+        "backbone": count(model.backbone),
+        "tokenizer": count(model.tokenizer),
+        "world": count(model.world),
+        "text": count(model.text),
+        "dit": count(model.dit),
+        "history_gate": model.history_gate.numel(),
+    }
+    return {
+        "parts": parts,
+        "total": sum(parts.values()),
+        "trainable": {"world": parts["world"], "policy": parts["dit"] + parts["history_gate"]},
+        "dit_parts": dict(model.dit.num_parameters_by_part()),
+    }
+
+
 def count(config: WAMConfig) -> dict[str, Any]:
     with torch.device("meta"):  # built here, not moved here: moving would untie T5's tied embeddings
         text = ShapeOnlyText(config.text.model, config.world_config.text_dim) if config.text.model else None
         model = DeltaWAM(counting_config(config), text_encoder=text)
-    return model.parameter_counts()
+    return parameter_counts(model)
 
 
 def millions(n: float) -> str:

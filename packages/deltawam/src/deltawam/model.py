@@ -19,152 +19,34 @@ Normalisation: the state by its mean and std, actions min-max to [-1, 1] (DESIGN
 statistics; they are buffers, saved with the weights (and as stats.json).
 """
 
-import contextlib
 import dataclasses
 import json
-import os
-import platform
-import shutil
-import tempfile
-import warnings
 from collections.abc import Mapping
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 from action_dit import ActionDiT, MemoryCache, MemoryPart
 from deltatok.official import load_tokenizer
 from deltawam_common.files import load_safetensors
-from deltawam_common.hub import (
-    CONFIG_NAME,
-    WEIGHTS_NAME,
-    PretrainedMixin,
-    check_state_dict,
-    follow_umask,
-    resolve_file,
-)
-from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
-from deltaworld.language import TextEncoder, build_tiny_text_encoder
-from deltaworld.pipeline import init_world, read_pipeline
+from deltawam_common.hub import CONFIG_NAME, WEIGHTS_NAME, PretrainedMixin, check_state_dict, resolve_file
+from deltaworld.pipeline import init_world
 from deltaworld.rollout import rollout as world_rollout
 from torch import nn
 
-from deltatok import BackboneConfig, DeltaTok, DeltaTokConfig, DinoBackbone
-from deltawam.config import CONDITIONINGS, TINY_TEXT, WAMConfig
+from deltatok import DinoBackbone
+from deltawam.config import CONDITIONINGS, WAMConfig
+from deltawam.objective import TrainingObjective
+from deltawam.parts import TOKENIZER_DIR, build_text_encoder, bundled_tokenizer, random_tokenizer, versions
+from deltawam.processing import Normalizer, fit_resolution
 
 STATS_NAME, VERSIONS_NAME = "stats.json", "versions.json"
-TOKENIZER_DIR = "tokenizer"  # a checkpoint's own copy of a tokenizer that has no hub id (random or a local folder)
 SAVED_PREFIXES = ("world.", "dit.", "history_gate", "normalizer.")  # what a checkpoint holds: every trained part
 # Fields that only change how the trained model is used, so from_pretrained(..., field=value) may set them.
 RUNTIME_FIELDS = ("conditioning", "future_steps", "flow_steps", "execute", "ensemble_decay", "ensemble")
-VERSIONED = ("deltawam", "deltatok", "deltaworld", "action-dit", "torch", "transformers", "lerobot")
 
 
-def versions() -> dict[str, str]:
-    out = {"python": platform.python_version()}
-    for name in VERSIONED:
-        with contextlib.suppress(PackageNotFoundError):
-            out[name] = version(name)
-    return out
-
-
-def tiny_text_folder(dim: int, seed: int = 0) -> Path:
-    """The tiny random T5 (deltaworld's generator), built once under $DELTAWAM_CACHE (default ~/.cache/deltawam)."""
-    root = Path(os.environ.get("DELTAWAM_CACHE", Path.home() / ".cache" / "deltawam"))
-    folder = root / f"tiny-t5-d{dim}-s{seed}"
-    if not (folder / "config.json").is_file():
-        root.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(dir=root, prefix=".tiny-t5."))
-        with torch.random.fork_rng(devices=[]):
-            build_tiny_text_encoder(tmp, d_model=dim, seed=seed)
-        follow_umask(tmp)
-        try:
-            os.replace(tmp, folder)
-        except OSError:  # another process built it first
-            shutil.rmtree(tmp, ignore_errors=True)
-    return folder
-
-
-def build_text_encoder(config: TextEncoderConfig, dim: int) -> TextEncoder | None:
-    if not config.model:
-        return None
-    if config.model == TINY_TEXT:
-        config = dataclasses.replace(config, model=str(tiny_text_folder(dim)))
-    return TextEncoder(config)
-
-
-def fit_resolution(frames: torch.Tensor, resolution: int) -> torch.Tensor:
-    """uint8 (..., 3, H, W) square frames at `resolution` (bilinear, antialiased, when they are another size; the
-    official LIBERO recipe upsamples 256 -> 512 the same way). Non-square frames are refused: crop them first."""
-    h, w = frames.shape[-2:]
-    if (h, w) == (resolution, resolution):
-        return frames
-    if h != w:
-        raise ValueError(f"frames are {h}x{w}: crop them square (the policy runs at {resolution}x{resolution})")
-    lead = frames.shape[:-3]
-    x = frames.reshape(-1, 3, h, w).float()
-    x = nn.functional.interpolate(x, size=(resolution, resolution), mode="bilinear", antialias=True)
-    return x.round().clamp(0, 255).to(torch.uint8).reshape(*lead, 3, resolution, resolution)
-
-
-def random_tokenizer(config: WAMConfig) -> DeltaTok:
-    """The tokenizer of `tokenizer = ""`: `tokenizer_config` with weights drawn from `init_seed` (always the same)."""
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(config.init_seed)
-        return DeltaTok(config.tokenizer_config)
-
-
-class Normalizer(nn.Module):
-    """State: (x - mean) / std. Actions: min-max to [-1, 1]. Identity until `set_stats`."""
-
-    def __init__(self, state_dim: int, action_dim: int, eps: float = 1e-6):
-        super().__init__()
-        self.eps = eps
-        self.register_buffer("state_mean", torch.zeros(state_dim))
-        self.register_buffer("state_std", torch.ones(state_dim))
-        self.register_buffer("action_min", -torch.ones(action_dim))
-        self.register_buffer("action_max", torch.ones(action_dim))
-
-    def set_stats(self, stats: Mapping[str, Mapping[str, Any]]) -> None:
-        """From LeRobot's `meta.stats` layout: {"observation.state": {"mean", "std"}, "action": {"min", "max"}}."""
-
-        def get(key: str, stat: str, like: torch.Tensor) -> torch.Tensor:
-            if key not in stats or stat not in stats[key]:
-                raise KeyError(f"normalisation statistics lack {key}.{stat} (have {sorted(stats)})")
-            value = torch.as_tensor(np.asarray(stats[key][stat], dtype=np.float32)).reshape(-1)
-            if value.shape != like.shape:
-                raise ValueError(f"{key}.{stat} has {value.numel()} values, the model expects {like.numel()}")
-            if not torch.isfinite(value).all():
-                raise ValueError(f"{key}.{stat} contains NaN or Inf")
-            return value.to(like.device)
-
-        self.state_mean.copy_(get("observation.state", "mean", self.state_mean))
-        self.state_std.copy_(get("observation.state", "std", self.state_std))
-        self.action_min.copy_(get("action", "min", self.action_min))
-        self.action_max.copy_(get("action", "max", self.action_max))
-
-    def stats(self) -> dict[str, dict[str, list[float]]]:
-        return {
-            "observation.state": {"mean": self.state_mean.tolist(), "std": self.state_std.tolist()},
-            "action": {"min": self.action_min.tolist(), "max": self.action_max.tolist()},
-        }
-
-    def action_range(self) -> torch.Tensor:
-        return (self.action_max - self.action_min).clamp_min(self.eps)  # a constant dimension maps to -1
-
-    def normalize_state(self, state: torch.Tensor) -> torch.Tensor:
-        return (state - self.state_mean) / self.state_std.clamp_min(self.eps)
-
-    def normalize_actions(self, actions: torch.Tensor) -> torch.Tensor:
-        return (actions - self.action_min) / self.action_range() * 2 - 1
-
-    def unnormalize_actions(self, actions: torch.Tensor) -> torch.Tensor:
-        return (actions + 1) / 2 * self.action_range() + self.action_min
-
-
-class DeltaWAM(nn.Module, PretrainedMixin):
+class DeltaWAM(nn.Module, TrainingObjective, PretrainedMixin):
     """The policy. `DeltaWAM(config)` builds every part from its source (hub ids, folders, or random weights);
     `DeltaWAM.from_pretrained(folder_or_hub_id)` loads a trained one."""
 
@@ -411,112 +293,11 @@ class DeltaWAM(nn.Module, PretrainedMixin):
         chunk = self.sample(self.precompute(memory), generator=generator)
         return self.unnormalize_actions(chunk), future
 
-    # -- training (stage 2) --------------------------------------------------------------------------------------------
-    def batch_tokens(self, batch: Mapping[str, Any]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(anchor maps (B, V, N, D), context tokens (B, C, V, D), true future tokens (B, L, V, D)) of a batch in
-        either form: frames, or cached features + tokens."""
-        c = self.config
-        if "frames_tv3hw" in batch:
-            frames = batch["frames_tv3hw"].to(self.device)
-            if frames.shape[1] < c.context + c.max_future_steps:
-                raise ValueError(
-                    f"{frames.shape[1]} frames per sample, need context {c.context} + future {c.max_future_steps}"
-                )
-            feats = self.features(frames)
-            context = self.context_tokens(feats[:, : c.context])
-            future = self.tokenize(feats[:, c.context - 1 : -1], feats[:, c.context :])
-            return feats[:, c.context - 1], context, future[:, : c.max_future_steps]
-        if "tokens_tvd" not in batch or "features_vnd" not in batch:
-            raise KeyError(f"a batch needs frames_tv3hw, or features_vnd + tokens_tvd; got {sorted(batch)}")
-        tokens = batch["tokens_tvd"].to(self.device).float()
-        context = tokens[:, : c.context].clone()
-        if "black_token_vd" in batch:  # g(black, first context frame): the clip convention DeltaWorld trains with
-            context[:, 0] = batch["black_token_vd"].to(self.device).float()
-        else:
-            warn_once(
-                "cached batch without black_token_vd: context token 0 is g(frame - stride, frame), not "
-                "g(black, frame) as at inference; add black_token_vd to the cache"
-            )
-        future = tokens[:, c.context : c.context + c.max_future_steps]
-        return batch["features_vnd"].to(self.device).float(), context, future
-
-    def loss(
-        self, batch: Mapping[str, Any], num_rollouts: int = 8, p_oracle: float = 0.5, reduction: str = "mean"
-    ) -> tuple[torch.Tensor, dict[str, float]]:
-        """Stage 2: K = `num_rollouts` futures from one batched rollout; per sample the oracle branch (least MSE
-        against the true future tokens) with probability `p_oracle`, a random branch otherwise; the DiT's
-        flow-matching loss on the normalised chunk, given that branch, over the real steps (`action_is_pad` masks
-        the rest). `reduction`: "mean" (a scalar) or "none" (per sample, (B,); its mean is the "mean" loss)."""
-        if reduction not in ("mean", "none"):
-            raise ValueError(f"reduction must be 'mean' or 'none', got {reduction!r}")
-        c = self.config
-        anchor, context, true_future = self.batch_tokens(batch)
-        b = anchor.shape[0]
-        instructions = list(batch["instruction"])
-        if len(instructions) != b:
-            raise ValueError(f"{len(instructions)} instructions for a batch of {b}")
-        text = self.encode_text(instructions)
-        metrics: dict[str, float] = {}
-        future = None
-        if self.uses_future:
-            times = batch["times_t"].to(self.device).float()
-            ctx_times, fut_times = times[:, : c.context], times[:, c.context : c.context + c.max_future_steps]
-            branches = self.rollout(context, ctx_times, fut_times, text, num_rollouts)  # (B, K, L, V, D)
-            pad = batch.get("frame_is_pad")
-            real = torch.ones(b, true_future.shape[1], dtype=torch.bool, device=self.device)
-            if pad is not None:
-                real = ~pad[:, c.context : c.context + c.max_future_steps].to(self.device)
-            w = real.float()[:, None, :, None, None]
-            err = ((branches.float() - true_future[:, None]) ** 2 * w).sum((2, 3, 4))
-            err = err / (w.sum((2, 3, 4)) * branches.shape[3] * branches.shape[4]).clamp_min(1.0)  # (B, K)
-            oracle = err.argmin(dim=1)
-            rand = torch.randint(0, num_rollouts, (b,), device=self.device)
-            use_oracle = torch.rand(b, device=self.device) < p_oracle
-            choice = torch.where(use_oracle, oracle, rand)
-            future = branches[torch.arange(b, device=self.device), choice]
-            metrics |= {
-                "oracle_mse": err.min(1).values.mean().item(),
-                "branch_mse": err.mean().item(),
-                "chosen_mse": err.gather(1, choice[:, None]).mean().item(),
-                "oracle_share": use_oracle.float().mean().item(),
-            }
-        history = self.normalize_actions(batch["history_ka"])
-        history_mask = ~batch["history_is_pad"].to(self.device)
-        memory = self.memory(
-            anchor, future, self.normalize_state(batch["state"]), history, text, history_mask=history_mask
-        )
-        actions = self.normalize_actions(batch["actions_ha"])
-        action_mask = ~batch["action_is_pad"].to(self.device)
-        per_sample = self.dit.loss(actions, memory, action_mask=action_mask, reduction="none")  # (B,)
-        assert per_sample.shape == (b,), per_sample.shape
-        loss = per_sample.mean()
-        metrics["flow_loss"] = loss.item()
-        return (loss if reduction == "mean" else per_sample), metrics
-
     def forward(
         self, batch: Mapping[str, Any], num_rollouts: int = 8, p_oracle: float = 0.5, reduction: str = "mean"
     ) -> tuple[torch.Tensor, dict[str, float]]:
         """`loss`, as the forward pass (so that a DistributedDataParallel wrapper all-reduces its gradients)."""
         return self.loss(batch, num_rollouts, p_oracle, reduction)
-
-    # -- parameters ------------------------------------------------------------------------------------------------
-    def parameter_counts(self) -> dict[str, Any]:
-        """Total per part, and trainable per stage (stage 1: DeltaWorld; stage 2: the DiT + the history gate)."""
-        count = lambda m: sum(p.numel() for p in m.parameters()) if m is not None else 0  # noqa: E731
-        parts = {
-            "backbone": count(self.backbone),
-            "tokenizer": count(self.tokenizer),
-            "world": count(self.world),
-            "text": count(self.text),
-            "dit": count(self.dit),
-            "history_gate": self.history_gate.numel(),
-        }
-        return {
-            "parts": parts,
-            "total": sum(parts.values()),
-            "trainable": {"world": parts["world"], "policy": parts["dit"] + parts["history_gate"]},
-            "dit_parts": dict(self.dit.num_parameters_by_part()),
-        }
 
     # -- checkpoints -----------------------------------------------------------------------------------------------
     def trained_state(self) -> dict[str, torch.Tensor]:
@@ -560,47 +341,4 @@ class DeltaWAM(nn.Module, PretrainedMixin):
         return model.to(device).eval()
 
 
-def bundled_tokenizer(name_or_path: str | Path) -> str | None:
-    """The checkpoint's own tokenizer folder, where save_pretrained kept one (a folder, or a hub repo's subfolder)."""
-    try:
-        return str(resolve_file(name_or_path, f"{TOKENIZER_DIR}/{WEIGHTS_NAME}").parent)
-    except (OSError, FileNotFoundError):
-        return None
-
-
-def config_from_world(config: WAMConfig, world: str) -> WAMConfig:
-    """`config` with the DeltaWorld of a trained folder (deltaworld `train finetune` or `deltawam train world`
-    output): its weights as the start, its architecture, and the backbone, tokenizer, text encoder and resolution its
-    pipeline.json names."""
-    path = Path(world)
-    if not (path / CONFIG_NAME).is_file():
-        raise FileNotFoundError(f"{world} is not a trained DeltaWorld folder (no {CONFIG_NAME})")
-    changes: dict[str, Any] = {"world": str(path), "world_config": DeltaWorldConfig.load(path / CONFIG_NAME)}
-    pipeline = read_pipeline(str(path))
-    if "backbone" in pipeline:
-        changes["backbone"] = BackboneConfig.from_dict(pipeline["backbone"])
-    if pipeline.get("tokenizer"):
-        changes["tokenizer"] = pipeline["tokenizer"]
-        tok_config = Path(pipeline["tokenizer"]) / CONFIG_NAME
-        if tok_config.is_file():
-            changes["tokenizer_config"] = DeltaTokConfig.load(tok_config)
-    if "text" in pipeline:
-        text = TextEncoderConfig.from_dict(pipeline["text"])
-        if text.model and Path(text.model) == tiny_text_folder(changes["world_config"].text_dim):
-            text = dataclasses.replace(text, model=TINY_TEXT)  # rebuilt anywhere, never a machine's path
-        changes["text"] = text
-    if "resolution" in pipeline:
-        changes["resolution"] = int(pipeline["resolution"])
-    return dataclasses.replace(config, **changes)
-
-
-_warned: set[str] = set()
-
-
-def warn_once(message: str) -> None:
-    if message not in _warned:
-        _warned.add(message)
-        warnings.warn(message, stacklevel=3)
-
-
-__all__ = ["CONDITIONINGS", "DeltaWAM", "Normalizer", "config_from_world", "versions"]
+__all__ = ["CONDITIONINGS", "DeltaWAM"]

@@ -22,7 +22,8 @@ import numpy as np
 import torch
 from action_dit import ChunkExecutor, ExecutorConfig
 
-from deltawam.model import DeltaWAM, fit_resolution
+from deltawam.model import DeltaWAM
+from deltawam.processing import fit_resolution
 
 
 @contextmanager

@@ -18,6 +18,7 @@ from torch import nn
 
 from deltawam.bench import flops as analytic
 from deltawam.bench.query import STAGE_NAMES, QueryInputs, run_chain, stage_arguments, stage_functions
+from deltawam.info import parameter_counts
 from deltawam.model import DeltaWAM
 
 # precision -> (dtype the weights are held in, bf16 autocast around every stage)
@@ -95,9 +96,9 @@ def analytic_flops(model, config, memory_spans: dict[str, tuple[int, int]]) -> d
     }
 
 
-def parameter_counts(model: DeltaWAM) -> dict[str, int]:
+def part_counts(model: DeltaWAM) -> dict[str, int]:
     """Per part and in total, as `deltawam info` counts them (the text encoder is not built here: 0)."""
-    counts = model.parameter_counts()
+    counts = parameter_counts(model)
     return {**{k: v for k, v in counts["parts"].items() if v}, "total": counts["total"]}
 
 
@@ -170,7 +171,7 @@ def measure(config, precision: str, mode: str) -> dict:
         "warmup": warmup,
         "repeats": repeats,
         "chunk_shape": list(out.shape),
-        "params": parameter_counts(model),
+        "params": part_counts(model),
         "resident_weights_mb": resident_bytes(model) / 2**20,
         "memory_tokens": args["sample"][0].num_tokens,
         "flops": {

@@ -19,8 +19,9 @@ from safetensors.torch import save_file
 
 from deltawam.data.layout import IMAGE_PREFIX, SampleLayout, from_lerobot, to_uint8
 from deltawam.lerobot.configuration_deltawam import DeltaWAMConfig
-from deltawam.model import DeltaWAM, fit_resolution
+from deltawam.model import DeltaWAM
 from deltawam.online import OnlinePolicy
+from deltawam.processing import fit_resolution
 
 WEIGHTS = "model.safetensors"
 PREFIX = "model."
