@@ -45,7 +45,10 @@ def test_golden_pictures(golden, features, rgb):
 
 def test_released_layout_loads_by_name(official, tmp_path):
     layout = json.loads((official / "official_layout.json").read_text())["rgb-head-imagenet"]
-    state = {f"model.{k}": torch.zeros(shape, dtype=getattr(torch, dtype)) for k, (shape, dtype) in layout.items()}
+    # expanded zeros: each file tensor has a one-element storage, so the 1.7 GB layout is written and read in an instant
+    state = {
+        f"model.{k}": torch.zeros((), dtype=getattr(torch, dtype)).expand(shape) for k, (shape, dtype) in layout.items()
+    }
     assert len(state) == 456
     path = tmp_path / "pytorch_model.bin"
     torch.save({"state_dict": state}, path)  # nested and prefixed, as wrapped checkpoints are

@@ -1,13 +1,20 @@
-"""The frozen DINOv3 ViT (transformers' public `DINOv3ViTModel`): uint8 RGB in, patch features out."""
+"""The frozen DINOv3 ViT (transformers' public `DINOv3ViTModel`): uint8 RGB in, patch features out. transformers is
+imported where a ViT is built (seconds of import), so that what only reads tokens (DeltaWorld, its benchmark
+processes, `--help`) never pays for it."""
+
+from __future__ import annotations
 
 import contextlib
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import torch
 from torch import nn
-from transformers import DINOv3ViTConfig, DINOv3ViTModel
 
 from deltatok.configuration import BackboneConfig
+
+if TYPE_CHECKING:
+    from transformers import DINOv3ViTConfig, DINOv3ViTModel
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -28,6 +35,8 @@ def normalise(images_b3hw: torch.Tensor) -> torch.Tensor:
 
 def vit_config(config: BackboneConfig) -> DINOv3ViTConfig:
     """The DINOv3 architecture at `config`'s size: what `random_init` builds and `deltatok pretrain-backbone` trains."""
+    from transformers import DINOv3ViTConfig
+
     return DINOv3ViTConfig(
         hidden_size=config.hidden_size,
         num_hidden_layers=config.num_layers,
@@ -40,6 +49,8 @@ def vit_config(config: BackboneConfig) -> DINOv3ViTConfig:
 
 def random_vit(config: BackboneConfig) -> DINOv3ViTModel:
     """The architecture with weights drawn from `config.init_seed`, the same on every run."""
+    from transformers import DINOv3ViTModel
+
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(config.init_seed)
         return DINOv3ViTModel(vit_config(config))
@@ -60,11 +71,11 @@ class DinoBackbone(nn.Module):
         self._black: dict[tuple[int, int, str], torch.Tensor] = {}
 
     @classmethod
-    def from_config(cls, config: BackboneConfig) -> "DinoBackbone":
+    def from_config(cls, config: BackboneConfig) -> DinoBackbone:
         vit = random_vit(config) if config.random_init else load_vit(config.model)
         return cls(vit, config.bf16, config.max_batch)
 
-    def train(self, mode: bool = True) -> "DinoBackbone":
+    def train(self, mode: bool = True) -> DinoBackbone:
         return super().train(False)  # frozen: never leave eval mode (no RoPE augmentation, no dropout)
 
     def grid(self, height: int, width: int) -> tuple[int, int]:
@@ -105,6 +116,8 @@ class DinoBackbone(nn.Module):
 
 def load_vit(model: str) -> DINOv3ViTModel:
     """DINOv3 weights from a local folder, the local hub cache, or the hub; a clear error when none can be had."""
+    from transformers import DINOv3ViTModel
+
     try:
         return DINOv3ViTModel.from_pretrained(model)
     except OSError as err:

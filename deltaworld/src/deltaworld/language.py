@@ -6,7 +6,6 @@ from pathlib import Path
 
 import torch
 from torch import nn
-from transformers import AutoTokenizer, T5Config, T5EncoderModel
 
 from deltaworld.configuration import TextEncoderConfig
 from deltaworld.predictor import NUM_MODULATIONS
@@ -19,6 +18,8 @@ class TextEncoder(nn.Module):
     def __init__(self, config: TextEncoderConfig):
         super().__init__()
         self.config = config
+        from transformers import AutoTokenizer, T5EncoderModel  # here: seconds of import, only where T5 is used
+
         self.tokenizer = AutoTokenizer.from_pretrained(config.model)
         self.encoder = T5EncoderModel.from_pretrained(config.model).eval().requires_grad_(False)
         self.dim = int(self.encoder.config.d_model)
@@ -99,6 +100,8 @@ def build_tiny_text_encoder(folder: str | Path, d_model: int = 32, seed: int = 0
     fast = PreTrainedTokenizerFast(tokenizer_object=tok, pad_token="<pad>", eos_token="</s>", unk_token="<unk>")
     fast.save_pretrained(folder)
     torch.manual_seed(seed)
+    from transformers import T5Config, T5EncoderModel
+
     config = T5Config(
         vocab_size=len(fast), d_model=d_model, d_kv=16, d_ff=64, num_layers=1, num_heads=2, pad_token_id=0,
         eos_token_id=1, decoder_start_token_id=0,

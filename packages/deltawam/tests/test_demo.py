@@ -40,8 +40,10 @@ def test_wilson_interval():
 
 @pytest.mark.slow
 def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, capsys):
-    cfg = dataclasses.replace(DemoConfig.tiny(), out=str(tmp_path / "demo"), pretrain_backbone=True, seeds=2)
-    report = demo(dataclasses.replace(cfg, workers=2))  # policies and evaluations in spawned processes
+    # First the main stages, policies and evaluations in spawned processes; then, on the same folder and in this
+    # process (a spawned evaluation costs ~25 s of imports here), the seed replicas, robustness and the ablations.
+    cfg = dataclasses.replace(DemoConfig.tiny(), out=str(tmp_path / "demo"), pretrain_backbone=True, robustness=())
+    report = demo(dataclasses.replace(cfg, workers=2))
     for name in (
         "index.md",
         "results.json",
@@ -63,14 +65,10 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
     assert {"expert-0.mp4", "deltawam-0.mp4", "current-dino-0.mp4"} <= videos
     page = (report / "index.md").read_text()
     assert "reached" in page and "![success rates](success.png)" in page and "copy last" in page
-    assert {"backbone", "probe/random-init", "probe/backbone", "data/train", "data/heldout", "tokenizer",
-            "tokenizer-eval", "world", "policy", "policy-current-dino", "eval/expert", "eval/deltawam",
-            "eval/current-dino", "eval/deltawam-lighting", "eval/current-dino-lighting", "policy-seed1",
-            "policy-current-dino-seed1", "eval/deltawam-seed1", "eval/current-dino-seed1",
-            "rgb-head", "prediction"} == set(results["stage_wall_s"])  # fmt: skip
-    assert set(results["seeds"]) == {"deltawam", "current-dino"} and len(results["seeds"]["deltawam"]["rates"]) == 2
-    assert results["seeds"]["deltawam"]["episodes"] == 2 * cfg.trials and "## Training seeds" in page
-    assert results["robustness"]["deltawam-lighting"]["episodes"] == 1 and "## Robustness" in page
+    main_stages = {"backbone", "probe/random-init", "probe/backbone", "data/train", "data/heldout", "tokenizer",
+                   "tokenizer-eval", "world", "policy", "policy-current-dino", "eval/expert", "eval/deltawam",
+                   "eval/current-dino", "rgb-head", "prediction"}  # fmt: skip
+    assert main_stages == set(results["stage_wall_s"])
     # the policies ran on the backbone this run pretrained, loaded as released DINOv3 weights are
     backbone = json.loads((tmp_path / "demo" / "policy" / "model" / "config.json").read_text())["backbone"]
     assert backbone["model"] == str(tmp_path / "demo" / "backbone" / "model") and not backbone["random_init"]
@@ -83,17 +81,27 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
     assert len(rgb["truth_via_head"]) == len(rgb["copy_last"]) == cfg.model.max_future_steps
     assert "### As pictures" in page and "futures-rgb.png" in page
 
-    # --ablations on the same folder: every finished stage is skipped, only the ablation stages run
+    # --seeds 2, robustness and --ablations on the same folder: every finished stage is skipped, only the new ones run
     capsys.readouterr()
-    cfg = dataclasses.replace(cfg, ablations=True, sweep_trials=1)
+    cfg = dataclasses.replace(cfg, seeds=2, robustness=("lighting",), ablations=True, sweep_trials=1)
     demo(cfg)
     out = capsys.readouterr().out
     ran = sorted(line.split(":")[0] for line in out.splitlines() if line.startswith("[demo]") and ": running" in line)
-    assert ran == ["[demo] eval decoded-future-dino", "[demo] eval decoded-future-dino-seed1",
-                   "[demo] eval deltawam-f0", "[demo] policy (decoded-future-dino)",
-                   "[demo] policy (decoded-future-dino-seed1)"]  # fmt: skip
-    assert out.count("done before") == 21
+    assert ran == ["[demo] eval current-dino-lighting", "[demo] eval current-dino-seed1",
+                   "[demo] eval decoded-future-dino", "[demo] eval decoded-future-dino-seed1",
+                   "[demo] eval deltawam-f0", "[demo] eval deltawam-lighting", "[demo] eval deltawam-seed1",
+                   "[demo] policy (current-dino-seed1)", "[demo] policy (decoded-future-dino)",
+                   "[demo] policy (decoded-future-dino-seed1)", "[demo] policy (deltawam-seed1)"]  # fmt: skip
+    assert out.count("done before") == len(main_stages)
     results = json.loads((report / "results.json").read_text())
+    assert main_stages | {"eval/deltawam-lighting", "eval/current-dino-lighting", "policy-seed1",
+                          "policy-current-dino-seed1", "eval/deltawam-seed1",
+                          "eval/current-dino-seed1"} <= set(results["stage_wall_s"])  # fmt: skip
+    page = (report / "index.md").read_text()
+    assert set(results["seeds"]) == {"deltawam", "current-dino", "decoded-future-dino"}  # the ablation has replicas too
+    assert len(results["seeds"]["deltawam"]["rates"]) == 2
+    assert results["seeds"]["deltawam"]["episodes"] == 2 * cfg.trials and "## Training seeds" in page
+    assert results["robustness"]["deltawam-lighting"]["episodes"] == 1 and "## Robustness" in page
     assert sorted(results["future_steps_sweep"]) == ["0", "6"]
     assert results["future_steps_sweep"]["0"]["episodes"] == 1  # sweep_trials
     main = results["success"]["deltawam"]  # the point at the trained steps is the main evaluation, reused
