@@ -58,6 +58,8 @@ class EvalConfig:
     threads: int = 0  # torch threads of each evaluation process; 0: torch's default (one per core, for every process)
     max_steps: int | None = None  # None: each suite's standard limit
     device: str = "auto"  # where each worker runs the model: auto (cuda if available), cpu, cuda, cuda:1
+    precision: Literal["fp32", "bf16", "bf16-weights"] = "fp32"  # bf16: autocast; bf16-weights: bf16 weights (CUDA)
+    compile: bool = False  # torch.compile every transformer block (each worker's first query pays for it)
     seed: int = 0  # mixed into every episode's sampling seed
     videos_per_task: int = 1
     timeout_s: float = 900.0  # per episode, including a fresh worker's start-up and model load
@@ -128,8 +130,9 @@ def checkpoint_identity(checkpoint: str) -> dict:
 
 
 def load_online_policy(checkpoint: str, conditioning=None, future_steps=None, device: str = "auto", seed: int = 0,
-                       decode_future: bool = False):  # fmt: skip
-    """`OnlinePolicy(DeltaWAM.from_pretrained(checkpoint, conditioning=..., future_steps=...))` on `device`."""
+                       decode_future: bool = False, precision: str = "fp32", compile: bool = False):  # fmt: skip
+    """`OnlinePolicy(DeltaWAM.from_pretrained(checkpoint, conditioning=..., future_steps=...))` on `device`, in
+    `precision`, its blocks compiled with `compile`."""
     import torch
 
     from .model import DeltaWAM
@@ -139,7 +142,7 @@ def load_online_policy(checkpoint: str, conditioning=None, future_steps=None, de
     if device == "auto":
         device = "cuda" if torch.cuda.is_available() else "cpu"
     model = DeltaWAM.from_pretrained(checkpoint, device=device, **overrides)
-    return OnlinePolicy(model, seed=seed, decode_future=decode_future)
+    return OnlinePolicy(model, seed=seed, decode_future=decode_future, precision=precision, compile=compile)
 
 
 class CheckpointPolicy:
@@ -147,9 +150,10 @@ class CheckpointPolicy:
     in the process that runs the episodes; pickles as its settings only."""
 
     def __init__(self, checkpoint: str, conditioning=None, future_steps=None, device: str = "auto", seed: int = 0,
-                 threads: int = 0):  # fmt: skip
+                 threads: int = 0, precision: str = "fp32", compile: bool = False):  # fmt: skip
         self.checkpoint, self.conditioning, self.future_steps = checkpoint, conditioning, future_steps
         self.device, self.seed, self.threads = device, seed, threads
+        self.precision, self.compile = precision, compile
         self._policy = None
         self._seeded = False
 
@@ -163,7 +167,8 @@ class CheckpointPolicy:
                 import torch
 
                 torch.set_num_threads(self.threads)
-            self._policy = load_online_policy(self.checkpoint, self.conditioning, self.future_steps, self.device)
+            self._policy = load_online_policy(self.checkpoint, self.conditioning, self.future_steps, self.device,
+                                              precision=self.precision, compile=self.compile)  # fmt: skip
         return self._policy
 
     def reset(self, instruction: str) -> None:
@@ -192,7 +197,10 @@ def _check_same_policy(path: Path, run: dict) -> None:
     if not path.is_file():
         return
     before = json.loads(path.read_text())
-    changed = [k for k in ("sha256", "conditioning", "future_steps", "seed") if before.get(k) != run.get(k)]
+    before.setdefault("precision", "fp32")  # folders from before --precision ran in fp32
+    changed = [
+        k for k in ("sha256", "conditioning", "future_steps", "seed", "precision") if before.get(k) != run.get(k)
+    ]
     if changed:
         diff = ", ".join(f"{k}: {before.get(k)} -> {run.get(k)}" for k in changed)
         raise ValueError(f"{path.parent} holds episodes of another policy ({diff}); use another --out-dir")
@@ -269,6 +277,7 @@ def evaluate(cfg: EvalConfig) -> dict:
         "conditioning": cfg.conditioning or model_config.get("conditioning"),
         "future_steps": cfg.future_steps if cfg.future_steps is not None else model_config.get("future_steps"),
         "seed": cfg.seed,
+        "precision": cfg.precision,
         "checkpoint": cfg.checkpoint,
         "tasks": tasks,
         "config": asdict(cfg),
@@ -293,7 +302,8 @@ def evaluate(cfg: EvalConfig) -> dict:
         shard=cfg.shard,
         out_dir=str(out_dir),
     )
-    policy = CheckpointPolicy(cfg.checkpoint, cfg.conditioning, cfg.future_steps, cfg.device, cfg.seed, cfg.threads)
+    policy = CheckpointPolicy(cfg.checkpoint, cfg.conditioning, cfg.future_steps, cfg.device, cfg.seed, cfg.threads,
+                              cfg.precision, cfg.compile)  # fmt: skip
     if cfg.workers <= 0:
         policy.policy  # noqa: B018 (load here: a broken checkpoint fails now, not as one error per episode)
     summary = run_evaluation(policy, envs_cfg)

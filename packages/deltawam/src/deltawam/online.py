@@ -23,6 +23,7 @@ import torch
 from action_dit import ChunkExecutor, ExecutorConfig
 
 from deltawam.model import DeltaWAM
+from deltawam.precision import autocast, check_precision, compile_blocks, weights_dtype
 from deltawam.processing import fit_resolution
 
 
@@ -50,12 +51,19 @@ class OnlinePolicy:
     flags are left as they were given.
 
     Sampling noise: `reset(instruction, seed)` seeds the episode's generator with `seed`; without one, episode e of
-    this policy draws from (`self.seed`, e), so a policy's sequence of episodes is reproducible."""
+    this policy draws from (`self.seed`, e), so a policy's sequence of episodes is reproducible.
 
-    def __init__(self, model: DeltaWAM, seed: int = 0, decode_future: bool = False):
-        self.model = model
+    Speed (the modes `deltawam bench` measures): `precision` "bf16" runs every model call under bf16 autocast over
+    fp32 weights, "bf16-weights" also holds the weights in bf16 (CUDA only; casts `model` in place); `compile`
+    compiles every transformer block in place (`precision.compile_blocks`; the first query pays for it)."""
+
+    def __init__(self, model: DeltaWAM, seed: int = 0, decode_future: bool = False, precision: str = "fp32",
+                 compile: bool = False):  # fmt: skip
+        check_precision(precision, model.device)
+        self.model = model.to(dtype=weights_dtype(precision))
         self.seed = seed
         self.decode_future = decode_future  # keep the decoded future maps of each query in last_query (pictures)
+        self.precision, self.compiled = precision, compile and compile_blocks(model) > 0
         c = model.config
         self.span = (c.context - 1) * c.stride + 1  # frames the buffers hold
         self.executor = ChunkExecutor(
@@ -141,7 +149,7 @@ class OnlinePolicy:
         if state.shape != (c.state_dim,) or not np.isfinite(state).all():
             raise ValueError(f"state must be {c.state_dim} finite floats, got shape {state.shape}")
         frames = self.frames_of(observation).to(m.device)
-        with eval_mode(m):
+        with eval_mode(m), autocast(m.device, self.precision):
             self._observe(frames)
         self.state = torch.from_numpy(state)
         self.steps += 1
@@ -149,13 +157,13 @@ class OnlinePolicy:
     def _observe(self, frames: torch.Tensor) -> None:
         c, m = self.model.config, self.model
         tick = time.perf_counter()
-        features = m.features(frames)  # (V, N, D)
+        features = m.features(frames).float()  # (V, N, D), fp32 in the buffers whatever the precision
         tock = time.perf_counter()
         if not self.features:
             self.features.extend([features] * self.span)  # edge padding before the first frame
         self.features.append(features)
         prev = self.features[-1 - c.stride]
-        token = m.tokenize(prev, features)  # (V, D)
+        token = m.tokenize(prev, features).float()  # (V, D)
         if not self.tokens:
             self.tokens.extend([token] * self.span)
         self.tokens.append(token)
@@ -177,8 +185,8 @@ class OnlinePolicy:
         self._check_started()
         if not self.steps:
             raise RuntimeError("no observation yet: observe(observation) first")
-        with eval_mode(self.model):
-            return self._query()
+        with eval_mode(self.model), autocast(self.model.device, self.precision):
+            return self._query().float()
 
     def _query(self) -> torch.Tensor:
         c, m = self.model.config, self.model

@@ -29,9 +29,10 @@ import torch
 from action_dit.bench import machine_info
 from deltawam_common.hub import atomic_write
 
-from deltawam.bench.case import MODES, PRECISIONS, run_case
+from deltawam.bench.case import MODES, run_case
 from deltawam.bench.report import markdown, summary
 from deltawam.config import WAMConfig
+from deltawam.precision import PRECISIONS
 
 
 @dataclass

@@ -2,7 +2,6 @@
 code are its own: build the model, count FLOPs per stage, time every stage and the whole query, measure peak memory,
 and the matrix-product rate of the same process before and after (the floor's denominator)."""
 
-import contextlib
 import json
 import os
 import time
@@ -20,13 +19,8 @@ from deltawam.bench import flops as analytic
 from deltawam.bench.query import STAGE_NAMES, QueryInputs, run_chain, stage_arguments, stage_functions
 from deltawam.info import parameter_counts
 from deltawam.model import DeltaWAM
+from deltawam.precision import PRECISIONS, autocast, check_precision, compile_blocks, weights_dtype
 
-# precision -> (dtype the weights are held in, bf16 autocast around every stage)
-PRECISIONS = {
-    "fp32": (torch.float32, False),
-    "bf16": (torch.float32, True),  # fp32-resident weights, bf16 matrix products (autocast)
-    "bf16-weights": (torch.bfloat16, True),  # bf16-resident weights too (half the memory); CUDA only, see below
-}
 MODES = ("eager", "compile")
 
 
@@ -44,15 +38,11 @@ class EncodedText(nn.Module):
 
 def build_model(config, device: torch.device, precision: str) -> DeltaWAM:
     """The preset's model with random weights (no download), eval mode, on the device, its weights in the
-    precision's dtype. (bf16-resident weights need CUDA: CPU autocast does not run LayerNorm in fp32, so the fp32
-    features the backbone hands on meet bf16 LayerNorm weights there.)"""
-    dtype, _ = PRECISIONS[precision]
-    if dtype != torch.float32 and device.type != "cuda":
-        raise ValueError(f"precision {precision!r} needs a CUDA device (CPU autocast cannot mix fp32 activations with "
-                         f"bf16 LayerNorm weights); use 'bf16' (autocast over fp32 weights) on the CPU")  # fmt: skip
+    precision's dtype (`check_precision`)."""
+    check_precision(precision, device)
     text = EncodedText() if config.model.has_text else None
     model = DeltaWAM(config.model, text_encoder=text).eval().requires_grad_(False)
-    return model.to(device=device, dtype=dtype)
+    return model.to(device=device, dtype=weights_dtype(precision))
 
 
 def make_inputs(model, config, device: torch.device) -> QueryInputs:
@@ -110,23 +100,10 @@ def with_autocast(fn: Callable, device: torch.device, precision: str) -> Callabl
     """Runs `fn` under no-grad (and bf16 autocast): what every timed call sees."""
 
     def run(*args):
-        autocast = PRECISIONS[precision][1]
-        ctx = torch.autocast(device.type, torch.bfloat16) if autocast else contextlib.nullcontext()
-        with torch.inference_mode(), ctx:
+        with torch.inference_mode(), autocast(device, precision):
             return fn(*args)
 
     return run
-
-
-def compile_blocks(model: nn.Module) -> int:
-    """Regional compilation: `torch.compile` (default mode) every block of every `ModuleList` in place (the layers of
-    the backbone, the tokenizer, DeltaWorld and the DiT); the code between blocks (the rollout and Euler loops, the
-    memory) stays eager. Identical blocks share one compiled graph, so compiling costs minutes, where compiling whole
-    stages unrolls every loop (10 Euler steps x 12 blocks) into one graph that takes far longer to build on a CPU."""
-    blocks = [block for module in model.modules() if isinstance(module, nn.ModuleList) for block in module]
-    for block in blocks:
-        block.compile()
-    return len(blocks)
 
 
 def measure(config, precision: str, mode: str) -> dict:

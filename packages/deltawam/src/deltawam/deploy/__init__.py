@@ -39,6 +39,8 @@ class DeployConfig:
     conditioning: Literal["delta_tokens", "current_dino", "decoded_future_dino"] | None = None  # None: checkpoint's
     future_steps: int | None = None  # None: the checkpoint's
     device: str = "auto"  # auto: cuda if available
+    precision: Literal["fp32", "bf16", "bf16-weights"] = "fp32"  # bf16: autocast; bf16-weights: bf16 weights (CUDA)
+    compile: bool = False  # torch.compile every transformer block (the warm-up query pays for it, before the arm moves)
     seed: int = 0  # sampling noise of the policy
     speed_pct: int = 50  # firmware speed once enabled
     max_speed_rad_s: float = 1.0  # per joint, enforced by the safety layer on the stream of targets

@@ -45,7 +45,8 @@ def load_policy(config: DeployConfig):
     from ..evaluate import load_online_policy
 
     return load_online_policy(config.checkpoint, config.conditioning, config.future_steps, config.device,
-                              seed=config.seed, decode_future=config.pictures_every > 0)  # fmt: skip
+                              seed=config.seed, decode_future=config.pictures_every > 0, precision=config.precision,
+                              compile=config.compile)  # fmt: skip
 
 
 def load_rgb_head_for(config: DeployConfig, policy):
