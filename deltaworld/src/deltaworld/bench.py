@@ -105,7 +105,10 @@ def run(config: BenchConfig) -> list[dict]:
     if config.threads > 0:
         torch.set_num_threads(config.threads)
     reference = matmul_rate(config.matmul_size, dtype, device, config.warmup, config.repeats)
-    ctx = mp.get_context("spawn")
+    # Each case forks from one server process that imported torch and DeltaWorld once: a fresh process per case (its
+    # own peak memory) without paying the imports per case.
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(["deltaworld.bench"])
     rows = []
     cases = [("bom", k) for k in config.candidates] + [("rollout", k) for k in config.rollout_samples]
     for case, n in cases:

@@ -1,6 +1,7 @@
 """`deltawam data record`: a LeRobot v3 dataset of the built-in expert, that survives being killed."""
 
 import json
+import multiprocessing
 import os
 import signal
 import subprocess
@@ -106,51 +107,62 @@ def test_record_explore_keeps_every_exploring_episode(tmp_path):
 
 
 # Two tiny episodes into a dataset of images (the commit is the same for videos), one commit per episode.
-WRITE = textwrap.dedent("""
-    import numpy as np
+def tiny_episode(i: int) -> list:
+    rng = np.random.default_rng(i)
+    return [({"cam": rng.integers(0, 255, (32, 32, 3), dtype=np.uint8), "state": rng.normal(size=3)},
+             np.full(2, i + t / 10, np.float32), "task") for t in range(4)]  # fmt: skip
+
+
+def write_two_episodes(root) -> None:
     from deltawam.data.writer import EpisodeWriter
-    def episode(i):
-        rng = np.random.default_rng(i)
-        return [({"cam": rng.integers(0, 255, (32, 32, 3), dtype=np.uint8), "state": rng.normal(size=3)},
-                 np.full(2, i + t / 10, np.float32), "task") for t in range(4)]
-    def write(root):
-        with EpisodeWriter(root, fps=10, settings={"kind": "test"}, commit_every=1, use_videos=False) as writer:
-            for i in range(2):
-                if f"ep{i}" not in writer.done:
-                    writer.add(f"ep{i}", episode(i), ["cam"])
-""")
-KILL_AT_STEP = textwrap.dedent("""
-    import os, shutil, signal, sys, types
+
+    with EpisodeWriter(root, fps=10, settings={"kind": "test"}, commit_every=1, use_videos=False) as writer:
+        for i in range(2):
+            if f"ep{i}" not in writer.done:
+                writer.add(f"ep{i}", tiny_episode(i), ["cam"])
+
+
+def write_killed_at_step(root, step: int) -> None:
+    """In a child process: SIGKILL at the `step`-th step of the writer's commits (the copies of the rewritten
+    metadata, the journal, dropping the old copies), counted from the first commit."""
+    import shutil
+    import types
+
     import deltawam.data.writer as w
+
     count = [0]
+
     def before(f):
         def counted(*args, **kwargs):
             count[0] += 1
-            if count[0] == int(sys.argv[2]):
+            if count[0] == step:
                 os.kill(os.getpid(), signal.SIGKILL)
             return f(*args, **kwargs)
+
         return counted
-    # every step of a commit: the three copies of the rewritten metadata, the journal, dropping the old copies
+
     w.shutil = types.SimpleNamespace(copyfile=before(shutil.copyfile), copy2=shutil.copy2, rmtree=shutil.rmtree)
     w.atomic_write = before(w.atomic_write)
     w.EpisodeWriter._drop_copies_but = before(w.EpisodeWriter._drop_copies_but)
-""")
+    write_two_episodes(root)
 
 
 def test_a_kill_at_any_step_of_a_commit_leaves_a_readable_dataset_that_resumes(tmp_path):
-    # commit 1 (episode 0) is steps 1-5; a kill before each step 6..10 of commit 2 leaves commit 1 or commit 2, whole
+    # commit 1 (episode 0) is steps 1-5; a kill before each step 6..10 of commit 2 leaves commit 1 or commit 2, whole.
+    # The writers fork from one server that imported LeRobot once (20 s of imports each otherwise).
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(["deltawam.data.writer", "lerobot.datasets.lerobot_dataset"])
     roots = {k: tmp_path / f"kill-{k}" for k in range(6, 11)}
-    script = KILL_AT_STEP + WRITE + "write(sys.argv[1])"
-    procs = {k: subprocess.Popen([sys.executable, "-c", script, str(root), str(k)], stderr=subprocess.PIPE, text=True)
-             for k, root in roots.items()}  # fmt: skip
+    procs = {k: ctx.Process(target=write_killed_at_step, args=(root, k)) for k, root in roots.items()}
+    for proc in procs.values():
+        proc.start()
     for k, proc in procs.items():
-        assert proc.wait(300) == -signal.SIGKILL, (k, proc.stderr.read()[-2000:])
-    helpers: dict = {}
-    exec(WRITE, helpers)
+        proc.join(300)
+        assert proc.exitcode == -signal.SIGKILL, (k, proc.exitcode)
     for k, root in roots.items():
         done = json.loads((root / ".deltawam" / "journal.json").read_text())["done"]
         assert done == (["ep0"] if k <= 9 else ["ep0", "ep1"]), (k, done)  # the journal is the switch
-        helpers["write"](root)  # reopen (rollback to the journal's commit) and finish
+        write_two_episodes(root)  # reopen (rollback to the journal's commit) and finish
         ds = LeRobotDataset("local/x", root=root)
         assert ds.meta.total_episodes == 2, k
         np.testing.assert_allclose([a[:, 0] for a in actions_of(ds)], [[0, 0.1, 0.2, 0.3], [1, 1.1, 1.2, 1.3]],

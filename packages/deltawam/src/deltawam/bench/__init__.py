@@ -101,7 +101,10 @@ def bench(config: BenchConfig) -> dict:
     config = dataclasses.replace(config, device=config.resolved_device(), precisions=config.resolved_precisions())
     out = Path(config.out)
     (out / "cases").mkdir(parents=True, exist_ok=True)
-    ctx = mp.get_context("spawn")
+    # Each case forks from one server process that imported torch and the model code once: a fresh process per case
+    # (its own peak memory and compiled code) without paying the imports per case.
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(["deltawam.bench.case"])
     records = []
     for precision in config.precisions:
         for mode in config.modes:
