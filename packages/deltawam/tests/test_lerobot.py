@@ -174,3 +174,17 @@ def test_wrong_features_are_refused(dataset):
     with pytest.raises(ValueError, match="cameras"):
         make_policy(tiny_config(cameras=["front", "wrist"]), ds_meta=meta)
     assert np.isfinite(meta.stats["action"]["max"]).all()
+
+
+def test_inference_precision_reaches_the_online_policies_and_bf16_weights_is_refused(dataset):
+    root, meta = dataset
+    frames = LeRobotDataset("local/synthetic", root=root)
+    config = tiny_config(inference_precision="bf16")
+    policy = make_policy(config, ds_meta=meta).eval()
+    pre, _ = make_pre_post_processors(config, dataset_stats=meta.stats)
+    policy.reset()
+    action = policy.select_action(pre(pre_obs(frames)))
+    assert torch.isfinite(action).all() and [p.precision for p in policy._online] == ["bf16"]
+    assert next(policy.model.dit.parameters()).dtype == torch.float32  # the weights training updates stay fp32
+    with pytest.raises(ValueError, match="inference_precision"):
+        tiny_config(inference_precision="bf16-weights")

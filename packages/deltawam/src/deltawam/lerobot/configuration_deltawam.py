@@ -42,6 +42,8 @@ class DeltaWAMConfig(PreTrainedConfig):
     n_action_steps: int | None = None  # actions executed per query (WAMConfig.execute)
     flow_steps: int | None = None
     init_seed: int | None = None
+    # select_action / predict_action_chunk: "fp32", or "bf16" (autocast over the fp32 weights training updates)
+    inference_precision: str = "fp32"
     # -- stage-2 training ------------------------------------------------------------------------------------------
     num_rollouts: int = 8
     p_oracle: float = 0.5
@@ -62,6 +64,8 @@ class DeltaWAMConfig(PreTrainedConfig):
         if self.preset not in PRESETS:
             raise ValueError(f"preset must be one of {PRESETS}, got {self.preset!r}")
         self.cameras = list(self.cameras)
+        if self.inference_precision not in ("fp32", "bf16"):  # bf16 weights would cast the weights being trained
+            raise ValueError(f"inference_precision must be 'fp32' or 'bf16', got {self.inference_precision!r}")
         self.wam_config()  # fail now on an invalid combination
 
     # -- the WAMConfig ---------------------------------------------------------------------------------------------

@@ -92,7 +92,8 @@ class DeltaWAMPolicy(PreTrainedPolicy):
 
     def _policies(self, observations: list[dict]) -> list[OnlinePolicy]:
         if not self._online:
-            self._online = [OnlinePolicy(self.model, seed=i) for i in range(len(observations))]
+            precision = self.config.inference_precision
+            self._online = [OnlinePolicy(self.model, seed=i, precision=precision) for i in range(len(observations))]
             for policy, obs in zip(self._online, observations, strict=True):
                 policy.reset(obs["instruction"])
         elif len(self._online) != len(observations):
