@@ -65,3 +65,23 @@ jobs:
           enable-cache: true
       - run: sudo apt-get update -qq && sudo apt-get install -y -qq ffmpeg libegl1
       - run: DELTAWAM_PYTHON="$(command -v python3.12)" ./run true && uv run --frozen pytest tests -p no:cacheprovider
+
+  # Each package from its built wheel alone, without extras (what `pip install deltaworld` gives): installs with the
+  # locked versions, imports, answers --help. Catches an import of an undeclared or optional dependency.
+  wheel:
+    strategy:
+      fail-fast: false
+      matrix:
+        package: [packages/deltawam-common, deltatok, deltaworld, action-dit, envs, robot-piper, packages/deltawam]
+    runs-on: ubuntu-24.04
+    timeout-minutes: 20
+    steps:
+      - uses: actions/checkout@v4
+      - uses: actions/setup-python@v5
+        with:
+          python-version: "3.12"
+      - uses: astral-sh/setup-uv@v6
+        with:
+          enable-cache: true
+      - run: sudo apt-get update -qq && sudo apt-get install -y -qq ffmpeg libegl1
+      - run: DELTAWAM_PYTHON="$(command -v python3.12)" ./run wheels ${{ matrix.package }}
