@@ -10,7 +10,7 @@ import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Self
+from typing import Any, Self
 
 from action_dit import ActionDiTConfig, FlowConfig, MemoryPartConfig
 from deltawam_common.files import read_json
@@ -18,9 +18,9 @@ from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
 from deltaworld.pipeline import DELTATOK_KINETICS, DELTAWORLD_KINETICS
 
 from deltatok import BackboneConfig, DeltaTokConfig
+from deltawam.choices import Conditioning
 
 CONDITIONINGS = ("delta_tokens", "current_dino", "decoded_future_dino")
-Conditioning = Literal["delta_tokens", "current_dino", "decoded_future_dino"]
 # `text.model` value for the tiny random T5 encoder, built once into a local folder (no download; tests, demo).
 TINY_TEXT = "tiny-random-t5"
 

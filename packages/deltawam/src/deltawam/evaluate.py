@@ -31,10 +31,11 @@ import numpy as np
 import tyro
 from deltawam_common.hub import CONFIG_NAME, WEIGHTS_NAME, resolve_file
 
+from deltawam.choices import Conditioning, Precision
+
 HEADLINE_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10")  # LIBERO average = their mean
 SIM_FPS = 20.0  # LIBERO and the built-in task step at 20 Hz
 
-Conditioning = Literal["delta_tokens", "current_dino", "decoded_future_dino"]
 ProPerturbation = Literal["task", "object", "position", "paraphrase", "environment"]
 PlusCategory = Literal["camera", "robot", "language", "light", "background", "noise", "layout"]
 
@@ -58,7 +59,7 @@ class EvalConfig:
     threads: int = 0  # torch threads of each evaluation process; 0: torch's default (one per core, for every process)
     max_steps: int | None = None  # None: each suite's standard limit
     device: str = "auto"  # where each worker runs the model: auto (cuda if available), cpu, cuda, cuda:1
-    precision: Literal["fp32", "bf16", "bf16-weights"] = "fp32"  # bf16: autocast; bf16-weights: bf16 weights (CUDA)
+    precision: Precision = "fp32"  # bf16: autocast; bf16-weights: bf16-resident weights too (CUDA)
     compile: bool = False  # torch.compile every transformer block (each worker's first query pays for it)
     seed: int = 0  # mixed into every episode's sampling seed
     videos_per_task: int = 1

@@ -2,9 +2,12 @@
 mode, and for `OnlinePolicy` (so `deltawam eval`, `deltawam deploy` and the LeRobot plugin), which runs it."""
 
 import contextlib
+from typing import get_args
 
 import torch
 from torch import nn
+
+from deltawam.choices import Precision
 
 # precision -> (dtype the weights are held in, bf16 autocast around every stage)
 PRECISIONS = {
@@ -12,6 +15,7 @@ PRECISIONS = {
     "bf16": (torch.float32, True),  # fp32-resident weights, bf16 matrix products (autocast)
     "bf16-weights": (torch.bfloat16, True),  # bf16-resident weights too (half the memory); CUDA only, see below
 }
+assert tuple(PRECISIONS) == get_args(Precision), "deltawam.choices.Precision names these"
 
 
 def check_precision(precision: str, device: torch.device) -> None:

@@ -19,6 +19,8 @@ from typing import Annotated, Literal
 import tyro
 from deltawam_common.checks import require_non_negative, require_positive
 
+from deltawam.choices import Conditioning, Precision
+
 
 @dataclass
 class DeployConfig:
@@ -36,10 +38,10 @@ class DeployConfig:
     duration_s: float = 0.0  # 0: until Ctrl-C
     dry_run: bool = False  # compute and log actions, send nothing (the arm is not enabled)
     log: str = ""  # MCAP file; empty: runs/deploy/<UTC time>.mcap
-    conditioning: Literal["delta_tokens", "current_dino", "decoded_future_dino"] | None = None  # None: checkpoint's
+    conditioning: Conditioning | None = None  # None: the checkpoint's
     future_steps: int | None = None  # None: the checkpoint's
     device: str = "auto"  # auto: cuda if available
-    precision: Literal["fp32", "bf16", "bf16-weights"] = "fp32"  # bf16: autocast; bf16-weights: bf16 weights (CUDA)
+    precision: Precision = "fp32"  # bf16: autocast; bf16-weights: bf16-resident weights too (CUDA)
     compile: bool = False  # torch.compile every transformer block (the warm-up query pays for it, before the arm moves)
     seed: int = 0  # sampling noise of the policy
     speed_pct: int = 50  # firmware speed once enabled

@@ -1,0 +1,7 @@
+"""The names commands accept for the policy's modes, in a module without torch, so that the configs holding them
+(`deltawam eval`, `deltawam deploy`) answer `--help` without importing it."""
+
+from typing import Literal
+
+Conditioning = Literal["delta_tokens", "current_dino", "decoded_future_dino"]  # what the Action DiT sees
+Precision = Literal["fp32", "bf16", "bf16-weights"]  # of a query: see deltawam.precision
