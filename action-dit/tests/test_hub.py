@@ -1,11 +1,10 @@
 import json
-from pathlib import Path
 
 import pytest
 import torch
 from action_dit import ActionDiT, apply_overrides
 from adit_helpers import make_memory
-from deltawam_common import hub as hub_module
+from deltawam_common import hub
 
 
 def test_save_and_load_roundtrip(model, cfg, tmp_path):
@@ -53,14 +52,4 @@ def test_hub_ids_go_through_huggingface_hub(model, tmp_path, monkeypatch):
     loaded = ActionDiT.from_pretrained("someone/action-dit-tiny", revision="v1")
     assert seen == [("someone/action-dit-tiny", name, "v1") for name in ("config.json", "model.safetensors")]
     assert loaded.config == model.config
-    assert hub_module.resolve_file(folder, "config.json") == folder / "config.json"
-
-
-def test_atomic_write_leaves_old_file_on_failure(tmp_path):
-    target = tmp_path / "f.bin"
-    hub_module.atomic_write(target, lambda tmp: Path(tmp).write_bytes(b"old"))
-
-    with pytest.raises(TypeError):
-        hub_module.atomic_write(target, lambda tmp: Path(tmp).write_bytes(object()))  # type: ignore[arg-type]
-    assert target.read_bytes() == b"old"
-    assert [p.name for p in tmp_path.iterdir()] == ["f.bin"]
+    assert hub.resolve_file(folder, "config.json") == folder / "config.json"

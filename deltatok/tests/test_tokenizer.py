@@ -109,7 +109,7 @@ def test_from_pretrained_rejects_unknown_config_fields(tokenizer, tmp_path):
 def test_saved_files_follow_the_umask(tokenizer, tmp_path):
     import os
 
-    from deltawam_common.hub import atomic_write
+    from deltawam_common.files import atomic_write
 
     old = os.umask(0o027)
     try:

@@ -21,7 +21,8 @@ import numpy as np
 import torch
 import torch.distributed as dist
 from deltawam_common.checks import require_positive
-from deltawam_common.hub import atomic_write, check_state_dict
+from deltawam_common.files import atomic_write
+from deltawam_common.hub import check_state_dict
 from safetensors.torch import load_file, save_file
 from torch import nn
 from torch.utils.data import DataLoader, Dataset, Sampler
@@ -246,10 +247,15 @@ def begin_run(config: LoopConfig) -> Processes:
     `out/config.json`. Call before building the model, whose init draws from the seeded generators."""
     procs = init_processes(config.device)
     seed_everything(config.seed + procs.rank)
-    if procs.is_main:
-        text = json.dumps(dataclasses.asdict(config), indent=2)
-        atomic_write(Path(config.out) / "config.json", lambda p: Path(p).write_text(text))
+    write_config(config, procs)
     return procs
+
+
+def write_config(config: LoopConfig, procs: Processes) -> None:
+    """`out/config.json` on the main process (again, where building the model resolved more of the config)."""
+    if procs.is_main:
+        text = json.dumps(dataclasses.asdict(config), indent=2) + "\n"
+        atomic_write(Path(config.out) / "config.json", lambda p: Path(p).write_text(text))
 
 
 class TrainingRun:
@@ -285,8 +291,12 @@ class TrainingRun:
         self.autocast = torch.autocast(procs.device.type, torch.bfloat16, enabled=config.bf16)
         self.bar: tqdm | None = None
         self.tick = time.perf_counter()
-        self.micro = 0  # index of the current micro-batch in the whole run (= the step without accumulation)
-        self.last_micro = True  # the current micro-batch is its step's last: the optimiser steps after it
+        self.micro = config.steps * config.grad_accum - 1  # the current micro-batch of the run (= step if k = 1)
+
+    @property
+    def last_micro(self) -> bool:
+        """The current micro-batch is its step's last: the optimiser steps after it."""
+        return self.micro % self.config.grad_accum == self.config.grad_accum - 1
 
     @property
     def num_samples(self) -> int:
@@ -309,7 +319,7 @@ class TrainingRun:
         self.bar = tqdm(total=c.steps, initial=self.start, disable=not self.procs.is_main)
         self.tick = time.perf_counter()
         for micro, batch in zip(range(self.start * k, c.steps * k), loader, strict=False):
-            self.micro, self.last_micro = micro, micro % k == k - 1
+            self.micro = micro
             with contextlib.nullcontext() if self.last_micro or self.net is self.model else self.net.no_sync():
                 yield micro // k, batch
             if self.last_micro:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import torch
 import torch.nn.functional as F
-from deltawam_common.hub import atomic_write
+from deltawam_common.files import atomic_write
 from tqdm import tqdm
 
 from deltatok.backbone import DinoBackbone

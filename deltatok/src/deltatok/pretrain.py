@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Self
 
 import torch
 import torch.nn.functional as F
-from deltawam_common.hub import follow_umask
+from deltawam_common.files import follow_umask
 from torch import nn
 from torch.utils.data import Dataset
 

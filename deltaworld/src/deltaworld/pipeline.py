@@ -11,8 +11,8 @@ from pathlib import Path
 import torch
 from deltatok.modeling_deltatok import DeltaTok
 from deltatok.official import load_tokenizer
-from deltawam_common.files import load_safetensors
-from deltawam_common.hub import atomic_write, check_state_dict
+from deltawam_common.files import atomic_write, load_safetensors
+from deltawam_common.hub import check_state_dict
 
 from deltatok import BackboneConfig, DinoBackbone
 from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig

@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pytest
 import torch
-from deltawam_common.hub import PretrainedMixin, replaced_folder
+from deltawam_common.files import atomic_write, replaced_folder
+from deltawam_common.hub import PretrainedMixin
 from torch import nn
 
 
@@ -109,3 +110,13 @@ def test_push_to_hub_uploads_the_saved_folder(tmp_path, monkeypatch):
     model.save_pretrained(tmp_path / "tiny", push_to_hub=True, repo_id="someone/tiny")
     assert uploaded["repo_id"] == "someone/tiny"
     assert {"config.json", "model.safetensors"} <= set(uploaded["files"])
+
+
+def test_atomic_write_leaves_old_file_on_failure(tmp_path):
+    target = tmp_path / "f.bin"
+    atomic_write(target, lambda tmp: Path(tmp).write_bytes(b"old"))
+
+    with pytest.raises(TypeError):
+        atomic_write(target, lambda tmp: Path(tmp).write_bytes(object()))  # type: ignore[arg-type]
+    assert target.read_bytes() == b"old"
+    assert [p.name for p in tmp_path.iterdir()] == ["f.bin"]

@@ -5,69 +5,17 @@ swapped in whole, so a crash leaves the old checkpoint or the new one, never a m
 from __future__ import annotations
 
 import json
-import os
 import re
-import shutil
-import tempfile
-from collections.abc import Callable, Iterator, Mapping
-from contextlib import contextmanager
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, ClassVar, Self
 
 from huggingface_hub import ModelHubMixin
 
-from deltawam_common.files import load_safetensors, read_json
+from deltawam_common.files import load_safetensors, read_json, replaced_folder
 
 WEIGHTS_NAME, CONFIG_NAME = "model.safetensors", "config.json"
 _HUB_ID = re.compile(r"^[A-Za-z0-9][\w.\-]*/[\w.\-]+$")
-
-
-def follow_umask(path: str | Path) -> None:
-    """Give a file, or a folder and everything in it, the modes a plain `open` / `mkdir` would have (0644 / 0755
-    under umask 022): what `mkstemp` and `mkdtemp` make is private (0600 / 0700), and it keeps that mode when it is
-    renamed into place."""
-    mask = os.umask(0)
-    os.umask(mask)
-    path = Path(path)
-    for p in [path, *path.rglob("*")] if path.is_dir() else [path]:
-        if not p.is_symlink():
-            os.chmod(p, (0o777 if p.is_dir() else 0o666) & ~mask)
-
-
-def atomic_write(path: str | Path, write: Callable[[str], Any]) -> None:
-    """Call `write(tmp_path)` and move the result into place, so `path` is never half-written."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        follow_umask(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
-@contextmanager
-def replaced_folder(folder: str | Path) -> Iterator[Path]:
-    """Yields an empty folder beside `folder`; when the block ends without an error it replaces `folder` whole."""
-    folder = Path(folder)
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}."))
-    try:
-        yield tmp
-        follow_umask(tmp)
-        old = None
-        if folder.exists():
-            old = folder.parent / f".{folder.name}.old-{os.getpid()}"
-            os.replace(folder, old)
-        os.replace(tmp, folder)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
 
 
 def resolve_file(name_or_path: str | Path, filename: str, **hub: Any) -> Path:

@@ -12,7 +12,8 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from deltawam_common.hub import CONFIG_NAME, WEIGHTS_NAME, follow_umask, resolve_file
+from deltawam_common.files import follow_umask
+from deltawam_common.hub import CONFIG_NAME, WEIGHTS_NAME, resolve_file
 from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
 from deltaworld.language import TextEncoder, build_tiny_text_encoder
 from deltaworld.pipeline import read_pipeline
@@ -64,12 +65,15 @@ def random_tokenizer(config: WAMConfig) -> DeltaTok:
         return DeltaTok(config.tokenizer_config)
 
 
-def bundled_tokenizer(name_or_path: str | Path) -> str | None:
-    """The checkpoint's own tokenizer folder, where save_pretrained kept one (a folder, or a hub repo's subfolder)."""
+def bundled_tokenizer(name_or_path: str | Path, **hub: Any) -> str | None:
+    """The checkpoint's own tokenizer folder, where save_pretrained kept one (a folder, or a hub repo's subfolder at
+    the checkpoint's revision: both of its files are fetched, so that it loads as a folder)."""
     try:
-        return str(resolve_file(name_or_path, f"{TOKENIZER_DIR}/{WEIGHTS_NAME}").parent)
-    except (OSError, FileNotFoundError):
+        for name in (CONFIG_NAME, WEIGHTS_NAME):
+            folder = resolve_file(name_or_path, f"{TOKENIZER_DIR}/{name}", **hub).parent
+    except OSError:
         return None
+    return str(folder)
 
 
 def config_from_world(config: WAMConfig, world: str) -> WAMConfig:

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import torch
 from action_dit.bench import machine_info
-from deltawam_common.hub import atomic_write
+from deltawam_common.files import atomic_write
 
 from deltawam.bench.case import MODES, run_case
 from deltawam.bench.report import markdown, summary

@@ -12,7 +12,7 @@ from pathlib import Path
 import torch
 from action_dit.bench import peak_memory, time_calls
 from deltatok.bench import count_flops, matmul_rate
-from deltawam_common.hub import atomic_write
+from deltawam_common.files import atomic_write
 from torch import nn
 
 from deltawam.bench import flops as analytic

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from deltawam_common.hub import atomic_write
+from deltawam_common.files import atomic_write
 from deltaworld.cache import encode_sequence, fingerprint
 from deltaworld.data import ClipConfig
 from safetensors import safe_open

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from deltawam_common.hub import atomic_write
+from deltawam_common.files import atomic_write
 
 JOURNAL_DIR = ".deltawam"
 JOURNAL = "journal.json"

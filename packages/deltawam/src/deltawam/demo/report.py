@@ -7,7 +7,7 @@ import math
 import shutil
 from pathlib import Path
 
-from deltawam_common.hub import atomic_write
+from deltawam_common.files import atomic_write
 from deltawam_envs.pickplace import OBJECT_STATE
 
 from deltawam.demo.config import SHIPPED_BACKBONE

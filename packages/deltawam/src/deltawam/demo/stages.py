@@ -12,7 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from deltawam_common.hub import atomic_write
+from deltawam_common.files import atomic_write
 
 MARKER = "stage.json"
 

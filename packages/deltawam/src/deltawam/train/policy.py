@@ -11,15 +11,13 @@ save_pretrained folder under `<out>/model` at every checkpoint and at the end.
 """
 
 import dataclasses
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Self
 
 import numpy as np
 import torch
-from deltatok.engine import LoopConfig, TrainingRun, begin_run
-from deltawam_common.hub import atomic_write
+from deltatok.engine import LoopConfig, TrainingRun, begin_run, write_config
 from torch import nn
 from torch.utils.data import Dataset
 
@@ -154,9 +152,7 @@ def train(config: PolicyStageConfig) -> Path:
     model = build_model(config).to(procs.device)
     model.set_stage("policy")
     wam = model.config
-    if procs.is_main:  # the resolved config: the model as the world folder and --init made it
-        resolved = json.dumps(dataclasses.asdict(dataclasses.replace(config, model=wam)), indent=2) + "\n"
-        atomic_write(Path(config.out) / "config.json", lambda p: Path(p).write_text(resolved))
+    write_config(dataclasses.replace(config, model=wam), procs)  # the model as the world folder and --init made it
     datasets = open_samples(config, model, SampleLayout.of(wam))
     if not config.init:
         model.set_stats(dataset_stats(config.sources))
