@@ -293,3 +293,25 @@ def test_save_load_round_trip_gives_identical_chunks(tmp_path):
     assert fewer.config.future_steps == 2 and not torch.equal(query(fewer, b=2, seed=5), before)
     with pytest.raises(ValueError, match="does not match"):
         DeltaWAM.from_pretrained(folder, dit_width=32, dit_heads=2)
+
+
+def test_a_hub_checkpoint_loads_with_its_own_tokenizer_at_its_revision(tmp_path, monkeypatch):
+    import huggingface_hub
+
+    model = tiny()
+    folder = model.save_pretrained(tmp_path / "policy")  # a random tokenizer: the checkpoint holds its own copy
+    fetched = []
+
+    def hf_hub_download(repo_id, filename, revision=None, **hub):  # a hub cache: one file at a time, as downloaded
+        fetched.append((filename, revision))
+        target = tmp_path / "cache" / filename
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_bytes((folder / filename).read_bytes())
+        return str(target)
+
+    monkeypatch.setattr(huggingface_hub, "hf_hub_download", hf_hub_download)
+    again = DeltaWAM.from_pretrained("someone/deltawam-tiny", revision="v1")
+    assert {name for name, _ in fetched} == {"config.json", "model.safetensors", "tokenizer/config.json",
+                                            "tokenizer/model.safetensors"}  # fmt: skip
+    assert {revision for _, revision in fetched} == {"v1"}
+    assert torch.equal(query(again, b=2, seed=5), query(model, b=2, seed=5))

@@ -328,7 +328,7 @@ class DeltaWAM(nn.Module, TrainingObjective, PretrainedMixin):
         hub = dict(revision=revision, cache_dir=cache_dir, force_download=force_download,
                    local_files_only=local_files_only, token=token)  # fmt: skip
         config = WAMConfig.load(resolve_file(model_id, CONFIG_NAME, **hub))
-        bundled = bundled_tokenizer(model_id)
+        bundled = bundled_tokenizer(model_id, **hub)
         if bundled is not None:
             config = dataclasses.replace(config, tokenizer=bundled)
         runtime = {k: overrides.pop(k) for k in list(overrides) if k in RUNTIME_FIELDS}
