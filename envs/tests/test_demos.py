@@ -23,3 +23,43 @@ def test_expert_episodes_write_and_replay_at_another_resolution(tmp_path):
         triples = list(ep)
         assert triples[0][0]["eye_in_hand"].shape == (48, 48, 3) and triples[-1][2] == orig.instruction
         np.testing.assert_allclose(ep.observations[-1]["state"], orig.observations[-1]["state"], atol=1e-3)
+
+
+def test_dart_noise_executes_a_perturbed_action_and_records_the_experts_own():
+    from deltawam_envs.base import EnvConfig
+    from deltawam_envs.demos import rollout
+    from deltawam_envs.expert import PickPlaceExpert
+    from deltawam_envs.pickplace import PickPlaceEnv
+
+    class Recording(PickPlaceEnv):
+        def step(self, action):
+            self.executed.append(np.array(action))
+            return super().step(action)
+
+    env = Recording(EnvConfig(resolution=32))
+    try:
+        env.executed = []
+        clean = rollout(env, PickPlaceExpert(), {"seed": 3})
+        np.testing.assert_array_equal(np.array(env.executed), clean.actions)
+        env.executed = []
+        noisy = rollout(env, PickPlaceExpert(), {"seed": 3}, noise=0.3, rng=np.random.default_rng(0))
+        executed = np.array(env.executed)
+        assert noisy.success and len(noisy) > len(clean)  # the expert corrects the noise, which costs steps
+        arm = np.abs(executed[:, :6] - noisy.actions[:, :6])
+        assert arm[:, [0, 1, 2, 5]].mean() > 0.1 and (np.abs(executed[:, :6]) <= 1).all()  # perturbed, in range
+        np.testing.assert_array_equal(executed[:, 6], noisy.actions[:, 6])  # the gripper never is
+        with pytest.raises(ValueError, match="standard deviation"):
+            rollout(env, PickPlaceExpert(), {"seed": 3}, noise=-0.1)
+    finally:
+        env.close()
+
+
+def test_an_expert_that_never_turns_the_gripper_still_succeeds():
+    for noise in (0.0, 0.3):
+        episodes = list(expert_episodes(2, resolution=32, seed=40, turn=False, noise=noise))
+        assert len(episodes) == 2 and all(ep.success for ep in episodes)
+        for ep in episodes:
+            assert not ep.actions[:, 5].any()  # no yaw command, ever
+            axis_angle = np.array([obs["state"][3:6] for obs in ep.observations])
+            if not noise:  # (the noise itself turns the gripper, and the expert leaves it turned)
+                assert np.abs(axis_angle - axis_angle[0]).max() < 0.01  # (contacts nudge it by ~2 mrad)

@@ -42,7 +42,13 @@ class Episode:
             yield obs, action, self.instruction
 
 
-def rollout(env, policy, reset_kwargs: dict, source: str = "") -> Episode:
+def rollout(env, policy, reset_kwargs: dict, source: str = "", noise: float = 0.0, rng=None) -> Episode:
+    """One episode of `policy`. `noise` > 0 (DART, Laskey et al. 2017): the environment executes the policy's arm
+    action plus Gaussian noise of that standard deviation, while the episode records the policy's own action, so
+    that imitation sees states off the expert's path labelled with the way back (the gripper is never perturbed)."""
+    if noise < 0:
+        raise ValueError(f"noise is a standard deviation, >= 0; got {noise}")
+    rng = rng if rng is not None else np.random.default_rng(0)
     obs, _ = env.reset(**reset_kwargs)
     if hasattr(policy, "bind"):
         policy.bind(env)
@@ -53,6 +59,9 @@ def rollout(env, policy, reset_kwargs: dict, source: str = "") -> Episode:
         a = np.asarray(policy.act(obs), dtype=np.float64)
         observations.append(obs)
         actions.append(a)
+        if noise:
+            a = a.copy()
+            a[:-1] = np.clip(a[:-1] + rng.normal(0.0, noise, len(a) - 1), -1.0, 1.0)
         obs, _, terminated, truncated, info = env.step(a)
         success = info["success"]
         if terminated or truncated:
@@ -61,16 +70,25 @@ def rollout(env, policy, reset_kwargs: dict, source: str = "") -> Episode:
 
 
 def expert_episodes(
-    n: int, resolution: int = DEFAULT_RESOLUTION, seed: int = 0, failed: list | None = None, object_state: bool = False
+    n: int,
+    resolution: int = DEFAULT_RESOLUTION,
+    seed: int = 0,
+    failed: list | None = None,
+    object_state: bool = False,
+    noise: float = 0.0,
+    turn: bool = True,
 ) -> Iterator[Episode]:
     """``n`` successful expert episodes of the built-in task (seeds ``seed, seed+1, ...``); failed seeds go to
-    ``failed``. ``object_state``: observations with the true object state (``EnvConfig.object_state``)."""
+    ``failed``. ``object_state``: observations with the true object state (``EnvConfig.object_state``). ``noise``:
+    DART noise on the executed arm actions (`rollout`), drawn from the episode's seed. ``turn``: the expert turns the
+    gripper to the block's yaw (``PickPlaceExpert``)."""
     env = PickPlaceEnv(EnvConfig(resolution=resolution, object_state=object_state))
-    expert = PickPlaceExpert()
+    expert = PickPlaceExpert(turn=turn)
     made, s = 0, seed
     try:
         while made < n:
-            ep = rollout(env, expert, {"seed": s}, source=f"expert seed {s}")
+            rng = np.random.default_rng([s, 1])
+            ep = rollout(env, expert, {"seed": s}, source=f"expert seed {s}", noise=noise, rng=rng)
             s += 1
             if ep.success:
                 made += 1

@@ -16,7 +16,12 @@ CLOSE_STEPS, OPEN_STEPS = 6, 4
 
 
 class PickPlaceExpert:
-    def __init__(self):
+    """`turn=False`: the gripper keeps its yaw. The opening (9.2 cm) takes the block (4 cm, 5.7 cm across corners) at
+    any yaw, so a demonstrator that never turns still succeeds, and a policy imitating it has one thing less to read
+    from the images."""
+
+    def __init__(self, turn: bool = True):
+        self.turn = turn
         self.env = None
         self.phase, self.timer = 0, 0
 
@@ -39,7 +44,7 @@ class PickPlaceExpert:
         goal, gripper = tcp.copy(), GRIPPER_OPEN
         if self.phase == 0:  # above the block, aligned
             goal = np.array([*block[:2], CRUISE_Z])
-            if _near(tcp, goal, 0.008, 0.02) and abs(self._yaw_error()) < 0.05:
+            if _near(tcp, goal, 0.008, 0.02) and (not self.turn or abs(self._yaw_error()) < 0.05):
                 self.phase = 1
         elif self.phase == 1:  # down to it
             goal = np.array([*block[:2], grip_z])
@@ -70,7 +75,7 @@ class PickPlaceExpert:
             goal = np.array([*tcp[:2], CRUISE_Z])
         action = np.zeros(7)
         action[:3] = np.clip((goal - tcp) / POS_SCALE, -1, 1)
-        if self.phase <= 1:
+        if self.turn and self.phase <= 1:
             action[5] = np.clip(self._yaw_error() / YAW_SCALE, -1, 1)
         action[6] = gripper
         return action

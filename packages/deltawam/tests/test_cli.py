@@ -33,6 +33,7 @@ def test_unknown_command_says_what_exists(capsys):
 @pytest.mark.parametrize("argv, option", [
     (["eval", "--max-steps", "0"], "--max-steps"), (["eval", "--trials", "0"], "--trials"),
     (["eval", "--workers", "-1"], "--workers"), (["data", "record", "--episodes", "0"], "--episodes"),
+    (["data", "record", "--noise", "-0.1"], "--noise"),
     (["deploy", "--hz", "0"], "--hz"), (["deploy", "--state-hz", "0"], "--state-hz"),
     (["deploy", "--duration-s", "-1"], "--duration-s"), (["demo", "--policy-cooldown", "2"], "policy_cooldown"),
 ])  # fmt: skip

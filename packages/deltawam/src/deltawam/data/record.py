@@ -33,6 +33,13 @@ class RecordConfig:
     explore: float = 0.0
     """0: the expert's successful episodes only; p > 0: `ExploringExpert` with a random-motion segment starting with
     probability p per step, every episode kept (pretraining renders, not demonstrations)"""
+    noise: float = 0.0
+    """DART: the standard deviation of Gaussian noise added to the expert's executed arm actions (units of the action,
+    1 = 3 cm per step) while the dataset records the expert's own action, so that imitation learns the way back from
+    states off the expert's path; episodes the noisy expert fails are left out"""
+    turn: bool = True
+    """the expert turns the gripper to the block's yaw; --no-turn keeps it fixed (the opening takes the block at any
+    yaw)"""
     seed: int = 0
     """first expert seed; episodes use seeds seed, seed+1, ... (failed ones are left out and counted)"""
     commit_every: int = 10
@@ -45,6 +52,8 @@ class RecordConfig:
             raise ValueError(f"--episodes and --commit-every must be >= 1, got {self.episodes}, {self.commit_every}")
         if not 0 <= self.explore <= 1:
             raise ValueError(f"--explore is a probability in [0, 1], got {self.explore}")
+        if not 0 <= self.noise < float("inf"):
+            raise ValueError(f"--noise is a standard deviation, >= 0; got {self.noise}")
 
     @classmethod
     def tiny(cls) -> "RecordConfig":
@@ -65,6 +74,8 @@ def record(config: RecordConfig) -> dict:
         raise ValueError(f"resolution must be a multiple of 16, got {config.resolution}")
     settings = {"env": config.env, "resolution": config.resolution, "cameras": list(config.cameras),
                 "first_seed": config.seed, "object_state": config.object_state}  # fmt: skip
+    if config.noise or not config.turn:  # only when set, so that datasets recorded before these options resume
+        settings.update(noise=config.noise, turn=config.turn)
     if config.explore:
         if config.object_state:
             raise ValueError("--explore records pretraining renders: leave --object-state off")
@@ -77,11 +88,11 @@ def record(config: RecordConfig) -> dict:
     failed: list[str] = []
     with writer, tqdm(total=config.episodes, initial=min(already, config.episodes), desc="record", unit="ep") as bar:
         todo = max(0, config.episodes - already)
-        episodes = (
-            exploring_episodes(todo, config.resolution, seed=start, random_prob=config.explore)
-            if config.explore
-            else expert_episodes(todo, config.resolution, seed=start, failed=failed, object_state=config.object_state)
-        )
+        if config.explore:
+            episodes = exploring_episodes(todo, config.resolution, seed=start, random_prob=config.explore)
+        else:
+            expert = {"object_state": config.object_state, "noise": config.noise, "turn": config.turn}
+            episodes = expert_episodes(todo, config.resolution, seed=start, failed=failed, **expert)
         for ep in episodes:
             writer.notes["failed_seeds"] = failed_before + [_seed_of(s) for s in failed]
             writer.add(ep.source, ep, list(config.cameras))
