@@ -31,7 +31,9 @@ def demo_model(resolution: int = 96, backbone: BackboneConfig | None = None) -> 
     with it, behaviour cloning from 100 demonstrations copies the last actions instead of reading the scene (measured on
     this task with the true object state as the DiT's memory: 8/20 successes with the history, 14/20 without, after
     2000 steps). A query every 4 steps, not 8: the grasp needs the closer loop (15/30 successes at 8, 20/30 at 4, on
-    held-out layouts with the same checkpoint)."""
+    held-out layouts with the same checkpoint). Each query's chunk alone, not ensembled with the older ones: those were
+    predicted before the gripper reached the block or the pad, and averaged in they delay the close and the release
+    (the vision-only DeltaWAM on 20 held-out layouts: 5/20 successes ensembled, 9/20 not; 2026-12-17)."""
     return WAMConfig(
         backbone=backbone or shipped_backbone(),
         tokenizer="",  # the demo sets its trained tokenizer here
@@ -42,6 +44,7 @@ def demo_model(resolution: int = 96, backbone: BackboneConfig | None = None) -> 
         resolution=resolution,
         history=0,
         execute=4,
+        ensemble=False,
         dit_width=128,
         dit_depth=3,
         dit_heads=4,
@@ -67,6 +70,11 @@ class DemoConfig:
     """successful expert episodes to train on (seeds 0, 1, ...), recorded by `deltawam data record`; a vision-only
     policy needs the layouts: with 100 the DiT copies the training trajectories instead of finding the block (0/20
     successes, the gripper 10 cm from the block at best), with 400 it reaches it (5/20 after 8000 steps)"""
+    noise: float = 0.3
+    """DART noise on the expert's executed arm actions while recording (`deltawam data record --noise`); the held-out
+    episodes are recorded without it"""
+    turn: bool = False
+    """the expert turns the gripper to the block's yaw (`deltawam data record --turn`)"""
     heldout_episodes: int = 10
     """expert episodes for the prediction metrics, seeds from `heldout_seed` on"""
     heldout_seed: int = 100_000

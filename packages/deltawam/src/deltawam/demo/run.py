@@ -93,10 +93,12 @@ def record_stage(cfg: DemoConfig, paths: Paths, heldout: bool) -> dict:
 
     folder = paths.heldout if heldout else paths.data
     n, seed = (cfg.heldout_episodes, cfg.heldout_seed) if heldout else (cfg.episodes, cfg.seed)
+    noise = 0.0 if heldout else cfg.noise  # the prediction metrics are measured on the expert's own motion
     rc = RecordConfig(episodes=n, out=str(folder), resolution=cfg.model.resolution, cameras=cfg.model.cameras,
-                      object_state=cfg.object_state, seed=seed, commit_every=max(1, min(25, n)))  # fmt: skip
+                      object_state=cfg.object_state, noise=noise, turn=cfg.turn, seed=seed,
+                      commit_every=max(1, min(25, n)))  # fmt: skip
     settings = {"episodes": n, "seed": seed, "resolution": rc.resolution, "cameras": list(rc.cameras),
-                "object_state": rc.object_state}  # fmt: skip
+                "object_state": rc.object_state, "noise": noise, "turn": rc.turn}  # fmt: skip
     return run_stage("record held-out" if heldout else "record", folder, settings, lambda: record(rc))
 
 
