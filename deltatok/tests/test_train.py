@@ -8,9 +8,9 @@ import time
 import pytest
 import torch
 from deltatok.data import PairConfig, VideoPairs, make_pairs, random_resized_crop
-from deltatok.engine import Checkpointer, warmup_constant
 from deltatok.evaluate import EvalConfig, evaluate
 from deltatok.train import TrainConfig, log_cosh, train
+from deltawam_common.engine import Checkpointer, warmup_constant
 from safetensors.torch import load_file
 from torch import nn
 
@@ -223,7 +223,8 @@ class Regression(torch.utils.data.Dataset):
 
 
 def run_steps(tmp_path, name: str, batch_size: int, grad_accum: int) -> tuple[nn.Module, list[float]]:
-    from deltatok.engine import LoopConfig, TrainingRun, begin_run
+    from deltawam_common.engine import TrainingRun, begin_run
+    from deltawam_common.loop import LoopConfig
 
     config = LoopConfig(out=str(tmp_path / name), steps=3, batch_size=batch_size, grad_accum=grad_accum, lr=1e-2,
                         warmup_steps=1, grad_clip=1.0, bf16=False, num_workers=0, device="cpu")  # fmt: skip

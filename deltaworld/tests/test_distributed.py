@@ -9,7 +9,7 @@ import textwrap
 
 import pytest
 import torch
-from deltatok.engine import Checkpointer
+from deltawam_common.engine import Checkpointer
 from deltaworld.modeling_deltaworld import DeltaWorld
 from safetensors.torch import load_file
 
@@ -19,7 +19,7 @@ RANK_SCRIPT = textwrap.dedent(
     """
     import os, sys
     from safetensors.torch import save_file
-    import deltatok.engine as engine
+    import deltawam_common.engine as engine
     from deltaworld.cli import parse
 
     models = []

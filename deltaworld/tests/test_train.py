@@ -69,9 +69,9 @@ def test_mismatched_parts_fail_with_what_to_change(assets, tmp_path):
 
 
 def test_a_run_killed_while_saving_leaves_the_previous_checkpoint_as_latest(assets, tmp_path, monkeypatch):
-    import deltatok.engine
+    import deltawam_common.engine
 
-    real_save = deltatok.engine.save_file
+    real_save = deltawam_common.engine.save_file
     calls = []
 
     def dying_save(*args, **kwargs):
@@ -80,7 +80,7 @@ def test_a_run_killed_while_saving_leaves_the_previous_checkpoint_as_latest(asse
             raise KeyboardInterrupt
         return real_save(*args, **kwargs)
 
-    monkeypatch.setattr(deltatok.engine, "save_file", dying_save)
+    monkeypatch.setattr(deltawam_common.engine, "save_file", dying_save)
     with pytest.raises(KeyboardInterrupt):
         train(dataclasses.replace(pretrain_config(assets, tmp_path / "k", 4), save_every=1))
     ckpt = tmp_path / "k" / "checkpoints"
@@ -90,7 +90,7 @@ def test_a_run_killed_while_saving_leaves_the_previous_checkpoint_as_latest(asse
         "config.json",
         "training_state.pt",
     }
-    monkeypatch.setattr(deltatok.engine, "save_file", real_save)
+    monkeypatch.setattr(deltawam_common.engine, "save_file", real_save)
     train(dataclasses.replace(pretrain_config(assets, tmp_path / "k", 2), resume=True))  # resumes from step 1
     logs = [json.loads(line)["step"] for line in (tmp_path / "k" / "metrics.jsonl").open()]
     assert logs[-1] == 2 and logs == sorted(set(logs))  # step 2 ran again after the kill, and is logged once

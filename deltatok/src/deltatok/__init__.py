@@ -1,6 +1,6 @@
 """DeltaTok: frozen DINOv3 features and the tokenizer that turns each frame change into one token.
 
-The names below are imported on first use (PEP 562), so that a command line built on `deltatok.commands` starts
+The names below are imported on first use (PEP 562), so that a command line built on `deltawam_common.commands` starts
 without torch."""
 
 import importlib

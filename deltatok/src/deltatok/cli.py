@@ -4,7 +4,7 @@ defaults. A command's module is imported only when it is the one asked for, so `
 
 import sys
 
-from deltatok.commands import parse_lazy, run_command
+from deltawam_common.commands import parse_lazy, run_command
 
 COMMANDS = {  # command words -> (module, config class, function of the config)
     "train": ("deltatok.train", "TrainConfig", "train"),

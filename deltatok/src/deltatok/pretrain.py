@@ -24,14 +24,15 @@ from typing import TYPE_CHECKING, Self
 
 import torch
 import torch.nn.functional as F
+from deltawam_common.engine import TrainingRun, begin_run
 from deltawam_common.files import follow_umask
+from deltawam_common.loop import LoopConfig
 from torch import nn
 from torch.utils.data import Dataset
 
 from deltatok.backbone import load_vit, normalise, random_vit
 from deltatok.configuration import BackboneConfig
 from deltatok.data import PairConfig, make_pairs
-from deltatok.engine import LoopConfig, TrainingRun, begin_run
 
 if TYPE_CHECKING:
     from transformers import DINOv3ViTModel

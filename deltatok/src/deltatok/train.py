@@ -7,15 +7,16 @@ from typing import Self
 
 import torch
 import torch.nn.functional as F
+from deltawam_common.engine import TrainingRun, begin_run
+from deltawam_common.loop import LoopConfig
 
 from deltatok.backbone import DinoBackbone
 from deltatok.configuration import BackboneConfig, DeltaTokConfig
 from deltatok.data import PairConfig, make_pairs
-from deltatok.engine import LoopConfig, ResumableSampler, TrainingRun, begin_run
 from deltatok.modeling_deltatok import DeltaTok
 from deltatok.official import load_tokenizer
 
-__all__ = ["ResumableSampler", "TrainConfig", "init_model", "log_cosh", "train"]  # ResumableSampler: old home
+__all__ = ["TrainConfig", "init_model", "log_cosh", "train"]
 
 
 @dataclass

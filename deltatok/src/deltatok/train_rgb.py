@@ -8,12 +8,13 @@ from pathlib import Path
 from typing import Self
 
 import torch
+from deltawam_common.engine import TrainingRun, begin_run
+from deltawam_common.loop import LoopConfig
 from tqdm import tqdm
 
 from deltatok.backbone import DinoBackbone
 from deltatok.configuration import BackboneConfig, RGBHeadConfig
 from deltatok.data import PairConfig, make_pairs
-from deltatok.engine import LoopConfig, TrainingRun, begin_run
 from deltatok.evaluate import psnr, write_json
 from deltatok.modeling_rgb_head import RGBHead
 from deltatok.official import load_rgb_head

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import torch
 from deltatok.bench import count_flops, describe, matmul_rate, median_seconds
-from deltatok.engine import adamw
+from deltawam_common.engine import adamw
 
 from deltaworld.bom import bom_loss
 from deltaworld.configuration import DeltaWorldConfig

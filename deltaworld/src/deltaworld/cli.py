@@ -4,7 +4,7 @@ command's module is imported only when it is the one asked for, so `deltaworld -
 
 import sys
 
-from deltatok.commands import parse_lazy, run_command
+from deltawam_common.commands import parse_lazy, run_command
 
 COMMANDS = {  # command words -> (module, config class, function of the config)
     "train pretrain": ("deltaworld.train", "PretrainConfig", "train"),

@@ -5,6 +5,10 @@ from typing import Self
 
 from deltatok.configuration import JsonConfig
 
+# The released checkpoints (hub ids): what a pipeline starts from unless told otherwise.
+DELTATOK_KINETICS = "Amazon-FAR/deltatok-kinetics"
+DELTAWORLD_KINETICS = "Amazon-FAR/deltaworld-kinetics"
+
 T5_BASE = "google-t5/t5-base"
 
 

@@ -12,9 +12,9 @@ from deltatok.visualize import image_grid, save_png
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
+from deltaworld.configuration import DELTAWORLD_KINETICS
 from deltaworld.data import ClipConfig, ClipDataset, as_pictures
 from deltaworld.metrics import ForecastMetrics, RGBMetrics, write_metrics
-from deltaworld.pipeline import DELTAWORLD_KINETICS
 from deltaworld.world import WorldModel
 
 

@@ -20,8 +20,6 @@ from deltaworld.language import TextEncoder
 from deltaworld.modeling_deltaworld import DeltaWorld, load_official
 
 PIPELINE = "pipeline.json"
-DELTATOK_KINETICS = "Amazon-FAR/deltatok-kinetics"
-DELTAWORLD_KINETICS = "Amazon-FAR/deltaworld-kinetics"
 
 
 def write_pipeline(folder: Path, backbone: BackboneConfig, tokenizer: str, text: TextEncoderConfig, res: int):

@@ -21,9 +21,9 @@ from deltatok.official import load_rgb_head
 from deltatok.video import probe_video, read_frames, write_video
 from deltatok.visualize import FeaturePCA, image_grid, save_png
 
+from deltaworld.configuration import DELTAWORLD_KINETICS
 from deltaworld.data import as_pictures, center_resize
 from deltaworld.metrics import ForecastMetrics, RGBMetrics, write_metrics
-from deltaworld.pipeline import DELTAWORLD_KINETICS
 from deltaworld.world import WorldModel
 
 

@@ -12,16 +12,15 @@ from typing import Self
 
 import torch
 import torch.distributed as dist
-from deltatok.engine import LoopConfig, TrainingRun, begin_run
+from deltawam_common.engine import TrainingRun, begin_run
+from deltawam_common.loop import LoopConfig
 
 from deltatok import BackboneConfig
 from deltaworld.bom import bom_loss
 from deltaworld.cache import CachedClipDataset, TokenCache, build_cache, fingerprint
-from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
+from deltaworld.configuration import DELTATOK_KINETICS, DELTAWORLD_KINETICS, DeltaWorldConfig, TextEncoderConfig
 from deltaworld.data import ClipConfig, ClipDataset, index_sources
 from deltaworld.pipeline import (
-    DELTATOK_KINETICS,
-    DELTAWORLD_KINETICS,
     frozen_backbone,
     frozen_tokenizer,
     init_world,

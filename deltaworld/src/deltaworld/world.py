@@ -8,10 +8,10 @@ import torch
 from deltatok.modeling_deltatok import DeltaTok
 
 from deltatok import BackboneConfig, DinoBackbone
-from deltaworld.configuration import TextEncoderConfig
+from deltaworld.configuration import DELTATOK_KINETICS, TextEncoderConfig
 from deltaworld.language import TextEncoder
 from deltaworld.modeling_deltaworld import DeltaWorld, load_official
-from deltaworld.pipeline import DELTATOK_KINETICS, frozen_backbone, frozen_tokenizer, read_pipeline, text_encoder
+from deltaworld.pipeline import frozen_backbone, frozen_tokenizer, read_pipeline, text_encoder
 from deltaworld.rollout import decode_rollout, rollout
 
 

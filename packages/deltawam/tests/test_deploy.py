@@ -17,7 +17,6 @@ import numpy as np
 import pytest
 import torch
 from action_dit import ChunkExecutor, ExecutorConfig
-from deltatok.commands import parse_command
 from deltatok.configuration import RGBHeadConfig
 from deltatok.modeling_rgb_head import RGBHead
 from deltawam import cli
@@ -27,6 +26,7 @@ from deltawam.deploy.log import DeployRecorder
 from deltawam.deploy.timeline import ChunkTimeline, LateChunk
 from deltawam.model import DeltaWAM
 from deltawam.online import OnlinePolicy
+from deltawam_common.commands import parse_command
 from mcap.reader import make_reader
 
 Q0 = np.array([0.0, 0.8, -0.7, 0.0, 0.4, 0.0])

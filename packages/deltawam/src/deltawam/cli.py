@@ -7,8 +7,8 @@ Every option is a field of the command's config dataclass; `--preset NAME` start
 
 import sys
 
-from deltatok.commands import parse_lazy, run_command
-from deltatok.commands import resolve as resolve_command
+from deltawam_common.commands import parse_lazy, run_command
+from deltawam_common.commands import resolve as resolve_command
 
 # command words -> (module, config class, function of the config)
 COMMANDS = {

@@ -14,8 +14,7 @@ from typing import Any, Self
 
 from action_dit import ActionDiTConfig, FlowConfig, MemoryPartConfig
 from deltawam_common.files import read_json
-from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
-from deltaworld.pipeline import DELTATOK_KINETICS, DELTAWORLD_KINETICS
+from deltaworld.configuration import DELTATOK_KINETICS, DELTAWORLD_KINETICS, DeltaWorldConfig, TextEncoderConfig
 
 from deltatok import BackboneConfig, DeltaTokConfig
 from deltawam.choices import Conditioning

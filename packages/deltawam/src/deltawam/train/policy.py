@@ -4,7 +4,7 @@ Per sample: the context tokens go through ONE batched DeltaWorld rollout of K = 
 MSE against the tokens of the true future) conditions the DiT with probability 0.5, a random branch otherwise; the loss
 is action_dit's flow matching on the normalised chunk (`DeltaWAM.loss`). Data: one or more LeRobot datasets, drawn
 source-first (suite-balanced) by a pure function of (seed, sample index), so that `--resume` sees the very batches the
-uninterrupted run would have. The loop is deltatok.engine's TrainingRun, as for every trainer of the house: bf16
+uninterrupted run would have. The loop is deltawam_common.engine's TrainingRun, as for every trainer of the house: bf16
 autocast, gradient accumulation, clipping, JSONL metrics, atomic checkpoints with the whole training state, torchrun /
 accelerate data-parallel. The policy is written as a
 save_pretrained folder under `<out>/model` at every checkpoint and at the end.
@@ -17,7 +17,8 @@ from typing import Self
 
 import numpy as np
 import torch
-from deltatok.engine import LoopConfig, TrainingRun, begin_run, write_config
+from deltawam_common.engine import TrainingRun, begin_run, write_config
+from deltawam_common.loop import LoopConfig
 from torch import nn
 from torch.utils.data import Dataset
 

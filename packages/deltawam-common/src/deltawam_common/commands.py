@@ -8,6 +8,7 @@ from collections.abc import Callable
 from typing import Any
 
 import tyro
+
 from deltawam_common.cli import UsageError, run_cli
 
 Commands = dict[str, tuple[type, Callable[[Any], Any]]]  # "train pretrain" -> (config class, function of the config)

@@ -1,5 +1,5 @@
 """What every training loop of the project shares: processes, optimiser groups, schedules, checkpoints, metrics,
-and the loop itself (`LoopConfig` fields, `begin_run`, `TrainingRun`).
+and the loop itself (`begin_run`, `TrainingRun`, configured by `deltawam_common.loop.LoopConfig`).
 
 Runs single-process, or under `torchrun` / `accelerate launch` unchanged: both set RANK / WORLD_SIZE / LOCAL_RANK, and
 the model is then wrapped in DDP.
@@ -20,13 +20,14 @@ from typing import Any
 import numpy as np
 import torch
 import torch.distributed as dist
-from deltawam_common.checks import require_positive
-from deltawam_common.files import atomic_write
-from deltawam_common.hub import check_state_dict
 from safetensors.torch import load_file, save_file
 from torch import nn
 from torch.utils.data import DataLoader, Dataset, Sampler
 from tqdm import tqdm
+
+from deltawam_common.files import atomic_write
+from deltawam_common.hub import check_state_dict
+from deltawam_common.loop import LoopConfig
 
 
 @dataclass(frozen=True)
@@ -212,34 +213,6 @@ class ResumableSampler(Sampler[int]):
 
     def __len__(self) -> int:
         return (self.stop - self.start) * self.batch
-
-
-@dataclass
-class LoopConfig:
-    """The options every training command shares, with the same meaning and default everywhere (a command's config
-    inherits them, so they stay top-level options: `--warmup-steps`, `--resume`, ...). Each command declares its own
-    `out`, `steps`, `batch_size`, `lr`, `weight_decay` and `grad_clip`, whose defaults are its paper recipe's."""
-
-    init: str | None = None  # None: from scratch; else weights to start from (the command says which kinds)
-    out: str = "runs/train"
-    steps: int = 1000
-    batch_size: int = 32  # samples per process per micro-batch
-    grad_accum: int = 1  # micro-batches per optimiser step: a step sees batch_size x grad_accum x processes samples
-    lr: float = 1e-4
-    weight_decay: float = 0.0
-    warmup_steps: int = 5000  # linear warm-up, then constant
-    cooldown_steps: int = 0  # the last steps of the run fall linearly to a zero rate; 0: constant to the end
-    grad_clip: float = 0.0  # max gradient norm; 0: no clipping
-    bf16: bool = True  # bf16 autocast of the forward pass
-    num_workers: int = 4
-    log_every: int = 10
-    save_every: int = 1000
-    resume: bool = False  # continue from out/checkpoints/latest: weights, optimiser, schedule, RNG, data position
-    device: str = "auto"
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        require_positive(self, "steps", "batch_size", "grad_accum", "lr", "log_every", "save_every")
 
 
 def begin_run(config: LoopConfig) -> Processes:
