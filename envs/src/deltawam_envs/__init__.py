@@ -1,39 +1,37 @@
 """DeltaWAM simulation: LIBERO suites and perturbations, a fast built-in pick-and-place task, resumable evaluation."""
 
-from ._gl import default_gl_backend
+import importlib
 
-default_gl_backend()  # before anything imports mujoco
+from .gym_ids import register
 
-from .base import EnvConfig  # noqa: E402
-from .demos import Episode, HDF5Replay, expert_episodes, exploring_episodes, write_hdf5  # noqa: E402
-from .evaluate import EvalConfig, evaluate, merge, run_evaluation  # noqa: E402
-from .gym_ids import register  # noqa: E402
-from .perturb import Perturbation  # noqa: E402
-from .pickplace import PickPlaceEnv  # noqa: E402
-from .policies import ExploringExpert, PickPlaceExpert, RandomPolicy, ReplayPolicy  # noqa: E402
-from .registry import TaskRef, make_env, resolve_tasks  # noqa: E402
-
-register()
+register()  # the gym ids, as gym packages do at import
 
 __version__ = "0.1.0"
-__all__ = [
-    "EnvConfig",
-    "EvalConfig",
-    "Episode",
-    "ExploringExpert",
-    "HDF5Replay",
-    "Perturbation",
-    "PickPlaceEnv",
-    "PickPlaceExpert",
-    "RandomPolicy",
-    "ReplayPolicy",
-    "TaskRef",
-    "evaluate",
-    "expert_episodes",
-    "exploring_episodes",
-    "make_env",
-    "resolve_tasks",
-    "merge",
-    "run_evaluation",
-    "write_hdf5",
-]
+_EXPORTS = {  # imported on first use (PEP 562): importing the package loads neither MuJoCo nor LIBERO
+    "EnvConfig": "deltawam_envs.base",
+    "Episode": "deltawam_envs.demos",
+    "HDF5Replay": "deltawam_envs.demos",
+    "expert_episodes": "deltawam_envs.demos",
+    "exploring_episodes": "deltawam_envs.demos",
+    "write_hdf5": "deltawam_envs.demos",
+    "EvalConfig": "deltawam_envs.evaluate",
+    "evaluate": "deltawam_envs.evaluate",
+    "merge": "deltawam_envs.evaluate",
+    "run_evaluation": "deltawam_envs.evaluate",
+    "Perturbation": "deltawam_envs.perturb",
+    "PickPlaceEnv": "deltawam_envs.pickplace",
+    "ExploringExpert": "deltawam_envs.policies",
+    "PickPlaceExpert": "deltawam_envs.policies",
+    "RandomPolicy": "deltawam_envs.policies",
+    "ReplayPolicy": "deltawam_envs.policies",
+    "TaskRef": "deltawam_envs.registry",
+    "make_env": "deltawam_envs.registry",
+    "resolve_tasks": "deltawam_envs.registry",
+}
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'deltawam_envs' has no attribute {name!r}")

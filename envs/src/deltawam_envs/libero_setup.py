@@ -57,6 +57,8 @@ def libero_modules():
     """(benchmark module, OffScreenRenderEnv) after the config is in place; quiet, imported once per process."""
     folder = write_libero_config(libero_paths(), os.environ.get("LIBERO_CONFIG_PATH"))
     os.environ["LIBERO_CONFIG_PATH"] = str(folder)
+    from ._mujoco import mujoco  # noqa: F401 (the GL backend, chosen before robosuite loads MuJoCo)
+
     with contextlib.redirect_stdout(io.StringIO()):
         from libero.libero import benchmark
         from libero.libero.envs import OffScreenRenderEnv  # also installs the MuJoCo/numpy compatibility shims

@@ -11,8 +11,9 @@ The draw depends only on (seed, family), so an episode's perturbation is reprodu
 import zlib
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
+
+from ._mujoco import mujoco
 
 FAMILIES = ("camera", "lighting", "robot_init")
 

@@ -10,10 +10,10 @@ also holds the true object state (``OBJECT_STATE``), for policies that cannot lo
 
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
 
 from ._gl import gl_error
+from ._mujoco import mujoco
 from .base import DeltaWAMEnv, EnvConfig
 from .convention import VIEWS, make_state
 from .pickplace_scene import BLOCK_HALF, FINGER_CLOSED, PAD_COLORS, PAD_HALF, scene_xml
