@@ -2,12 +2,11 @@ import dataclasses
 import json
 
 import pytest
-from deltatok.bench import BenchConfig
 from deltatok.bench import run as bench
 from deltatok.cli import main, parse
+from deltatok.configs import BenchConfig, ReconstructConfig, TrainConfig
 from deltatok.configuration import BackboneConfig
-from deltatok.evaluate import ReconstructConfig, reconstruct
-from deltatok.train import TrainConfig
+from deltatok.evaluate import reconstruct
 from deltawam_common.cli import UsageError
 
 from deltatok import DeltaTok, DeltaTokConfig

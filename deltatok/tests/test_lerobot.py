@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 import torch
-from deltatok.data import LeRobotPairs, PairConfig, make_pairs
+from deltatok.configs import PairConfig
+from deltatok.data import LeRobotPairs, make_pairs
 from deltatok.synthetic import moving_shapes
 
 

@@ -4,7 +4,8 @@ import json
 import pytest
 import torch
 from deltatok.backbone import vit_config
-from deltatok.pretrain import MaskedImageModel, PretrainConfig, cell_shares, pretrain
+from deltatok.configs import PretrainConfig
+from deltatok.pretrain import MaskedImageModel, cell_shares, pretrain
 from torch.utils.data import Dataset
 from transformers import DINOv3ViTModel
 

@@ -7,8 +7,9 @@ import pytest
 import torch
 from deltatok.backbone import DinoBackbone
 from deltatok.cli import parse
-from deltatok.evaluate import ReconstructConfig, reconstruct
-from deltatok.train_rgb import TrainRGBConfig, train_rgb
+from deltatok.configs import ReconstructConfig, TrainRGBConfig
+from deltatok.evaluate import reconstruct
+from deltatok.train_rgb import train_rgb
 from deltawam_common.cli import UsageError
 from PIL import Image
 from safetensors.torch import load_file

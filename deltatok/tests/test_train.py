@@ -7,9 +7,10 @@ import time
 
 import pytest
 import torch
-from deltatok.data import PairConfig, VideoPairs, make_pairs, random_resized_crop
-from deltatok.evaluate import EvalConfig, evaluate
-from deltatok.train import TrainConfig, log_cosh, train
+from deltatok.configs import EvalConfig, PairConfig, TrainConfig
+from deltatok.data import VideoPairs, make_pairs, random_resized_crop
+from deltatok.evaluate import evaluate
+from deltatok.train import log_cosh, train
 from deltawam_common.engine import Checkpointer, warmup_constant
 from safetensors.torch import load_file
 from torch import nn

@@ -2,7 +2,8 @@
 amount per added candidate (the scoring pass), which is what its arithmetic floor on the K=256 / K=1 ratio rests on.
 No timing is asserted."""
 
-from deltaworld.bench import BenchConfig, run
+from deltaworld.bench import run
+from deltaworld.configs import BenchConfig
 from deltaworld.configuration import DeltaWorldConfig
 
 

@@ -12,10 +12,10 @@ from deltatok.modeling_rgb_head import RGBHead
 from deltatok.synthetic import make_moving_shapes_video
 from deltawam_common.cli import UsageError
 from deltaworld.cli import main, parse
+from deltaworld.configs import FinetuneConfig, PretrainConfig
 from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
 from deltaworld.modeling_deltaworld import DeltaWorld
 from deltaworld.pipeline import write_pipeline
-from deltaworld.train import FinetuneConfig, PretrainConfig
 
 
 @pytest.fixture(scope="module")
@@ -66,8 +66,8 @@ def test_predict_draws_rgb_futures_with_a_head(world_dir, tmp_path):
 
 
 def test_eval_scores_and_draws_forecasts_as_rgb(world_dir, assets, tmp_path):
-    from deltaworld.data import ClipConfig
-    from deltaworld.evaluate import EvalConfig, evaluate
+    from deltaworld.configs import ClipConfig, EvalConfig
+    from deltaworld.evaluate import evaluate
 
     RGBHead(RGBHeadConfig.tiny()).save_pretrained(tmp_path / "head")
     config = EvalConfig(data=ClipConfig(sources=[assets["videos"]], resolution=32, augment=False, seed=1),

@@ -5,7 +5,8 @@ import dataclasses
 import pytest
 import torch
 from deltaworld.cache import CachedClipDataset, TokenCache, build_cache, fingerprint
-from deltaworld.data import ClipConfig, ClipDataset, draw_clip, index_sources
+from deltaworld.configs import ClipConfig
+from deltaworld.data import ClipDataset, draw_clip, index_sources
 from deltaworld.pipeline import frozen_tokenizer
 from deltaworld.synthetic import TASKS
 from deltaworld.train import batch_tokens

@@ -6,7 +6,8 @@ import json
 import sys
 
 import pytest
-from deltaworld.demo import DemoConfig, demo
+from deltaworld.configs import DemoConfig
+from deltaworld.demo import demo
 
 
 @pytest.mark.slow

@@ -8,7 +8,6 @@ import platform
 import statistics
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import torch
 from torch.utils import flop_counter
@@ -16,42 +15,9 @@ from torch.utils.flop_counter import FlopCounterMode
 from tqdm import tqdm
 
 from deltatok.backbone import DinoBackbone
-from deltatok.configuration import BackboneConfig, DeltaTokConfig, RGBHeadConfig
+from deltatok.configs import BenchConfig
 from deltatok.modeling_deltatok import DeltaTok
 from deltatok.modeling_rgb_head import RGBHead
-
-PARTS = ("backbone", "encoder", "decoder", "rgb_head")
-
-
-@dataclass
-class BenchConfig:
-    resolutions: list[int] = field(default_factory=lambda: [224, 512])
-    batch_sizes: list[int] = field(default_factory=lambda: [1, 8])
-    dtypes: list[str] = field(default_factory=lambda: ["fp32", "bf16"])
-    parts: list[str] = field(default_factory=lambda: ["backbone", "encoder", "decoder"])  # and rgb_head
-    backbone: BackboneConfig = field(default_factory=lambda: BackboneConfig(random_init=True))  # paper size
-    model: DeltaTokConfig = field(default_factory=DeltaTokConfig)
-    rgb_head: RGBHeadConfig = field(default_factory=RGBHeadConfig)
-    warmup: int = 1
-    repeats: int = 3
-    matmul_size: int = 2048
-    device: str = "auto"
-
-    def __post_init__(self) -> None:
-        unknown = sorted(set(self.parts) - set(PARTS))
-        if unknown:
-            raise ValueError(f"unknown --parts {unknown}; parts are {list(PARTS)}")
-
-    @classmethod
-    def paper(cls) -> "BenchConfig":
-        return cls()
-
-    @classmethod
-    def tiny(cls) -> "BenchConfig":
-        """Seconds, not minutes: checks that the benchmark runs, measures nothing worth reporting."""
-        backbone = BackboneConfig.tiny()
-        return cls([32], [2], backbone=backbone, model=DeltaTokConfig.tiny(), rgb_head=RGBHeadConfig.tiny(), warmup=0,
-                   repeats=1, matmul_size=128)  # fmt: skip
 
 
 def median_seconds(fn: Callable[[], object], warmup: int, repeats: int, device: torch.device) -> float:

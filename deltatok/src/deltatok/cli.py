@@ -1,19 +1,20 @@
 """`deltatok train | train-rgb | pretrain-backbone | eval | reconstruct | bench | demo`. Every option is a field of
 the command's config dataclass; `--preset NAME` starts from a preset in code (`paper`, `tiny`) instead of the
-defaults. A command's module is imported only when it is the one asked for, so `deltatok --help` is instant."""
+defaults. The configs are torch-free (`deltatok.configs`) and a command's module is imported only when it runs, so
+`deltatok --help` and `deltatok COMMAND --help` answer at once."""
 
 import sys
 
 from deltawam_common.commands import parse_lazy, run_command
 
-COMMANDS = {  # command words -> (module, config class, function of the config)
-    "train": ("deltatok.train", "TrainConfig", "train"),
-    "train-rgb": ("deltatok.train_rgb", "TrainRGBConfig", "train_rgb"),
-    "pretrain-backbone": ("deltatok.pretrain", "PretrainConfig", "pretrain"),
-    "eval": ("deltatok.evaluate", "EvalConfig", "evaluate"),
-    "reconstruct": ("deltatok.evaluate", "ReconstructConfig", "reconstruct"),
-    "bench": ("deltatok.bench", "BenchConfig", "run"),
-    "demo": ("deltatok.demo", "DemoConfig", "demo"),
+COMMANDS = {  # command words -> (config module, config class, "module:function" run with the config)
+    "train": ("deltatok.configs", "TrainConfig", "deltatok.train:train"),
+    "train-rgb": ("deltatok.configs", "TrainRGBConfig", "deltatok.train_rgb:train_rgb"),
+    "pretrain-backbone": ("deltatok.configs", "PretrainConfig", "deltatok.pretrain:pretrain"),
+    "eval": ("deltatok.configs", "EvalConfig", "deltatok.evaluate:evaluate"),
+    "reconstruct": ("deltatok.configs", "ReconstructConfig", "deltatok.evaluate:reconstruct"),
+    "bench": ("deltatok.configs", "BenchConfig", "deltatok.bench:run"),
+    "demo": ("deltatok.configs", "DemoConfig", "deltatok.demo:demo"),
 }
 
 

@@ -6,7 +6,6 @@ each process of a distributed run takes its own indices.
 
 import logging
 import math
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -14,22 +13,10 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import Dataset
 
+from deltatok.configs import PairConfig
 from deltatok.video import VideoError, VideoInfo, index_videos, list_videos, read_frames
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class PairConfig:
-    source: str = ""  # a folder of videos (class folders allowed) or a LeRobot dataset (local root or repo id)
-    camera: str | None = None  # LeRobot camera key; default: every camera of the dataset
-    resolution: int = 256
-    gap_min_s: float = 1 / 25
-    gap_max_s: float = 1 / 3
-    crop_scale: tuple[float, float] = (0.6, 1.0)
-    crop_ratio: tuple[float, float] = (3 / 4, 4 / 3)
-    flip: bool = True
-    seed: int = 0
 
 
 def random_resized_crop(

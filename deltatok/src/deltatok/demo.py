@@ -1,28 +1,12 @@
 """`deltatok demo`: the whole loop offline: generate videos, train a tiny DeltaTok on them, evaluate, and draw
 reconstructions."""
 
-from dataclasses import dataclass, field
 from pathlib import Path
 
-from deltatok.evaluate import EvalConfig, ReconstructConfig, evaluate, markdown_table, reconstruct
+from deltatok.configs import DemoConfig, EvalConfig, ReconstructConfig
+from deltatok.evaluate import evaluate, markdown_table, reconstruct
 from deltatok.synthetic import make_video_folder
-from deltatok.train import TrainConfig, train
-
-
-def demo_training() -> TrainConfig:
-    """The tiny preset at 128 px (8 x 8 patch maps), long enough to beat copy-previous clearly."""
-    config = TrainConfig.tiny()
-    config.data.resolution, config.steps = 128, 300
-    return config
-
-
-@dataclass
-class DemoConfig:
-    """The whole loop offline: generate videos, train a tiny DeltaTok on them, evaluate, and draw reconstructions."""
-
-    out: str = "runs/demo"
-    train: TrainConfig = field(default_factory=demo_training)
-    num_videos: int = 4
+from deltatok.train import train
 
 
 def demo(config: DemoConfig) -> None:

@@ -2,7 +2,6 @@
 
 import dataclasses
 import json
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
@@ -11,8 +10,8 @@ from deltawam_common.files import atomic_write
 from tqdm import tqdm
 
 from deltatok.backbone import DinoBackbone
-from deltatok.configuration import BackboneConfig
-from deltatok.data import PairConfig, make_pairs
+from deltatok.configs import EvalConfig, ReconstructConfig
+from deltatok.data import make_pairs
 from deltatok.modeling_deltatok import DeltaTok
 from deltatok.official import load_rgb_head, load_tokenizer
 from deltatok.video import read_video
@@ -50,18 +49,6 @@ def thumbnails(frames_t3hw: torch.Tensor, grid_hw: tuple[int, int], scale: int) 
     size = (grid_hw[0] * scale, grid_hw[1] * scale)
     small = F.interpolate(frames_t3hw.float().cpu(), size=size, mode="bilinear", antialias=True).round().byte()
     return list(small.permute(0, 2, 3, 1).numpy())
-
-
-@dataclass
-class EvalConfig:
-    tokenizer: str = ""  # a save_pretrained folder, an official .bin, or a hub id
-    data: PairConfig = field(default_factory=lambda: PairConfig(crop_scale=(1.0, 1.0), flip=False, seed=12345))
-    backbone: BackboneConfig = field(default_factory=BackboneConfig)
-    num_pairs: int = 256
-    batch_size: int = 16
-    num_pictures: int = 4
-    out: str = "runs/deltatok-eval"
-    device: str = "cpu"
 
 
 @torch.no_grad()
@@ -105,21 +92,6 @@ def evaluate(config: EvalConfig, tokenizer: DeltaTok | None = None, backbone: Di
     save_png(image_grid(rows, [f"pair {i}" for i in range(len(rows))], columns), out / "pairs.png")
     (out / "metrics.md").write_text(markdown_table(metrics) + "\n")
     return metrics
-
-
-@dataclass
-class ReconstructConfig:
-    video: str = ""
-    tokenizer: str = ""  # a save_pretrained folder, an official .bin, or a hub id
-    backbone: BackboneConfig = field(default_factory=BackboneConfig)
-    resolution: int = 256  # frames are resized to a square of this side (a multiple of 16)
-    num_frames: int = 8
-    stride: int = 3  # take every stride-th frame of the video
-    out: str = "runs/deltatok-reconstruct"
-    device: str = "cpu"
-    # A DINO-to-RGB head (a `deltatok train-rgb` folder, an official .bin, or a hub id such as
-    # Amazon-FAR/rgb-head-imagenet): the maps are then also drawn as pictures, with their PSNR against the frames.
-    rgb_head: str = ""
 
 
 @torch.no_grad()

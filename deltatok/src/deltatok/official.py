@@ -9,7 +9,8 @@ files call the QK-norm weights `q_norm_prerope` / `k_norm_prerope`.
 from pathlib import Path
 
 import torch
-from deltawam_common.hub import check_state_dict, resolve_file
+from deltawam_common.files import resolve_file
+from deltawam_common.hub import check_state_dict
 
 from deltatok.backbone import DinoBackbone
 from deltatok.configuration import DeltaTokConfig, RGBHeadConfig

@@ -18,75 +18,22 @@ sample); the command reads frames alone from `data.source`.
 import json
 import os
 import shutil
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Self
+from typing import TYPE_CHECKING
 
 import torch
 import torch.nn.functional as F
 from deltawam_common.engine import TrainingRun, begin_run
 from deltawam_common.files import follow_umask
-from deltawam_common.loop import LoopConfig
 from torch import nn
 from torch.utils.data import Dataset
 
 from deltatok.backbone import load_vit, normalise, random_vit
-from deltatok.configuration import BackboneConfig
-from deltatok.data import PairConfig, make_pairs
+from deltatok.configs import PretrainConfig
+from deltatok.data import make_pairs
 
 if TYPE_CHECKING:
     from transformers import DINOv3ViTModel
-
-
-@dataclass
-class PretrainConfig(LoopConfig):
-    """`deltatok pretrain-backbone`. `backbone` gives the architecture (its size fields; `random_init`) or, with
-    `random_init` off, weights to continue from; `data` the frames (each sample is a pair, both frames are used)."""
-
-    data: PairConfig = field(default_factory=lambda: PairConfig(crop_scale=(0.8, 1.0), flip=False))
-    backbone: BackboneConfig = field(default_factory=BackboneConfig.tiny)
-    mask_ratio: float = 0.4
-    """share of patches replaced by the mask token"""
-    visible_weight: float = 0.5
-    """weight of the visible patches' reconstruction against the masked ones'"""
-    normalise_pixels: bool = True
-    """targets normalised per patch (mean 0, unit variance)"""
-    dense_classes: int = 0
-    """> 0: the supervised dense objective on label classes 1 .. dense_classes (0 is background); needs labels"""
-    dense_cells: int = 4
-    """sub-cells per patch side the dense head predicts"""
-    dense_weight: float = 1.0
-    out: str = "runs/pretrain-backbone"
-    steps: int = 3000
-    batch_size: int = 32
-    lr: float = 1e-3
-    weight_decay: float = 0.05
-    warmup_steps: int = 100
-    grad_clip: float = 1.0
-    bf16: bool = False
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if not 0 <= self.mask_ratio < 1:
-            raise ValueError(f"mask_ratio must be in [0, 1), got {self.mask_ratio}")
-        if self.visible_weight < 0 or (self.mask_ratio == 0 and self.visible_weight == 0):
-            raise ValueError("visible_weight must be >= 0, and > 0 when nothing is masked (there would be no loss)")
-
-    @classmethod
-    def paper(cls) -> Self:
-        """The built-in task's backbone (the demo's): the tiny DINOv3 shape with 4 blocks, 96 px renders."""
-        return cls(data=PairConfig(resolution=96, crop_scale=(0.8, 1.0), flip=False), backbone=demo_backbone())
-
-    @classmethod
-    def tiny(cls) -> Self:
-        return cls(data=PairConfig(resolution=32, crop_scale=(0.8, 1.0), flip=False), steps=20, batch_size=4,
-                   warmup_steps=2, num_workers=0, save_every=10)  # fmt: skip
-
-
-def demo_backbone() -> BackboneConfig:
-    """The size the built-in task's pretrained backbone has: DINOv3's tiny width (64, what the tiny tokenizer and
-    world model take) with four blocks instead of two."""
-    return BackboneConfig(random_init=True, hidden_size=64, num_layers=4, num_heads=2, intermediate_size=128)
 
 
 class MaskedImageModel(nn.Module):

@@ -1,62 +1,19 @@
 """`deltatok train`: fit g and h on pairs of frozen DINO maps with log-cosh (reference doc §1.4)."""
 
 import math
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Self
 
 import torch
 import torch.nn.functional as F
 from deltawam_common.engine import TrainingRun, begin_run
-from deltawam_common.loop import LoopConfig
 
 from deltatok.backbone import DinoBackbone
-from deltatok.configuration import BackboneConfig, DeltaTokConfig
-from deltatok.data import PairConfig, make_pairs
+from deltatok.configs import TrainConfig
+from deltatok.data import make_pairs
 from deltatok.modeling_deltatok import DeltaTok
 from deltatok.official import load_tokenizer
 
 __all__ = ["TrainConfig", "init_model", "log_cosh", "train"]
-
-
-@dataclass
-class TrainConfig(LoopConfig):
-    """`deltatok train`; `init` starts from weights: a save_pretrained folder, an official .bin, or a hub id."""
-
-    data: PairConfig = field(default_factory=PairConfig)
-    backbone: BackboneConfig = field(default_factory=BackboneConfig)
-    model: DeltaTokConfig = field(default_factory=DeltaTokConfig)
-    out: str = "runs/deltatok"
-    steps: int = 1_000_000
-    batch_size: int = 128  # per process
-    lr: float = 1e-3
-    weight_decay: float = 0.01
-    grad_clip: float = 0.01
-    # Share of pairs trained as black -> frame, the pair behind token 0. The official recipe trains on real pairs only
-    # (0.0), which leaves token 0 and recurrent decoding from black untrained.
-    black_pair_prob: float = 0.0
-    compile: bool = False
-
-    @classmethod
-    def paper(cls) -> Self:
-        """Official stage 1: 256 px, AdamW 1e-3, 5k warm-up, clip 0.01 (8 GPUs x 128 = batch 1024)."""
-        return cls()
-
-    @classmethod
-    def tiny(cls) -> Self:
-        """A random-init tiny backbone and tokenizer: a CPU run of minutes on generated video."""
-        return cls(
-            data=PairConfig(resolution=64),
-            backbone=BackboneConfig.tiny(),
-            model=DeltaTokConfig.tiny(),
-            steps=300,
-            batch_size=8,
-            warmup_steps=20,
-            grad_clip=1.0,
-            black_pair_prob=0.1,
-            num_workers=0,
-            save_every=100,
-        )
 
 
 def log_cosh(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:

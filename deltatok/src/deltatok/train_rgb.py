@@ -3,80 +3,19 @@ held-out PSNR (against the frame, in RGB) is measured at the end and written to 
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Self
 
 import torch
 from deltawam_common.engine import TrainingRun, begin_run
-from deltawam_common.loop import LoopConfig
 from tqdm import tqdm
 
 from deltatok.backbone import DinoBackbone
-from deltatok.configuration import BackboneConfig, RGBHeadConfig
-from deltatok.data import PairConfig, make_pairs
+from deltatok.configs import TrainRGBConfig
+from deltatok.data import make_pairs
 from deltatok.evaluate import psnr, write_json
 from deltatok.modeling_rgb_head import RGBHead
 from deltatok.official import load_rgb_head
 from deltatok.visualize import image_grid, save_png
-
-
-@dataclass
-class TrainRGBConfig(LoopConfig):
-    """`init` starts from weights: a save_pretrained folder, an official .bin, or a hub id. The frames come as the
-    pairs `deltatok train` reads (both frames of each pair are used), so any video folder or LeRobot dataset serves.
-    `eval_source` holds the frames the PSNR is measured on; empty: other draws from `data.source`, which are not
-    held out (the results say which)."""
-
-    data: PairConfig = field(default_factory=lambda: PairConfig(resolution=512))
-    backbone: BackboneConfig = field(default_factory=BackboneConfig)
-    model: RGBHeadConfig = field(default_factory=RGBHeadConfig)
-    out: str = "runs/rgb-head"
-    steps: int = 100_000
-    batch_size: int = 16  # pairs per process, so 2x as many frames
-    lr: float = 2e-4
-    weight_decay: float = 0.0
-    warmup_steps: int = 1000
-    grad_clip: float = 1.0
-    eval_source: str = ""
-    eval_frames: int = 64
-    eval_batch: int = 8
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.data.resolution != self.model.image_size:
-            raise ValueError(
-                f"--data.resolution {self.data.resolution} must equal --model.image-size {self.model.image_size}: the "
-                "head is trained on its square grid"
-            )
-        if self.model.in_size != self.backbone.hidden_size:
-            raise ValueError(
-                f"--model.in-size {self.model.in_size} != the backbone's width {self.backbone.hidden_size}"
-            )
-        if self.eval_frames < 1 or self.eval_batch < 1:
-            raise ValueError("--eval-frames and --eval-batch must be at least 1")
-
-    @classmethod
-    def paper(cls) -> Self:
-        """The released head's size on the DINOv3 ViT-B/16 backbone at 512 px; the recipe is ours (the official one
-        is not published)."""
-        return cls()
-
-    @classmethod
-    def tiny(cls) -> Self:
-        """A random-init tiny backbone and head: a CPU run of minutes on generated video."""
-        return cls(
-            data=PairConfig(resolution=64),
-            backbone=BackboneConfig.tiny(),
-            model=RGBHeadConfig.tiny(),
-            steps=300,
-            batch_size=8,
-            lr=1e-3,
-            warmup_steps=20,
-            num_workers=0,
-            save_every=100,
-            eval_frames=16,
-        )
 
 
 def pixel_l1(rgb_b3hw: torch.Tensor, frames_b3hw: torch.Tensor) -> torch.Tensor:

@@ -8,38 +8,15 @@ K-dependent work can take on this machine, and so whether the K=256 / K=1 goal i
 import dataclasses
 import multiprocessing as mp
 import platform
-from dataclasses import dataclass, field
 
 import torch
 from deltatok.bench import count_flops, describe, matmul_rate, median_seconds
 from deltawam_common.engine import adamw
 
 from deltaworld.bom import bom_loss
-from deltaworld.configuration import DeltaWorldConfig
+from deltaworld.configs import BenchConfig
 from deltaworld.modeling_deltaworld import DeltaWorld
 from deltaworld.rollout import rollout
-
-
-@dataclass
-class BenchConfig:
-    model: DeltaWorldConfig = field(default_factory=DeltaWorldConfig.paper)
-    batch_size: int = 8  # clips per training step
-    num_frames: int = 8
-    num_views: int = 2
-    candidates: list[int] = field(default_factory=lambda: [1, 256])
-    candidate_chunk: int = 64
-    context: int = 4  # rollout: context frames per view
-    horizon: int = 6
-    rollout_samples: list[int] = field(default_factory=lambda: [1, 8])
-    text_tokens: int = 16  # instruction length fed to the language modulation
-    bf16: bool = False  # autocast; on CPUs without bf16 matrix units fp32 is faster
-    warmup: int = 1
-    repeats: int = 3
-    flops: bool = True  # count each case's FLOPs (one more call per case)
-    threads: int = 0  # torch threads per case; 0: torch's default. On a shared machine fewer threads than cores avoid
-    # oversubscription, which slows many small ops (the K=1 step) far more than large matrix products
-    matmul_size: int = 2048  # the reference matrix product
-    device: str = "auto"
 
 
 def peak_memory_mb(device: torch.device) -> float:

@@ -1,18 +1,19 @@
 """`deltaworld train {pretrain,finetune} | eval | predict VIDEO | bench | demo`. Every option is a field of the
-command's config dataclass; `--preset NAME` starts from a preset in code (`paper`, `tiny`) instead of `paper`. A
-command's module is imported only when it is the one asked for, so `deltaworld --help` is instant."""
+command's config dataclass; `--preset NAME` starts from a preset in code (`paper`, `tiny`) instead of `paper`. The
+configs are torch-free (`deltaworld.configs`) and a command's module is imported only when it runs, so
+`deltaworld --help` and `deltaworld COMMAND --help` answer at once."""
 
 import sys
 
 from deltawam_common.commands import parse_lazy, run_command
 
-COMMANDS = {  # command words -> (module, config class, function of the config)
-    "train pretrain": ("deltaworld.train", "PretrainConfig", "train"),
-    "train finetune": ("deltaworld.train", "FinetuneConfig", "train"),
-    "eval": ("deltaworld.evaluate", "EvalConfig", "evaluate"),
-    "predict": ("deltaworld.predict", "PredictConfig", "predict"),
-    "bench": ("deltaworld.bench", "BenchConfig", "run"),
-    "demo": ("deltaworld.demo", "DemoConfig", "demo"),
+COMMANDS = {  # command words -> (config module, config class, "module:function" run with the config)
+    "train pretrain": ("deltaworld.configs", "PretrainConfig", "deltaworld.train:train"),
+    "train finetune": ("deltaworld.configs", "FinetuneConfig", "deltaworld.train:train"),
+    "eval": ("deltaworld.configs", "EvalConfig", "deltaworld.evaluate:evaluate"),
+    "predict": ("deltaworld.configs", "PredictConfig", "deltaworld.predict:predict"),
+    "bench": ("deltaworld.configs", "BenchConfig", "deltaworld.bench:run"),
+    "demo": ("deltaworld.configs", "DemoConfig", "deltaworld.demo:demo"),
 }
 
 

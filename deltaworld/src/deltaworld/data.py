@@ -6,7 +6,7 @@ A token cache (`deltaworld.cache`) holds the same sequence index, so cached and 
 """
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -16,23 +16,9 @@ from deltatok.data import random_resized_crop
 from deltatok.video import VideoError, index_videos, list_videos, read_frames
 from torch.utils.data import Dataset
 
+from deltaworld.configs import ClipConfig
+
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class ClipConfig:
-    sources: list[str] = field(default_factory=list)  # video folders and/or LeRobot datasets (local roots or repo ids)
-    cameras: list[str] | None = None  # LeRobot cameras in view order (`front` or `observation.images.front`); None: all
-    num_frames: int = 8
-    resolution: int = 512
-    gap_s: tuple[float, float] = (1 / 25, 1 / 3)  # each gap drawn uniformly, then snapped to >= 1 whole frame
-    fixed_stride: int = 0  # > 0: every gap is exactly this many frames (gap_s is then ignored)
-    augment: bool = True  # one random resized crop + flip per clip; off for cached tokens (frozen work is reused)
-    crop_scale: tuple[float, float] = (0.6, 1.0)
-    crop_ratio: tuple[float, float] = (3 / 4, 4 / 3)
-    flip: bool = True
-    balance_sources: bool = True  # draw the source uniformly first (suite-balanced), then an episode within it
-    seed: int = 0
 
 
 @dataclass

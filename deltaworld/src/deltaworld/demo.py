@@ -9,57 +9,19 @@ Held-out videos and episodes are drawn from seeds that no training video or epis
 
 import dataclasses
 import json
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
 from deltatok.synthetic import make_video_folder
-from deltatok.train import TrainConfig as TokenizerTrainConfig
 from deltatok.train import train as train_tokenizer
 
+from deltaworld.configs import DemoConfig, EvalConfig, PredictConfig
 from deltaworld.configuration import TextEncoderConfig
-from deltaworld.evaluate import EvalConfig, evaluate
+from deltaworld.evaluate import evaluate
 from deltaworld.language import build_tiny_text_encoder
-from deltaworld.predict import PredictConfig, predict
+from deltaworld.predict import predict
 from deltaworld.synthetic import make_lerobot_dataset, make_tiny_backbone
-from deltaworld.train import FinetuneConfig, PretrainConfig, train
-
-
-def demo_tokenizer() -> TokenizerTrainConfig:
-    """The tiny tokenizer, trained so that its token carries motion (measured on held-out generated clips, see the
-    README): LayerScale 1.0 (2 blocks need no near-identity start), 3000 steps, pairs 1/25-1/3 s apart, and no black
-    pairs (the demo never decodes from black; they pull the token towards whole-frame appearance)."""
-    config = TokenizerTrainConfig.tiny()
-    config.model = dataclasses.replace(config.model, layer_scale_init=1.0)
-    return dataclasses.replace(config, steps=3000, black_pair_prob=0.0, save_every=500, log_every=50)
-
-
-def demo_finetune() -> FinetuneConfig:
-    """The tiny fine-tuning preset, with gaps of 1-4 frames (1/20-1/5 s): long enough to move the shapes by more
-    than the tokenizer's own error."""
-    config = FinetuneConfig.tiny()
-    config.data = dataclasses.replace(config.data, gap_s=(1 / 20, 1 / 5))
-    return dataclasses.replace(config, steps=600, save_every=200)
-
-
-@dataclass
-class DemoConfig:
-    out: str = "runs/deltaworld-demo"
-    tokenizer: TokenizerTrainConfig = field(default_factory=demo_tokenizer)
-    pretrain: PretrainConfig = field(default_factory=PretrainConfig.tiny)
-    finetune: FinetuneConfig = field(default_factory=demo_finetune)
-    num_videos: int = 48  # scene diversity: with 6 scenes the tokenizer learns them by heart and fails on new ones
-    num_episodes: int = 24
-    eval_clips: int = 32
-    robot: bool = True
-    """also the robot part: fine-tuning with instructions on a generated LeRobot dataset (needs `deltaworld[lerobot]`;
-    without it the demo says so in one line and runs the video part)"""
-    threads: int = 1  # torch threads: the tiny models' ops are too small to split, and a 2nd thread on a busy machine
-    # costs more than it gives (a tokenizer step: 0.10 s with 1 thread, 1.45 s with 2, at load ~8 on 2 cores)
-
-    @classmethod
-    def paper(cls) -> "DemoConfig":
-        return cls()
+from deltaworld.train import train
 
 
 def demo(config: DemoConfig) -> dict:

@@ -2,7 +2,6 @@
 
 import dataclasses
 import json
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -12,30 +11,10 @@ from deltatok.visualize import image_grid, save_png
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
-from deltaworld.configuration import DELTAWORLD_KINETICS
-from deltaworld.data import ClipConfig, ClipDataset, as_pictures
+from deltaworld.configs import EvalConfig
+from deltaworld.data import ClipDataset, as_pictures
 from deltaworld.metrics import ForecastMetrics, RGBMetrics, write_metrics
 from deltaworld.world import WorldModel
-
-
-@dataclass
-class EvalConfig:
-    data: ClipConfig = field(default_factory=lambda: ClipConfig(augment=False, seed=1))
-    world: str = DELTAWORLD_KINETICS  # a trained DeltaWorld folder, or official weights
-    tokenizer: str = ""  # empty: the world folder's pipeline.json, else deltatok-kinetics
-    backbone: str = ""  # DINOv3 hub id or folder; empty: pipeline.json, else ViT-B/16
-    text: str = ""  # T5 hub id or folder; empty: pipeline.json (none for video models)
-    context: int = 4
-    horizon: int = 6
-    samples: int = 20  # K for best-of-K and mean-of-K (official eval: 20)
-    num_clips: int = 64
-    batch_size: int = 8
-    out: str = "runs/deltaworld-eval"
-    device: str = "cpu"
-    # A DINO-to-RGB head for the backbone in use (a `deltatok train-rgb` folder, or official weights): the forecasts
-    # are then also scored as pictures (PSNR per horizon, `rgb` in metrics.json) and drawn (`futures-rgb.png`).
-    rgb_head: str = ""
-    rgb_clips_shown: int = 4
 
 
 def evaluate(config: EvalConfig) -> dict:

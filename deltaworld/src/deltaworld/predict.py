@@ -9,44 +9,19 @@ true future and the true future through the head (the head's own error), with PS
 
 import dataclasses
 import json
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated
 
 import numpy as np
 import torch
-import tyro
 from deltatok.modeling_rgb_head import RGBHead
 from deltatok.official import load_rgb_head
 from deltatok.video import probe_video, read_frames, write_video
 from deltatok.visualize import FeaturePCA, image_grid, save_png
 
-from deltaworld.configuration import DELTAWORLD_KINETICS
+from deltaworld.configs import PredictConfig
 from deltaworld.data import as_pictures, center_resize
 from deltaworld.metrics import ForecastMetrics, RGBMetrics, write_metrics
 from deltaworld.world import WorldModel
-
-
-@dataclass
-class PredictConfig:
-    video: Annotated[str, tyro.conf.Positional]  # any video file FFmpeg reads
-    context: int = 4  # frames given to the model
-    horizon: int = 6  # future frames to sample
-    samples: int = 8
-    stride: int = 2  # frames of the video between two used frames
-    start_s: float = 0.0  # where the context starts in the video, seconds
-    world: str = DELTAWORLD_KINETICS  # a trained DeltaWorld folder, or official weights
-    tokenizer: str = ""  # empty: the world folder's pipeline.json, else deltatok-kinetics
-    backbone: str = ""  # DINOv3 hub id or folder; empty: pipeline.json, else ViT-B/16
-    text: str = ""  # T5 hub id or folder; empty: pipeline.json
-    instruction: str = ""  # for language-conditioned models
-    resolution: int = 0  # 0: the world's training resolution (512 for the official model)
-    out: str = "predictions"
-    device: str = "cpu"
-    seed: int = 0
-    # A DINO-to-RGB head for the backbone in use (a `deltatok train-rgb` folder, or official weights such as
-    # Amazon-FAR/rgb-head-imagenet): predicted futures are then drawn as pictures. Empty: PCA pictures only.
-    rgb_head: str = ""
 
 
 def clip_indices(config: PredictConfig, fps: float, num_frames: int) -> list[int]:

@@ -5,21 +5,16 @@ finetune: LeRobot datasets, several views, the task string as instruction, suite
 (DeltaWAM §4.3). Both: bf16 autocast, JSONL metrics, atomic checkpoints with the whole training state, `--resume`.
 """
 
-import dataclasses
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Self
 
 import torch
 import torch.distributed as dist
 from deltawam_common.engine import TrainingRun, begin_run
-from deltawam_common.loop import LoopConfig
 
-from deltatok import BackboneConfig
 from deltaworld.bom import bom_loss
 from deltaworld.cache import CachedClipDataset, TokenCache, build_cache, fingerprint
-from deltaworld.configuration import DELTATOK_KINETICS, DELTAWORLD_KINETICS, DeltaWorldConfig, TextEncoderConfig
-from deltaworld.data import ClipConfig, ClipDataset, index_sources
+from deltaworld.configs import TrainConfig
+from deltaworld.data import ClipDataset, index_sources
 from deltaworld.pipeline import (
     frozen_backbone,
     frozen_tokenizer,
@@ -27,77 +22,6 @@ from deltaworld.pipeline import (
     text_encoder,
     write_pipeline,
 )
-
-
-@dataclass
-class TrainConfig(LoopConfig):
-    """`deltaworld train`; `init`: None (from scratch), a DeltaWorld folder, or official weights (.bin / hub id)."""
-
-    data: ClipConfig = field(default_factory=ClipConfig)
-    backbone: BackboneConfig = field(default_factory=BackboneConfig)
-    tokenizer: str = DELTATOK_KINETICS  # frozen DeltaTok: save_pretrained folder, official .bin, or hub id
-    model: DeltaWorldConfig = field(default_factory=DeltaWorldConfig.kinetics)
-    # Frozen T5 for instructions (hub id or folder); model "" = unconditioned (video pretraining).
-    text: TextEncoderConfig = field(default_factory=lambda: TextEncoderConfig(model=""))
-    cache: str | None = None  # token-cache folder: built there on first use, then training reads tokens, never frames
-    out: str = "runs/deltaworld"
-    steps: int = 300_000
-    batch_size: int = 32  # clips per process
-    lr: float = 1e-4
-    weight_decay: float = 0.4
-    grad_clip: float = 0.0  # 0: no clipping
-    num_candidates: int = 256  # Best-of-Many K
-    candidate_chunk: int = 64  # candidates per no-grad scoring forward (memory bound)
-    loss_beta: float = 0.1
-
-
-@dataclass
-class PretrainConfig(TrainConfig):
-    @classmethod
-    def paper(cls) -> Self:
-        """The official Kinetics recipe: 8 frames at 512, gaps U(1/25, 1/3) s, crop (0.6, 1) + flip, AdamW 1e-4,
-        wd 0.4, 5k warm-up, K = 256 (32 GPUs x 32 clips)."""
-        return cls()
-
-    @classmethod
-    def tiny(cls) -> Self:
-        """Random tiny backbone, tiny model: minutes on a CPU with generated videos (tokenizer: pass a folder)."""
-        return cls(
-            data=ClipConfig(num_frames=6, resolution=64, crop_scale=(0.8, 1.0)),
-            backbone=BackboneConfig.tiny(),
-            tokenizer="",
-            model=dataclasses.replace(DeltaWorldConfig.tiny(), text_dim=0),
-            steps=200, batch_size=8, warmup_steps=20, num_candidates=32, candidate_chunk=32, num_workers=0,
-            save_every=100, log_every=10, bf16=False,
-        )  # fmt: skip
-
-
-@dataclass
-class FinetuneConfig(TrainConfig):
-    @classmethod
-    def paper(cls) -> Self:
-        """DeltaWAM's LIBERO adaptation: official Kinetics weights, 2 views, 10 frames at 512, gaps (1/20, 1/3) s,
-        crop (0.8, 1), no flip, T5-base instructions, lr 1e-4, 1k warm-up, clip 0.5, 50k steps, 32 clips per GPU x
-        32 micro-batches per step (the paper's Table of training hyperparameters)."""
-        return cls(
-            data=ClipConfig(num_frames=10, gap_s=(1 / 20, 1 / 3), crop_scale=(0.8, 1.0), flip=False),
-            model=DeltaWorldConfig.paper(),
-            text=TextEncoderConfig.paper(),
-            init=DELTAWORLD_KINETICS,
-            steps=50_000, batch_size=32, grad_accum=32, warmup_steps=1000, grad_clip=0.5,
-        )  # fmt: skip
-
-    @classmethod
-    def tiny(cls) -> Self:
-        return cls(
-            data=ClipConfig(num_frames=6, resolution=64, gap_s=(1 / 20, 1 / 10), augment=False, flip=False),
-            backbone=BackboneConfig.tiny(),
-            tokenizer="",
-            model=DeltaWorldConfig.tiny(),
-            text=TextEncoderConfig(model=""),
-            steps=200, batch_size=8, warmup_steps=20, grad_clip=0.5, num_candidates=32, candidate_chunk=32,
-            num_workers=0, save_every=100, log_every=10, bf16=False,
-        )  # fmt: skip
 
 
 def make_dataset(config: TrainConfig, backbone, tokenizer, procs, length: int):

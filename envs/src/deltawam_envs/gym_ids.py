@@ -3,16 +3,16 @@
 
 import gymnasium as gym
 
-from .base import EnvConfig
-
 
 def make_pickplace(task: str = "pick_place", render_mode: str | None = None, **config):
+    from .base import EnvConfig
     from .pickplace import PickPlaceEnv
 
     return _with_render_mode(PickPlaceEnv(EnvConfig(**config), task), render_mode)
 
 
 def make_libero(suite: str = "libero_spatial", task: int | str = 0, render_mode: str | None = None, **config):
+    from .base import EnvConfig
     from .libero_env import LiberoEnv
 
     return _with_render_mode(LiberoEnv(suite, task, EnvConfig(**config)), render_mode)

@@ -16,7 +16,7 @@ from ._gl import gl_error
 from ._mujoco import mujoco
 from .base import DeltaWAMEnv, EnvConfig
 from .convention import VIEWS, make_state
-from .pickplace_scene import BLOCK_HALF, FINGER_CLOSED, PAD_COLORS, PAD_HALF, scene_xml
+from .pickplace_scene import BLOCK_HALF, FINGER_CLOSED, PAD_COLORS, PAD_HALF, SEGMENTS, scene_xml
 
 SUITE = "builtin"
 TASKS = ("pick_place",)
@@ -31,8 +31,6 @@ PHRASES = (
     "pick up the yellow block and put it on the {} target",
 )
 _COLORS = tuple(PAD_COLORS)
-# The classes of `PickPlaceEnv.segment`: what each pixel shows (the labels of the backbone probe).
-SEGMENTS = ("background", "block", *(f"pad_{c}" for c in _COLORS), "gripper")
 # As robosuite's object-state: the objects' poses, and the same relative to the gripper (what a grasp servoes on).
 # The block is square, so its yaw matters modulo 90 degrees: 4 x yaw as (sin, cos) is continuous where it wraps.
 OBJECT_STATE = (

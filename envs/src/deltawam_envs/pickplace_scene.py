@@ -13,6 +13,8 @@ HAND_HOME = np.array([0.0, 0.0, 0.30])  # gantry origin; the joints move the han
 TCP_OFFSET = -0.07  # the grasp point sits this far below the hand body
 FINGER_OPEN, FINGER_CLOSED = 0.0, 0.04  # finger joint targets (closing displacement, metres)
 PAD_COLORS = {"red": (0.85, 0.15, 0.15), "green": (0.15, 0.7, 0.2), "blue": (0.15, 0.3, 0.9)}
+# The classes of `PickPlaceEnv.segment`: what each pixel shows (the labels of the backbone probe).
+SEGMENTS = ("background", "block", *(f"pad_{c}" for c in PAD_COLORS), "gripper")
 BLOCK_RGBA = "0.95 0.8 0.1 1"
 
 

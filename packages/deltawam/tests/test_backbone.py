@@ -6,8 +6,9 @@ import json
 import numpy as np
 import torch
 from deltatok.pretrain import cell_shares
-from deltawam.backbone import BackboneStageConfig, pretrain_backbone
-from deltawam.probe import ProbeConfig, centroids, probe, random_twin, to_maps
+from deltawam.backbone import pretrain_backbone
+from deltawam.configs import BackboneStageConfig, ProbeConfig
+from deltawam.probe import centroids, probe, random_twin, to_maps
 from deltawam.renders import RenderFrames, render
 
 from deltatok import BackboneConfig

@@ -8,11 +8,12 @@ import pytest
 import torch
 from action_dit import paper as dit_paper
 from deltatok.configuration import BackboneConfig, DeltaTokConfig
-from deltawam.bench import BenchConfig, bench
+from deltawam.bench import bench
 from deltawam.bench import flops as analytic
 from deltawam.bench.query import STAGE_NAMES
 from deltawam.bench.report import markdown, summary
 from deltawam.config import WAMConfig
+from deltawam.configs import BenchConfig
 
 
 @pytest.fixture(scope="module")

@@ -1,6 +1,7 @@
 """Every `deltawam` command resolves to its config dataclass and function, and `--help` lists the config's fields."""
 
 import dataclasses
+import importlib
 
 import pytest
 from deltawam import cli
@@ -10,7 +11,8 @@ from deltawam import cli
 def test_command_resolves_to_a_config_and_a_function(name):
     ((config_class, run),) = cli.resolve(name.split()).values()
     assert dataclasses.is_dataclass(config_class), f"{name}: {config_class} is not a dataclass"
-    assert callable(run)
+    module, function = cli.COMMANDS[name][2].split(":")
+    assert callable(run) and callable(getattr(importlib.import_module(module), function))
 
 
 @pytest.mark.parametrize("name", sorted(cli.COMMANDS))

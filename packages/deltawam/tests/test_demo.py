@@ -4,8 +4,9 @@ import dataclasses
 import json
 
 import pytest
-from deltawam.demo import DemoConfig, demo
+from deltawam.demo.config import DemoConfig
 from deltawam.demo.report import wilson
+from deltawam.demo.run import demo
 from deltawam.demo.stages import MARKER, StageMismatch, run_stage
 
 

@@ -5,7 +5,8 @@ import json
 import torch
 from action_dit import ActionDiT, paper
 from deltawam.config import WAMConfig
-from deltawam.info import InfoConfig, count, info, parameter_counts
+from deltawam.configs import InfoConfig
+from deltawam.info import count, info, parameter_counts
 from deltawam.model import DeltaWAM
 
 

@@ -12,7 +12,9 @@ import tyro
 from deltawam_common.cli import UsageError, run_cli
 
 Commands = dict[str, tuple[type, Callable[[Any], Any]]]  # "train pretrain" -> (config class, function of the config)
-Lazy = dict[str, tuple[str, str, str]]  # "train pretrain" -> (module, config class, function): imported when asked for
+# "train pretrain" -> (config module, config class, "module:function"): the config's module is torch-free and imported
+# when the command is named (its --help needs nothing more); the function's module only when the command runs.
+Lazy = dict[str, tuple[str, str, str]]
 
 
 def usage(prog: str, commands: Commands | Lazy) -> str:
@@ -66,17 +68,29 @@ def _refusals_as_usage_errors():
 
 
 def resolve(prog: str, commands: Lazy, argv: list[str]) -> Commands:
-    """The one command `argv` names, imported (longest match first, as `parse_command` matches): a command's heavy
-    imports (torch, transformers) happen only when it is the one asked for, so that `PROG --help` is instant."""
+    """The one command `argv` names (longest match first, as `parse_command` matches), with its config class imported
+    and its function imported when called: a command's heavy imports (torch, transformers) happen only when it runs,
+    so that `PROG --help` and `PROG COMMAND --help` are instant."""
     for name in sorted(commands, key=len, reverse=True):
         if argv[: len(name.split())] == name.split():
-            module, config, run = commands[name]
-            module = importlib.import_module(module)
-            return {name: (getattr(module, config), getattr(module, run))}
+            module, config, target = commands[name]
+            return {name: (getattr(importlib.import_module(module), config), deferred(target))}
     if argv[:1] in ([], ["-h"], ["--help"]):
         print(usage(prog, commands))
         raise SystemExit(0)
     raise UsageError(usage(prog, commands))
+
+
+def deferred(target: str) -> Callable[[Any], Any]:
+    """The function named `module:function`, imported at its first call."""
+    module, _, function = target.partition(":")
+    if not module or not function:
+        raise ValueError(f"a command's function is named 'module:function', got {target!r}")
+
+    def run(config: Any) -> Any:
+        return getattr(importlib.import_module(module), function)(config)
+
+    return run
 
 
 def parse_lazy(prog: str, commands: Lazy, argv: list[str]) -> tuple[Any, Callable[[Any], Any]]:

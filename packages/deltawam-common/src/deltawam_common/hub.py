@@ -5,39 +5,13 @@ swapped in whole, so a crash leaves the old checkpoint or the new one, never a m
 from __future__ import annotations
 
 import json
-import re
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, ClassVar, Self
 
 from huggingface_hub import ModelHubMixin
 
-from deltawam_common.files import load_safetensors, read_json, replaced_folder
-
-WEIGHTS_NAME, CONFIG_NAME = "model.safetensors", "config.json"
-_HUB_ID = re.compile(r"^[A-Za-z0-9][\w.\-]*/[\w.\-]+$")
-
-
-def resolve_file(name_or_path: str | Path, filename: str, **hub: Any) -> Path:
-    """A file of a local folder, or of a hub repo through `hf_hub_download` (`hub`: its revision, cache_dir, token,
-    force_download, local_files_only), with an error that says which and what to do."""
-    folder = Path(name_or_path).expanduser()
-    text = str(name_or_path)
-    if folder.is_dir():
-        if not (folder / filename).is_file():
-            raise FileNotFoundError(f"{folder} has no {filename}")
-        return folder / filename
-    if folder.exists() or not _HUB_ID.match(text) or text.startswith((".", "/", "~")):
-        raise FileNotFoundError(f"{text!r} is not a checkpoint folder (one with {filename}) nor a hub id")
-    from huggingface_hub import hf_hub_download
-
-    try:
-        return Path(hf_hub_download(text, filename, **hub))
-    except Exception as err:
-        raise OSError(
-            f"could not get {filename} of '{text}': not a local folder, and the hub is unreachable or the repo does "
-            f"not exist ({type(err).__name__}: {err}). Pass a local folder that holds {filename}."
-        ) from err
+from deltawam_common.files import CONFIG_NAME, WEIGHTS_NAME, load_safetensors, read_json, replaced_folder, resolve_file
 
 
 def check_state_dict(model: Any, state: Mapping[str, Any], source: str, expected: Mapping[str, Any] | None = None):

@@ -2,7 +2,8 @@
 info | data {record,convert-libero}`.
 
 Every option is a field of the command's config dataclass; `--preset NAME` starts from a preset in code (`paper`,
-`tiny`). A command's module is imported only when it is the one asked for, so `deltawam --help` stays instant.
+`tiny`). The configs are torch-free (`deltawam.configs` and the commands' own config modules) and a command's
+module is imported only when it runs, so `deltawam --help` and `deltawam COMMAND --help` answer at once.
 """
 
 import sys
@@ -11,20 +12,20 @@ from deltawam_common.commands import parse_lazy, run_command
 from deltawam_common.commands import resolve as resolve_command
 
 # command words -> (module, config class, function of the config)
-COMMANDS = {
-    "demo": ("deltawam.demo", "DemoConfig", "demo"),
-    "train world": ("deltawam.train.world", "WorldStageConfig", "train"),
-    "train policy": ("deltawam.train.policy", "PolicyStageConfig", "train"),
-    "eval": ("deltawam.evaluate", "EvalConfig", "evaluate"),
-    "eval merge": ("deltawam.evaluate", "MergeConfig", "merge"),
-    "deploy": ("deltawam.deploy", "DeployConfig", "deploy"),
-    "bench": ("deltawam.bench", "BenchConfig", "bench"),
-    "gpu-check": ("deltawam.gpu_check", "GpuCheckConfig", "gpu_check"),
-    "pretrain-backbone": ("deltawam.backbone", "BackboneStageConfig", "pretrain_backbone"),
-    "probe": ("deltawam.probe", "ProbeConfig", "probe"),
-    "info": ("deltawam.info", "InfoConfig", "info"),
-    "data record": ("deltawam.data.record", "RecordConfig", "record"),
-    "data convert-libero": ("deltawam.data.convert_libero", "ConvertConfig", "convert"),
+COMMANDS = {  # command words -> (config module, config class, "module:function" run with the config)
+    "demo": ("deltawam.demo.config", "DemoConfig", "deltawam.demo.run:demo"),
+    "train world": ("deltawam.configs", "WorldStageConfig", "deltawam.train.world:train"),
+    "train policy": ("deltawam.configs", "PolicyStageConfig", "deltawam.train.policy:train"),
+    "eval": ("deltawam.evaluate", "EvalConfig", "deltawam.evaluate:evaluate"),
+    "eval merge": ("deltawam.evaluate", "MergeConfig", "deltawam.evaluate:merge"),
+    "deploy": ("deltawam.deploy", "DeployConfig", "deltawam.deploy:deploy"),
+    "bench": ("deltawam.configs", "BenchConfig", "deltawam.bench:bench"),
+    "gpu-check": ("deltawam.gpu_check", "GpuCheckConfig", "deltawam.gpu_check:gpu_check"),
+    "pretrain-backbone": ("deltawam.configs", "BackboneStageConfig", "deltawam.backbone:pretrain_backbone"),
+    "probe": ("deltawam.configs", "ProbeConfig", "deltawam.probe:probe"),
+    "info": ("deltawam.configs", "InfoConfig", "deltawam.info:info"),
+    "data record": ("deltawam.data.record", "RecordConfig", "deltawam.data.record:record"),
+    "data convert-libero": ("deltawam.data.convert_libero", "ConvertConfig", "deltawam.data.convert_libero:convert"),
 }
 
 

@@ -29,7 +29,7 @@ from typing import Annotated, Literal
 
 import numpy as np
 import tyro
-from deltawam_common.hub import CONFIG_NAME, WEIGHTS_NAME, resolve_file
+from deltawam_common.files import CONFIG_NAME, WEIGHTS_NAME, resolve_file
 
 from deltawam.choices import Conditioning, Precision
 

@@ -7,37 +7,22 @@ is known here; a local folder's config.json is read). For `paper` the figures ar
 
 import dataclasses
 import json
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Self
+from typing import Any
 
 import torch
-from deltawam_common.hub import CONFIG_NAME
+from deltawam_common.files import CONFIG_NAME
 from deltaworld.configuration import T5_BASE
 from torch import nn
 
 from deltawam.config import TINY_TEXT, WAMConfig
+from deltawam.configs import InfoConfig
 from deltawam.model import DeltaWAM
 from deltawam.parts import tiny_text_folder
 
 PAPER_TOTAL, PAPER_TRAINABLE = 725e6, 120.3e6
 # google-t5/t5-base, encoder side (transformers' T5Config fields), so that the count needs no download
 T5_BASE_ARCH = {"vocab_size": 32128, "d_model": 768, "d_kv": 64, "d_ff": 3072, "num_layers": 12, "num_heads": 12}
-
-
-@dataclass
-class InfoConfig:
-    model: WAMConfig = dataclasses.field(default_factory=WAMConfig.paper)
-    checkpoint: str = ""  # a trained policy folder (or hub id): count its configuration instead of --model
-    json_out: str = ""  # also write the counts here as JSON
-
-    @classmethod
-    def paper(cls) -> Self:
-        return cls()
-
-    @classmethod
-    def tiny(cls) -> Self:
-        return cls(model=WAMConfig.tiny())
 
 
 class ShapeOnlyText(nn.Module):
@@ -180,7 +165,7 @@ def film_parameters(config: WAMConfig) -> int:
 def info(config: InfoConfig) -> dict[str, Any]:
     wam = config.model
     if config.checkpoint:
-        from deltawam_common.hub import resolve_file
+        from deltawam_common.files import resolve_file
 
         wam = WAMConfig.load(resolve_file(config.checkpoint, CONFIG_NAME))
     counts = count(wam)

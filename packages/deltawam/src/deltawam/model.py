@@ -28,8 +28,8 @@ from typing import Any
 import torch
 from action_dit import ActionDiT, MemoryCache, MemoryPart
 from deltatok.official import load_tokenizer
-from deltawam_common.files import load_safetensors
-from deltawam_common.hub import CONFIG_NAME, WEIGHTS_NAME, PretrainedMixin, check_state_dict, resolve_file
+from deltawam_common.files import CONFIG_NAME, WEIGHTS_NAME, load_safetensors, resolve_file
+from deltawam_common.hub import PretrainedMixin, check_state_dict
 from deltaworld.pipeline import init_world
 from deltaworld.rollout import rollout as world_rollout
 from torch import nn

@@ -12,8 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from deltawam_common.files import follow_umask
-from deltawam_common.hub import CONFIG_NAME, WEIGHTS_NAME, resolve_file
+from deltawam_common.files import CONFIG_NAME, WEIGHTS_NAME, follow_umask, resolve_file
 from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
 from deltaworld.language import TextEncoder, build_tiny_text_encoder
 from deltaworld.pipeline import read_pipeline

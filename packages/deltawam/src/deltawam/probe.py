@@ -15,49 +15,21 @@ predicted agentview maps:
 
 import dataclasses
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 import torch
 from deltatok.backbone import DinoBackbone
 from deltatok.pretrain import cell_shares
-from deltawam_envs.pickplace import SEGMENTS
+from deltawam_envs.pickplace_scene import SEGMENTS
 
 from deltatok import BackboneConfig
+from deltawam.configs import ProbeConfig
 from deltawam.renders import render
 
 CLASSES = SEGMENTS[1:]  # block, the three pads, the gripper
 VIEW = "agentview"  # the world-fixed camera: its pixels cast onto the table
-
-
-@dataclass
-class ProbeConfig:
-    """Which backbone to probe (`backbone.model` a folder in transformers' DINOv3 format, or `random_init`), on how
-    many renders of the built-in task, and where the results go."""
-
-    backbone: BackboneConfig = field(default_factory=BackboneConfig.tiny)
-    out: str = "runs/probe"
-    resolution: int = 96
-    fit_episodes: int = 40
-    """layouts the probe is fitted on (seeds from `fit_seed`)"""
-    test_episodes: int = 20
-    """held-out layouts it is scored on (seeds from `test_seed`)"""
-    fit_seed: int = 200_000
-    test_seed: int = 300_000
-    every: int = 3
-    """keep every n-th control step of an episode"""
-    cells: int = 4
-    """sub-cells per patch side the probe predicts (4: a 24 x 24 map from 6 x 6 patches at 96 px)"""
-    ridge: float = 1.0
-    """ridge penalty on the standardised features"""
-    random_prob: float = 0.05
-    """`ExploringExpert`'s chance per step of a random-motion segment"""
-    device: str = "cpu"
-
-    @classmethod
-    def tiny(cls) -> "ProbeConfig":
-        return cls(resolution=32, fit_episodes=2, test_episodes=1, every=10)
 
 
 def to_maps(cells_tnk: torch.Tensor, grid: tuple[int, int], cells: int) -> torch.Tensor:

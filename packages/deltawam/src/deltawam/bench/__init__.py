@@ -22,76 +22,15 @@ import dataclasses
 import datetime
 import json
 import multiprocessing as mp
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
 from action_dit.bench import machine_info
 from deltawam_common.files import atomic_write
 
-from deltawam.bench.case import MODES, run_case
+from deltawam.bench.case import run_case
 from deltawam.bench.report import markdown, summary
-from deltawam.config import WAMConfig
-from deltawam.precision import PRECISIONS
-
-
-@dataclass
-class BenchConfig:
-    model: WAMConfig = field(default_factory=WAMConfig.paper_offline)
-    # fp32; bf16 (autocast over fp32 weights); bf16-weights (bf16-resident weights + autocast, CUDA only).
-    # Default: fp32 and bf16, and bf16-weights on CUDA.
-    precisions: list[str] | None = None
-    modes: list[str] = field(default_factory=lambda: ["eager", "compile"])  # eager, compile
-    device: str = "auto"  # auto (cuda when there is one), cpu, cuda, cuda:1
-    warmup: int | None = None  # untimed calls per stage; default 5 on CUDA, on CPU 1 (eager) or 2 (compile)
-    repeats: int | None = None  # timed calls per stage; default 20 on CUDA, 3 on CPU
-    text_tokens: int = 16  # length of the (cached) encoded instruction
-    matmul_size: int = 2048  # n of the n^3 matrix product that gives the machine's rate
-    threads: int | None = None  # torch CPU threads (default: torch's)
-    seed: int = 0
-    out: str = "runs/bench"  # bench.json (every record, the machine, the configs) and bench.md (the tables)
-
-    @classmethod
-    def paper(cls) -> "BenchConfig":
-        return cls()
-
-    @classmethod
-    def tiny(cls) -> "BenchConfig":
-        """Seconds, not minutes: checks that the benchmark runs end to end, measures nothing worth reporting."""
-        return cls(model=WAMConfig.tiny(), modes=["eager"], warmup=1, repeats=2, matmul_size=128)
-
-    def resolved_device(self) -> str:
-        if self.device == "auto":
-            return "cuda" if torch.cuda.is_available() else "cpu"
-        return self.device
-
-    def resolved_precisions(self) -> list[str]:
-        if self.precisions is not None:
-            return list(self.precisions)
-        return ["fp32", "bf16"] + (["bf16-weights"] if self.resolved_device().startswith("cuda") else [])
-
-    def resolved_counts(self, device: torch.device, mode: str = "eager") -> tuple[int, int]:
-        cuda = device.type == "cuda"
-        warmup = self.warmup if self.warmup is not None else (5 if cuda else 1 if mode == "eager" else 2)
-        repeats = self.repeats if self.repeats is not None else (20 if cuda else 3)
-        return warmup, repeats
-
-    def check(self) -> None:
-        device = self.resolved_device()
-        for p in self.resolved_precisions():
-            if p not in PRECISIONS:
-                raise ValueError(f"unknown precision {p!r}; choose from {list(PRECISIONS)}")
-            if PRECISIONS[p][0] != torch.float32 and not device.startswith("cuda"):
-                raise ValueError(f"precision {p!r} needs --device cuda (bf16-resident weights); on the CPU use bf16")
-        for m in self.modes:
-            if m not in MODES:
-                raise ValueError(f"unknown mode {m!r}; choose from {list(MODES)}")
-        if not self.resolved_precisions() or not self.modes:
-            raise ValueError("give at least one precision and one mode")
-        if device.startswith("cuda") and not torch.cuda.is_available():
-            raise ValueError(f"device {device!r} asked for, but torch sees no CUDA device on this machine")
-        if (self.warmup is not None and self.warmup < 0) or (self.repeats is not None and self.repeats < 1):
-            raise ValueError("warmup must be >= 0 and repeats >= 1")
+from deltawam.configs import BenchConfig
 
 
 def bench(config: BenchConfig) -> dict:

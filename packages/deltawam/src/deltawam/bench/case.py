@@ -8,6 +8,7 @@ import time
 import traceback
 from collections.abc import Callable
 from pathlib import Path
+from typing import get_args
 
 import torch
 from action_dit.bench import peak_memory, time_calls
@@ -17,11 +18,12 @@ from torch import nn
 
 from deltawam.bench import flops as analytic
 from deltawam.bench.query import STAGE_NAMES, QueryInputs, run_chain, stage_arguments, stage_functions
+from deltawam.choices import Mode
 from deltawam.info import parameter_counts
 from deltawam.model import DeltaWAM
 from deltawam.precision import PRECISIONS, autocast, check_precision, compile_blocks, weights_dtype
 
-MODES = ("eager", "compile")
+MODES = get_args(Mode)
 
 
 def load_average() -> list[float] | None:

@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from deltawam_common.files import atomic_write
 from deltaworld.cache import encode_sequence, fingerprint
-from deltaworld.data import ClipConfig
+from deltaworld.configs import ClipConfig
 from safetensors import safe_open
 from safetensors.torch import save_file
 from tqdm import tqdm

@@ -1,7 +1,2 @@
 """`deltawam demo`: the main job on the built-in task (record -> DeltaTok -> DeltaWorld -> policy -> closed loop ->
-report), resumable stage by stage. `DemoConfig` and `demo` are what `deltawam demo` runs."""
-
-from deltawam.demo.config import DemoConfig, demo_model
-from deltawam.demo.run import demo
-
-__all__ = ["DemoConfig", "demo", "demo_model"]
+report), resumable stage by stage: `config.DemoConfig` (torch-free, for `--help`) is what `run.demo` runs."""

@@ -10,9 +10,8 @@ from deltawam_envs.pickplace import PickPlaceEnv
 from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
 
 from deltatok import BackboneConfig, DeltaTokConfig, RGBHeadConfig
-from deltawam.backbone import BackboneStageConfig
 from deltawam.config import TINY_TEXT, WAMConfig
-from deltawam.probe import ProbeConfig
+from deltawam.configs import BackboneStageConfig, ProbeConfig
 
 # The built-in task's pretrained backbone (`deltawam pretrain-backbone`; PROVENANCE.md beside it says how it was made).
 SHIPPED_BACKBONE = Path(__file__).parent / "assets" / "backbone"

@@ -103,8 +103,7 @@ def record_stage(cfg: DemoConfig, paths: Paths, heldout: bool) -> dict:
 
 
 def tokenizer_stage(cfg: DemoConfig, paths: Paths) -> Path:
-    from deltatok.data import PairConfig
-    from deltatok.train import TrainConfig
+    from deltatok.configs import PairConfig, TrainConfig
     from deltatok.train import train as train_tokenizer
 
     m = cfg.model
@@ -130,8 +129,8 @@ def tokenizer_stage(cfg: DemoConfig, paths: Paths) -> Path:
 
 def tokenizer_eval_stage(cfg: DemoConfig, paths: Paths, tokenizer: Path) -> dict:
     """`deltatok eval` on pairs of the held-out episodes: DeltaTok against copy-previous and another pair's token."""
-    from deltatok.data import PairConfig
-    from deltatok.evaluate import EvalConfig, evaluate
+    from deltatok.configs import EvalConfig, PairConfig
+    from deltatok.evaluate import evaluate
 
     m = cfg.model
     ec = EvalConfig(tokenizer=str(tokenizer), backbone=m.backbone, num_pairs=256 if cfg.trials >= 10 else 16,
@@ -144,8 +143,8 @@ def tokenizer_eval_stage(cfg: DemoConfig, paths: Paths, tokenizer: Path) -> dict
 
 def rgb_head_stage(cfg: DemoConfig, paths: Paths) -> Path | None:
     """`deltatok train-rgb` on the recorded frames through the policies' backbone, its PSNR on held-out episodes."""
-    from deltatok.data import PairConfig
-    from deltatok.train_rgb import TrainRGBConfig, train_rgb
+    from deltatok.configs import PairConfig, TrainRGBConfig
+    from deltatok.train_rgb import train_rgb
 
     if not cfg.rgb_head_steps:
         return None
@@ -176,7 +175,7 @@ def rgb_head_stage(cfg: DemoConfig, paths: Paths) -> Path | None:
 
 
 def world_stage(cfg: DemoConfig, paths: Paths, model) -> Path:
-    from deltawam.train.world import WorldStageConfig
+    from deltawam.configs import WorldStageConfig
     from deltawam.train.world import train as train_world
 
     wc = WorldStageConfig(
@@ -207,7 +206,7 @@ def eval_name(variant: str, replica: int = 0) -> str:
 
 def policy_stage(cfg: DemoConfig, paths: Paths, model, world: Path, variant: str, replica: int = 0) -> Path:
     """One policy; replica r > 0 is the same recipe from training seed `seed + r` (`--seeds`)."""
-    from deltawam.train.policy import PolicyStageConfig
+    from deltawam.configs import PolicyStageConfig
     from deltawam.train.policy import train as train_policy
 
     folder = paths.policy(variant, replica)
@@ -291,8 +290,8 @@ def policy_eval_stage(cfg: DemoConfig, paths: Paths, name: str, checkpoint: Path
 def prediction_stage(cfg: DemoConfig, paths: Paths, world: Path, rgb_head: Path | None) -> dict:
     """DeltaWorld's forecasts on the held-out episodes against copy-last, per horizon (deltaworld eval), in DINO
     features and, with the RGB head, as pictures."""
-    from deltaworld.data import ClipConfig
-    from deltaworld.evaluate import EvalConfig, evaluate
+    from deltaworld.configs import ClipConfig, EvalConfig
+    from deltaworld.evaluate import evaluate
 
     m = cfg.model
     ec = EvalConfig(

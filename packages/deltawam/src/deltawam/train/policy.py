@@ -11,66 +11,21 @@ save_pretrained folder under `<out>/model` at every checkpoint and at the end.
 """
 
 import dataclasses
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Self
 
 import numpy as np
 import torch
 from deltawam_common.engine import TrainingRun, begin_run, write_config
-from deltawam_common.loop import LoopConfig
 from torch import nn
 from torch.utils.data import Dataset
 
 from deltawam.config import WAMConfig
+from deltawam.configs import PolicyStageConfig
 from deltawam.data.cache import cache_for
 from deltawam.data.layout import SampleLayout
 from deltawam.data.samples import PolicySamples, open_metadata, policy_stats
 from deltawam.model import DeltaWAM
 from deltawam.parts import config_from_world
-
-
-@dataclass
-class PolicyStageConfig(LoopConfig):
-    sources: list[str] = field(default_factory=list)  # LeRobot v3 datasets: local folders or hub repo ids
-    model: WAMConfig = field(default_factory=WAMConfig.paper)
-    world: str = ""  # a trained DeltaWorld folder (`train world` output): its weights, backbone, tokenizer, text
-    init: str = ""  # a DeltaWAM checkpoint folder or hub id to start from (weights only; e.g. suite specialisation)
-    out: str = "runs/policy"
-    steps: int = 30_000  # optimiser steps
-    batch_size: int = 2  # samples per process per micro-batch
-    grad_accum: int = 2  # micro-batches per optimiser step
-    lr: float = 5e-5
-    weight_decay: float = 0.01
-    warmup_steps: int = 500
-    grad_clip: float = 1.0
-    num_rollouts: int = 8  # DeltaWorld branches per sample (one batched rollout)
-    p_oracle: float = 0.5  # probability of conditioning on the oracle branch instead of a random one
-    cache: str = ""  # frame-cache root (one folder per source): anchor maps and tokens computed once, no video
-    cache_dtype: str = "float16"  # dtype of the cached DINO maps
-    balance_sources: bool = True  # draw the source uniformly first (suite-balanced), then a frame within it
-
-    @classmethod
-    def paper(cls) -> Self:
-        """DESIGN.md section 4, stage 2: AdamW lr 5e-5, wd 0.01, warm-up 500, batch 2 x accum 2 per GPU, clip 1.0,
-        8 rollouts, p_oracle 0.5."""
-        return cls()
-
-    @classmethod
-    def tiny(cls) -> Self:
-        return cls(
-            model=WAMConfig.tiny(),
-            steps=20,
-            batch_size=2,
-            grad_accum=2,
-            lr=1e-3,
-            warmup_steps=5,
-            num_rollouts=4,
-            bf16=False,
-            num_workers=0,
-            log_every=5,
-            save_every=10,
-        )
 
 
 class BalancedSamples(Dataset):

@@ -9,70 +9,15 @@ first, so that both stages (and any later process) see the very same one.
 """
 
 import dataclasses
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Self
 
+from deltaworld.configs import ClipConfig, FinetuneConfig
 from deltaworld.configuration import TextEncoderConfig
-from deltaworld.data import ClipConfig
-from deltaworld.train import FinetuneConfig
 from deltaworld.train import train as deltaworld_train
 
-from deltawam.config import TINY_TEXT, WAMConfig
+from deltawam.config import TINY_TEXT
+from deltawam.configs import WorldStageConfig
 from deltawam.parts import random_tokenizer, tiny_text_folder
-
-
-@dataclass
-class WorldStageConfig:
-    sources: list[str] = field(default_factory=list)  # LeRobot v3 datasets (folders or hub ids), drawn equally often
-    model: WAMConfig = field(default_factory=WAMConfig.paper)  # cameras, resolution, backbone, tokenizer, world, text
-    out: str = "runs/world"
-    steps: int = 50_000
-    batch_size: int = 32  # clips per process per micro-batch
-    grad_accum: int = 32  # micro-batches per optimiser step (the paper: 32 x 32)
-    lr: float = 1e-4
-    weight_decay: float = 0.4
-    warmup_steps: int = 1000
-    grad_clip: float = 0.5
-    num_candidates: int = 256  # Best-of-Many K
-    candidate_chunk: int = 64
-    gap_s: tuple[float, float] = (1 / 20, 1 / 3)  # gaps between clip frames, drawn per gap (seconds)
-    fixed_stride: int = 0  # > 0: every gap is this many frames instead (e.g. the policy's stride)
-    augment: bool = True  # one random resized crop per clip (no flip: left/right matters to a robot)
-    crop_scale: tuple[float, float] = (0.8, 1.0)
-    cache: str | None = None  # deltaworld token cache folder (needs --no-augment)
-    bf16: bool = True
-    num_workers: int = 4
-    log_every: int = 10
-    save_every: int = 1000
-    resume: bool = False
-    device: str = "auto"
-    seed: int = 0
-
-    @classmethod
-    def paper(cls) -> Self:
-        """DESIGN.md section 4, stage 1 (and the official LIBERO adaptation: deltaworld-kinetics start, 2 views,
-        10 frames at 512, gaps (1/20, 1/3) s, crop (0.8, 1), T5-base): AdamW lr 1e-4, wd 0.4, warm-up 1000, clip 0.5,
-        batch 32 x accumulation 32."""
-        return cls()
-
-    @classmethod
-    def tiny(cls) -> Self:
-        return cls(
-            model=WAMConfig.tiny(),
-            steps=20,
-            batch_size=4,
-            grad_accum=1,
-            warmup_steps=5,
-            num_candidates=8,
-            candidate_chunk=8,
-            gap_s=(1 / 20, 1 / 10),
-            augment=False,
-            bf16=False,
-            num_workers=0,
-            log_every=5,
-            save_every=10,
-        )
 
 
 def finetune_config(config: WorldStageConfig) -> FinetuneConfig:
