@@ -130,3 +130,11 @@ def test_save_and_load_roundtrip(tmp_path):
     loaded = DeltaWorld.from_pretrained(tmp_path / "w")
     for (k, a), (_, b) in zip(model.state_dict().items(), loaded.state_dict().items(), strict=True):
         assert torch.equal(a, b), k
+
+
+def test_an_empty_instruction_encodes_as_one_end_token(text_encoder_dir):
+    """`lerobot-eval` sends "" as the task of envs that have none; the tiny tokenizer gives it no token at all."""
+    encoder = TextEncoder(TextEncoderConfig(model=str(text_encoder_dir), max_length=8))
+    tokens, mask = encoder(["", "open"])
+    assert mask[0].sum() == 1 and torch.isfinite(tokens).all()
+    assert not torch.equal(tokens[0, 0], tokens[1, 0])  # the end token is not the instruction's first

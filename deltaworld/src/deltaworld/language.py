@@ -36,6 +36,9 @@ class TextEncoder(nn.Module):
             ids = self.tokenizer(
                 instruction, truncation=True, max_length=self.config.max_length, return_tensors="pt"
             ).input_ids.to(device)
+            if ids.shape[1] == 0:  # "" (lerobot-eval's task for envs without one): T5's own encoding of it, </s>
+                end = next(t for t in (self.tokenizer.eos_token_id, self.tokenizer.pad_token_id, 0) if t is not None)
+                ids = torch.tensor([[end]], device=device)
             self._cache[instruction] = self.encoder(input_ids=ids).last_hidden_state[0].float().cpu()
         return self._cache[instruction]
 
