@@ -30,7 +30,8 @@ jobs:
             action-dit: &action-dit [*common, action-dit/**]
             envs: &envs [*common, envs/**]
             robot-piper: &robot-piper [*common, robot-piper/**]
-            packages/deltawam: [*deltaworld, *action-dit, *envs, *robot-piper, packages/deltawam/**]
+            packages/deltawam: &deltawam [*deltaworld, *action-dit, *envs, *robot-piper, packages/deltawam/**]
+            packages/lerobot-policy-deltawam: [*deltawam, packages/lerobot-policy-deltawam/**]
 
   package:
     needs: changes
@@ -72,7 +73,8 @@ jobs:
     strategy:
       fail-fast: false
       matrix:
-        package: [packages/deltawam-common, deltatok, deltaworld, action-dit, envs, robot-piper, packages/deltawam]
+        package: [packages/deltawam-common, deltatok, deltaworld, action-dit, envs, robot-piper, packages/deltawam,
+                  packages/lerobot-policy-deltawam]
     runs-on: ubuntu-24.04
     timeout-minutes: 20
     steps:
