@@ -368,7 +368,13 @@ def render_page(cfg, policies, sweep, trained, pred, stages, run, videos, curves
         "",
         f"- {cfg.episodes} expert demonstrations (seeds {cfg.seed}..{cfg.seed + cfg.episodes - 1}) recorded as a "
         f"LeRobot v3 dataset at {m.resolution} px, views {', '.join(m.cameras)}; evaluation episodes are seeded from "
-        f"{cfg.eval_seed} (other layouts than the training ones).",
+        f"{cfg.eval_seed} (other layouts than the training ones). "
+        + (
+            f"Recorded with DART noise {cfg.noise} on the executed arm actions (the dataset holds the expert's own). "
+            if cfg.noise
+            else ""
+        )
+        + ("The expert turns the gripper to the block." if cfg.turn else "The expert keeps the gripper's yaw."),
         *backbone_lines(cfg, probes),
         *(
             [
