@@ -63,3 +63,19 @@ def test_an_expert_that_never_turns_the_gripper_still_succeeds():
             axis_angle = np.array([obs["state"][3:6] for obs in ep.observations])
             if not noise:  # (the noise itself turns the gripper, and the expert leaves it turned)
                 assert np.abs(axis_angle - axis_angle[0]).max() < 0.01  # (contacts nudge it by ~2 mrad)
+
+
+def test_every_package_name_is_what_it_says_even_after_its_modules_are_imported():
+    """The package's names are imported on first use; one named like a submodule would turn into that module as soon
+    as anything imported it (the demo's evaluation once did)."""
+    import importlib
+    import pkgutil
+    import types
+
+    import deltawam_envs
+
+    for m in pkgutil.iter_modules(deltawam_envs.__path__):
+        if m.name not in ("__main__", "libero_env", "libero_plus", "bench"):  # LIBERO's, and the benchmark CLI's
+            importlib.import_module(f"deltawam_envs.{m.name}")
+    for name in deltawam_envs.__all__:
+        assert not isinstance(getattr(deltawam_envs, name), types.ModuleType), name

@@ -7,7 +7,9 @@ from .gym_ids import register
 register()  # the gym ids, as gym packages do at import
 
 __version__ = "0.1.0"
-_EXPORTS = {  # imported on first use (PEP 562): importing the package loads neither MuJoCo nor LIBERO
+# Imported on first use (PEP 562): importing the package loads neither MuJoCo nor LIBERO. The function `evaluate` is
+# not among them: its name is its module's, which the import system binds on the package once anything imports it.
+_EXPORTS = {
     "EnvConfig": "deltawam_envs.base",
     "Episode": "deltawam_envs.demos",
     "HDF5Replay": "deltawam_envs.demos",
@@ -15,7 +17,6 @@ _EXPORTS = {  # imported on first use (PEP 562): importing the package loads nei
     "exploring_episodes": "deltawam_envs.demos",
     "write_hdf5": "deltawam_envs.demos",
     "EvalConfig": "deltawam_envs.evaluate",
-    "evaluate": "deltawam_envs.evaluate",
     "merge": "deltawam_envs.evaluate",
     "run_evaluation": "deltawam_envs.evaluate",
     "Perturbation": "deltawam_envs.perturb",

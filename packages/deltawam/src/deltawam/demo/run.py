@@ -252,7 +252,7 @@ def eval_settings(cfg: DemoConfig, trials: int | None = None) -> dict:
 
 def expert_eval_stage(cfg: DemoConfig, paths: Paths) -> dict:
     from deltawam_envs import PickPlaceExpert
-    from deltawam_envs import evaluate as envs_evaluate
+    from deltawam_envs.evaluate import evaluate as envs_evaluate
 
     folder = paths.evaluation("expert")
 
