@@ -3,7 +3,7 @@
 The names below are imported on first use (PEP 562), so that a command line built on `deltawam_common.commands` starts
 without torch."""
 
-import importlib
+from deltawam_common.exports import lazy_exports
 
 __version__ = "0.1.0"
 _EXPORTS = {
@@ -19,10 +19,4 @@ _EXPORTS = {
     "load_rgb_head": "deltatok.official",
     "read_official": "deltatok.official",
 }
-__all__ = sorted(_EXPORTS)
-
-
-def __getattr__(name: str):
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(_EXPORTS[name]), name)
-    raise AttributeError(f"module 'deltatok' has no attribute {name!r}")
+__all__, __getattr__ = lazy_exports(__name__, _EXPORTS)

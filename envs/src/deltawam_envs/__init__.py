@@ -1,14 +1,14 @@
 """DeltaWAM simulation: LIBERO suites and perturbations, a fast built-in pick-and-place task, resumable evaluation."""
 
-import importlib
+from deltawam_common.exports import lazy_exports
 
 from .gym_ids import register
 
 register()  # the gym ids, as gym packages do at import
 
 __version__ = "0.1.0"
-# Imported on first use (PEP 562): importing the package loads neither MuJoCo nor LIBERO. The function `evaluate` is
-# not among them: its name is its module's, which the import system binds on the package once anything imports it.
+# Imported on first use: importing the package loads neither MuJoCo nor LIBERO. The function `evaluate` is not among
+# them: its name is its module's.
 _EXPORTS = {
     "EnvConfig": "deltawam_envs.base",
     "Episode": "deltawam_envs.demos",
@@ -29,10 +29,4 @@ _EXPORTS = {
     "make_env": "deltawam_envs.registry",
     "resolve_tasks": "deltawam_envs.registry",
 }
-__all__ = sorted(_EXPORTS)
-
-
-def __getattr__(name: str):
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(_EXPORTS[name]), name)
-    raise AttributeError(f"module 'deltawam_envs' has no attribute {name!r}")
+__all__, __getattr__ = lazy_exports(__name__, _EXPORTS)
