@@ -7,7 +7,7 @@ from action_dit import cli
 
 
 def test_info_prints_counts_per_part(capsys):
-    assert cli.main(["info", "--preset", "tiny", "--set", "depth=3"]) == 0
+    assert cli.main(["info", "--preset", "tiny", "--model.depth", "3"]) == 0
     out = capsys.readouterr().out
     assert "3 blocks x 64" in out
     for key in ("memory.patches", "memory.state", "blocks.adaLN", "blocks.cross_attn_kv", "total"):
@@ -19,7 +19,7 @@ def test_info_prints_counts_per_part(capsys):
 def test_bench_runs_and_records(tmp_path, capsys):
     out = tmp_path / "bench.jsonl"
     argv = ["bench", "--preset", "tiny", "--patches", "8", "--summary", "2", "--history", "3", "--modes", "eager"]
-    argv += ["--dtypes", "fp32,bf16", "--warmup", "1", "--iters", "2", "--out", str(out)]
+    argv += ["--dtypes", "fp32", "bf16", "--warmup", "1", "--iters", "2", "--out", str(out)]
     assert cli.main(argv) == 0
     records = [json.loads(line) for line in out.read_text().splitlines()]
     assert [(r["dtype"], r["cache"]) for r in records] == [
@@ -44,17 +44,34 @@ def test_module_entry_points(capsys, monkeypatch):
         runpy.run_module("action_dit.bench", run_name="__main__", alter_sys=True)
     assert exit_info.value.code == 0
     assert "--no-uncached" in capsys.readouterr().out
-    with pytest.raises(SystemExit):
-        cli.main(["--version"])
+    assert cli.main(["--version"]) == 0
     assert "action-dit 0.1.0" in capsys.readouterr().out
+
+
+def test_every_field_is_an_option(capsys):
+    argv = ["info", "--preset", "tiny", "--json", "--model.depth", "4", "--model.flow.time-sampling", "beta"]
+    argv += ["--model.flow.beta-a", "2.5", "--model.memory.2.dim", "8", "--model.memory-time-periods", "0.1", "10"]
+    assert cli.main(argv) == 0
+    cfg = json.loads(capsys.readouterr().out)
+    assert cfg["depth"] == 4 and cfg["width"] == 64 and cfg["flow"]["time_sampling"] == "beta"
+    assert cfg["flow"]["beta_a"] == 2.5 and cfg["memory"][2] == {**cfg["memory"][2], "name": "state", "dim": 8}
+    assert cfg["memory_time_periods"] == [0.1, 10.0]
 
 
 @pytest.mark.parametrize("argv, says", [
     (["info", "--preset", "nonesuch"], "unknown preset 'nonesuch'"),
-    (["info", "--preset", "tiny", "--set", "depth=zero"], "override 'depth=zero'"),
-    (["info", "--preset", "tiny", "--set", "nosuch=3"], "has no field 'nosuch'"),
+    (["info", "--preset", "tiny", "--model.width", "66"], "not divisible by num_heads"),
+    (["info", "--model.depth", "four"], "invalid literal for int"),
+    (["bench", "--preset", "tiny", "--model.memory.0.dim", "0"], "dim must be >= 1"),
 ])  # fmt: skip
-def test_a_bad_preset_or_override_is_one_line_of_bad_usage(capsys, argv, says):
+def test_a_bad_preset_or_field_is_one_line_of_bad_usage(capsys, argv, says):
     assert cli.main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("action-dit: ") and says in err and len(err.splitlines()) == 1, err
+
+
+@pytest.mark.parametrize("argv", [["bench", "--modes", "slow"], ["info", "--nosuch"]])
+def test_a_value_of_the_wrong_type_is_refused_by_the_parser(capsys, argv):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(argv)
+    assert exit_info.value.code == 2

@@ -1,5 +1,5 @@
 import pytest
-from action_dit import ActionDiTConfig, MemoryPartConfig, apply_overrides, paper, preset, tiny
+from action_dit import ActionDiTConfig, MemoryPartConfig, paper, tiny
 
 
 def test_presets():
@@ -24,36 +24,6 @@ def test_json_roundtrip():
         assert again == cfg and isinstance(again.memory[0], MemoryPartConfig)
     with pytest.raises(ValueError, match="unknown ActionDiTConfig fields"):
         ActionDiTConfig.from_dict({**tiny().to_dict(), "colour": "red"})
-
-
-def test_overrides():
-    cfg = preset(
-        "tiny",
-        [
-            "depth=4",
-            "flow.time_sampling=beta",
-            "flow.beta_a=2.5",
-            "memory.state.dim=8",
-            "memory.text.required=false",
-            "memory_time_periods=0.1,10",
-        ],
-    )
-    assert cfg.depth == 4 and cfg.flow.time_sampling == "beta" and cfg.flow.beta_a == 2.5
-    assert cfg.part("state").dim == 8 and cfg.memory_time_periods == (0.1, 10.0)
-    assert tiny().part("state").dim == 9  # presets are not mutated
-    for bad, msg in [
-        ("depth", "key=value"),
-        ("colour=red", "no field 'colour'"),
-        ("memory.depth.dim=3", "no memory part named 'depth'"),
-        ("flow.time_sampling=cosine", "not one of"),
-        ("depth=four", "not a int"),
-        ("qk_norm=maybe", "not a boolean"),
-        ("width=66", "not divisible"),
-    ]:
-        with pytest.raises(ValueError, match=msg):
-            apply_overrides(tiny(), [bad])
-    with pytest.raises(ValueError, match="unknown preset"):
-        preset("huge")
 
 
 def test_validation():

@@ -1,8 +1,10 @@
 """The CUDA paths (the CUDA-graph capture of the benchmark included); skipped on machines without a CUDA device."""
 
+import dataclasses
+
 import pytest
 import torch
-from action_dit import ActionDiT, apply_overrides, tiny
+from action_dit import ActionDiT, tiny
 from action_dit import flow_matching as fm
 from action_dit.bench import BenchConfig, build_memory, chunk_fn, cuda_graph_fn, run_bench
 from adit_helpers import make_memory, randomize_
@@ -12,7 +14,7 @@ pytestmark = [pytest.mark.gpu, pytest.mark.skipif(not torch.cuda.is_available(),
 
 def cuda_model():
     torch.manual_seed(0)
-    return randomize_(ActionDiT(apply_overrides(tiny(), ["check_values=false"]))).eval().cuda()
+    return randomize_(ActionDiT(dataclasses.replace(tiny(), check_values=False))).eval().cuda()
 
 
 def test_cached_equals_uncached_on_cuda_and_seeds_match_the_cpu():
@@ -32,7 +34,7 @@ def test_cached_equals_uncached_on_cuda_and_seeds_match_the_cpu():
 @pytest.mark.parametrize("cached", [True, False])
 def test_cuda_graph_replay_equals_eager(cached):
     model = cuda_model()
-    bc = BenchConfig(preset="tiny", patches=16, summary=6, history=8)
+    bc = BenchConfig(model=tiny(), patches=16, summary=6, history=8)
     memory = build_memory(model, bc, "cuda", torch.float32)
     noise = torch.randn(1, 16, 7, device="cuda")
     grid = fm.sampling_grid(10, 5.0, device="cuda")
@@ -45,7 +47,7 @@ def test_cuda_graph_replay_equals_eager(cached):
 
 def test_bench_on_cuda_has_graph_rows():
     records = run_bench(
-        BenchConfig(preset="tiny", patches=16, modes=["eager", "cuda_graph"], warmup=1, iters=2), log=lambda _: None
+        BenchConfig(model=tiny(), patches=16, modes=["eager", "cuda_graph"], warmup=1, iters=2), log=lambda _: None
     )
     assert {(r["dtype"], r["mode"], r["cache"]) for r in records} >= {
         ("bf16", "cuda_graph", True),

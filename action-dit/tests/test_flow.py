@@ -1,8 +1,9 @@
+import dataclasses
 import math
 
 import pytest
 import torch
-from action_dit import ActionDiT, FlowConfig, apply_overrides
+from action_dit import ActionDiT, FlowConfig
 from action_dit import flow_matching as fm
 from adit_helpers import make_memory, randomize_
 
@@ -100,7 +101,8 @@ def test_weightings_have_mean_one(weighting):
 
 def test_loss_applies_weighting_and_action_mask(cfg):
     torch.manual_seed(0)
-    model = randomize_(ActionDiT(apply_overrides(cfg, ["flow.time_sampling=uniform", "flow.train_timesteps=0"]))).eval()
+    flow = dataclasses.replace(cfg.flow, time_sampling="uniform", train_timesteps=0)
+    model = randomize_(ActionDiT(dataclasses.replace(cfg, flow=flow))).eval()
     mem = make_memory(cfg, batch=4)
     a = torch.randn(4, cfg.horizon, cfg.action_dim)
     plain = model.loss(a, mem, generator=torch.Generator().manual_seed(3), reduction="none")

@@ -1,8 +1,9 @@
+import dataclasses
 import json
 
 import pytest
 import torch
-from action_dit import ActionDiT, apply_overrides
+from action_dit import ActionDiT
 from adit_helpers import make_memory
 from deltawam_common import hub
 
@@ -31,7 +32,7 @@ def test_load_errors(model, cfg, tmp_path):
     with pytest.raises(FileNotFoundError, match="no model.safetensors"):
         ActionDiT.from_pretrained(out)
     # weights of another layout than the config says
-    other = ActionDiT(apply_overrides(cfg, ["depth=3"]))
+    other = ActionDiT(dataclasses.replace(cfg, depth=3))
     out = other.save_pretrained(tmp_path / "b")
     (out / "config.json").write_text(cfg.to_json())
     with pytest.raises(ValueError, match=r"unexpected \(20\): blocks\.2\."):

@@ -1,6 +1,8 @@
+import dataclasses
+
 import pytest
 import torch
-from action_dit import ActionDiT, MemoryPart, apply_overrides, paper, tiny
+from action_dit import ActionDiT, MemoryPart, paper, tiny
 from action_dit.modeling_action_dit import ActionDiTBlock
 from adit_helpers import make_memory, randomize_
 
@@ -92,7 +94,7 @@ def test_masked_tokens_are_ignored(model, cfg):
 
 
 def test_part_dropout_hides_whole_parts(cfg):
-    cfg = apply_overrides(cfg, ["memory.actions.drop_prob=0.5"])
+    cfg.part("actions").drop_prob = 0.5
     torch.manual_seed(0)
     model = randomize_(ActionDiT(cfg))
     mem = make_memory(cfg, batch=64)
@@ -164,7 +166,7 @@ def test_bf16_weights_follow_fp32(model, cfg):
 
 
 def test_global_conditioning(cfg):
-    cfg = apply_overrides(cfg, ["cond_dim=12"])
+    cfg = dataclasses.replace(cfg, cond_dim=12)
     torch.manual_seed(0)
     model = ActionDiT(cfg)
     a, mem = torch.randn(2, cfg.horizon, cfg.action_dim), make_memory(cfg)

@@ -6,21 +6,15 @@ loss = model.loss(actions, memory)                 # training
 chunk = model.sample(memory, steps=10, generator=0)  # inference: K/V of the memory computed once
 """
 
-import importlib
+from deltawam_common.exports import lazy_exports
 
 __version__ = "0.1.0"
-# Imported on first use (PEP 562), so that the command line starts without torch.
+# Imported on first use, so that the command line starts without torch.
 _EXPORTS = {
-    **dict.fromkeys(("PRESETS", "ActionDiTConfig", "FlowConfig", "MemoryPartConfig", "apply_overrides", "paper",
-                     "preset", "tiny"), "action_dit.configuration_action_dit"),
+    **dict.fromkeys(("PRESETS", "ActionDiTConfig", "FlowConfig", "MemoryPartConfig", "paper", "tiny"),
+                    "action_dit.configuration_action_dit"),
     **dict.fromkeys(("ChunkExecutor", "ExecutorConfig"), "action_dit.executor"),
     **dict.fromkeys(("Memory", "MemoryEncoder", "MemoryPart", "MemoryTokens"), "action_dit.memory"),
     **dict.fromkeys(("ActionDiT", "MemoryCache"), "action_dit.modeling_action_dit"),
 }  # fmt: skip
-__all__ = sorted([*_EXPORTS, "__version__"])
-
-
-def __getattr__(name: str):
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(_EXPORTS[name]), name)
-    raise AttributeError(f"module 'action_dit' has no attribute {name!r}")
+__all__, __getattr__ = lazy_exports(__name__, _EXPORTS)

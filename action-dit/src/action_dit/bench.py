@@ -39,8 +39,7 @@ from tqdm import tqdm
 
 from . import __version__
 from . import flow_matching as fm
-from .configuration_action_dit import preset
-from .configuration_bench import MODES, BenchConfig, build_parser, config_from_args
+from .configuration_bench import BenchConfig
 from .memory import MemoryPart
 from .modeling_action_dit import ActionDiT
 
@@ -248,19 +247,14 @@ def run_bench(bc: BenchConfig, log: Callable[[str], None] = print) -> list[dict]
     device = torch.device(("cuda" if torch.cuda.is_available() else "cpu") if bc.device == "auto" else bc.device)
     warmup = bc.warmup if bc.warmup is not None else (5 if device.type == "cuda" else 1)
     iters = bc.iters if bc.iters is not None else (20 if device.type == "cuda" else 3)
-    for name in bc.dtypes:
-        if name not in DTYPES:
-            raise ValueError(f"unknown dtype {name!r}; choose from {sorted(DTYPES)}")
-    for mode in bc.modes:
-        if mode not in MODES:
-            raise ValueError(f"unknown mode {mode!r}; choose from {MODES}")
     _register_cpu_attention_flops()
-    cfg = preset(bc.preset, [*bc.overrides, "check_values=false"])
+    cfg = dataclasses.replace(bc.model, check_values=False)
     torch.manual_seed(bc.seed)
     base = ActionDiT(cfg).eval()
     counts = base.num_parameters_by_part()
     info = machine_info(device)
-    log(f"# action-dit bench: preset {bc.preset}, {counts['total'] / 1e6:.1f}M parameters, {info['device_name']}")
+    size = f"{cfg.depth} x {cfg.width}, {counts['total'] / 1e6:.1f}M parameters"
+    log(f"# action-dit bench: {size}, {info['device_name']}")
     records = []
     for dname in bc.dtypes:
         dtype = DTYPES[dname]
@@ -292,7 +286,6 @@ def run_bench(bc: BenchConfig, log: Callable[[str], None] = print) -> list[dict]
                 if not torch.isfinite(timing.pop("output")).all():
                     raise RuntimeError(f"{dname} {mode} produced a non-finite chunk")
                 rec = {
-                    "preset": bc.preset,
                     "dtype": dname,
                     "mode": mode,
                     "cache": cached,
@@ -353,11 +346,7 @@ def markdown_table(records: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    run_bench(config_from_args(args))
-    return 0
-
-
 if __name__ == "__main__":
-    sys.exit(main())
+    from .cli import main
+
+    sys.exit(main(["bench", *sys.argv[1:]]))

@@ -1,15 +1,13 @@
 """Typed configuration of the Action DiT: the memory parts, the flow-matching recipe and the network.
 
-Presets live in code (`paper`, `tiny`); any field can be overridden with ``key=value`` strings (``apply_overrides``),
-where memory parts are addressed by name: ``depth=4``, ``flow.time_sampling=beta``, ``memory.state.dim=8``.
+Presets live in code (`paper`, `tiny`); on the command line every field is an option of the command's config (tyro):
+``--model.depth 4``, ``--model.flow.time-sampling beta``, ``--model.memory.2.dim 8`` (memory parts by position).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
-import types
-import typing
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -236,69 +234,3 @@ def tiny() -> ActionDiTConfig:
 
 
 PRESETS = {"paper": paper, "tiny": tiny}
-
-
-def preset(name: str, overrides: list[str] | tuple[str, ...] = ()) -> ActionDiTConfig:
-    if name not in PRESETS:
-        raise ValueError(f"unknown preset {name!r}; presets: {sorted(PRESETS)}")
-    return apply_overrides(PRESETS[name](), overrides)
-
-
-# -- command-line overrides ------------------------------------------------------------------------------------------
-def _parse(value: str, tp: Any, where: str) -> Any:
-    origin = typing.get_origin(tp)
-    if origin is Literal:
-        if value not in typing.get_args(tp):
-            raise ValueError(f"{where}: {value!r} is not one of {typing.get_args(tp)}")
-        return value
-    if origin in (typing.Union, types.UnionType):
-        args = [a for a in typing.get_args(tp) if a is not type(None)]
-        if value.lower() in ("none", "null"):
-            return None
-        return _parse(value, args[0], where)
-    if tp is bool:
-        if value.lower() in ("1", "true", "yes", "on"):
-            return True
-        if value.lower() in ("0", "false", "no", "off"):
-            return False
-        raise ValueError(f"{where}: {value!r} is not a boolean")
-    if tp in (int, float, str):
-        try:
-            return tp(value)
-        except ValueError as e:
-            raise ValueError(f"{where}: {value!r} is not a {tp.__name__}") from e
-    if origin is tuple:
-        parts = json.loads(value) if value.startswith("[") else value.split(",")
-        return tuple(_parse(str(p), a, where) for p, a in zip(parts, typing.get_args(tp), strict=True))
-    raise ValueError(f"{where}: cannot override a field of type {tp} from the command line")
-
-
-def _set(obj: Any, path: list[str], value: str, where: str) -> None:
-    key = path[0]
-    if isinstance(obj, list):  # memory parts, addressed by name
-        match = [p for p in obj if p.name == key]
-        if not match:
-            raise ValueError(f"{where}: no memory part named {key!r}; parts: {[p.name for p in obj]}")
-        obj = match[0]
-        path = path[1:]
-        if not path:
-            raise ValueError(f"{where}: name a field of memory part {key!r}")
-        key = path[0]
-    hints = typing.get_type_hints(type(obj))
-    if key not in hints:
-        raise ValueError(f"{where}: {type(obj).__name__} has no field {key!r}; fields: {sorted(hints)}")
-    if len(path) > 1:
-        _set(getattr(obj, key), path[1:], value, where)
-    else:
-        setattr(obj, key, _parse(value, hints[key], where))
-
-
-def apply_overrides(cfg: ActionDiTConfig, overrides: list[str] | tuple[str, ...]) -> ActionDiTConfig:
-    """Returns a copy of ``cfg`` with ``key=value`` overrides applied (dotted keys; memory parts by name)."""
-    cfg = ActionDiTConfig.from_dict(cfg.to_dict())
-    for item in overrides:
-        if "=" not in item:
-            raise ValueError(f"override {item!r} is not of the form key=value")
-        key, value = item.split("=", 1)
-        _set(cfg, key.strip().split("."), value.strip(), f"override {item!r}")
-    return ActionDiTConfig.from_dict(cfg.to_dict())  # re-validates

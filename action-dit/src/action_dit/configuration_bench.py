@@ -1,62 +1,67 @@
-"""The configuration of ``action-dit bench`` and its command-line options, without torch: ``action-dit --help`` and
-``action-dit bench --help`` answer at once. The protocol is in ``action_dit.bench``."""
+"""The configurations of ``action-dit bench`` and ``action-dit info``, without torch: ``action-dit --help`` and
+``action-dit bench --help`` answer at once. The bench's protocol is in ``action_dit.bench``."""
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
 from dataclasses import dataclass, field
+from typing import Literal
 
-MODES = ("eager", "compile", "cuda_graph")
+from .configuration_action_dit import ActionDiTConfig, paper, tiny
 
 
 @dataclass
 class BenchConfig:
-    preset: str = "paper"
-    overrides: list[str] = field(default_factory=list)
+    model: ActionDiTConfig = field(default_factory=paper)
+    """The Action DiT measured, with random weights (`--preset tiny`: the toy size; `--model.depth 6`: one field)."""
     device: str = "auto"
+    """auto (cuda if available), cpu, cuda, cuda:1, ..."""
     batch: int = 1
     steps: int = 10
+    """Euler steps of one chunk."""
     cameras: int = 2
     patches: int = 1024
+    """Patch tokens per camera in the memory."""
     summary: int = 6
+    """Predicted summary tokens per camera."""
     history: int = 8
-    dtypes: list[str] = field(default_factory=lambda: ["fp32", "bf16"])
-    modes: list[str] = field(default_factory=lambda: list(MODES))
+    """Executed actions in the memory."""
+    dtypes: list[Literal["fp32", "bf16"]] = field(default_factory=lambda: ["fp32", "bf16"])
+    modes: list[Literal["eager", "compile", "cuda_graph"]] = field(
+        default_factory=lambda: ["eager", "compile", "cuda_graph"]
+    )
+    """cuda_graph runs on CUDA only."""
     uncached: bool = True
+    """Also time the uncached query (every step re-encodes the memory)."""
     warmup: int | None = None
-    """Untimed calls before timing; default 5 on CUDA, 1 on CPU."""
+    """Untimed calls before timing; None: 5 on CUDA, 1 on CPU."""
     iters: int | None = None
-    """Timed calls; default 20 on CUDA, 3 on CPU."""
+    """Timed calls; None: 20 on CUDA, 3 on CPU."""
     threads: int | None = None
+    """torch CPU threads; None: torch's default."""
     out: str | None = None
     """A JSONL file to append one record per measurement to (each with the resolved bench and model configs)."""
     seed: int = 0
 
+    @classmethod
+    def paper(cls) -> BenchConfig:
+        return cls()
 
-def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    parser = parser or argparse.ArgumentParser(
-        prog="action-dit bench", description="the cost of one action chunk at the paper size"
-    )
-    d = BenchConfig()
-    parser.add_argument("--preset", default=d.preset, help="model preset (paper, tiny)")
-    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                        help="override a model config field, e.g. --set depth=6 (repeatable)")  # fmt: skip
-    parser.add_argument("--device", default=d.device, help="auto, cpu, cuda, cuda:1, ...")
-    for name in ("batch", "steps", "cameras", "patches", "summary", "history", "seed"):
-        parser.add_argument(f"--{name}", type=int, default=getattr(d, name))
-    parser.add_argument("--dtypes", default=",".join(d.dtypes), help="comma list of fp32, bf16")
-    parser.add_argument("--modes", default=",".join(d.modes), help="comma list of eager, compile, cuda_graph")
-    parser.add_argument("--no-uncached", dest="uncached", action="store_false", help="skip the uncached runs")
-    parser.add_argument("--warmup", type=int, default=None, help="untimed calls (default 5 CUDA / 1 CPU)")
-    parser.add_argument("--iters", type=int, default=None, help="timed calls (default 20 CUDA / 3 CPU)")
-    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads")
-    parser.add_argument("--out", default=None, help="append one JSON record per measurement to this file")
-    return parser
+    @classmethod
+    def tiny(cls) -> BenchConfig:
+        return cls(model=tiny())
 
 
-def config_from_args(args: argparse.Namespace) -> BenchConfig:
-    values = {f.name: getattr(args, f.name) for f in dataclasses.fields(BenchConfig)}
-    values["dtypes"] = [x for x in args.dtypes.split(",") if x]
-    values["modes"] = [x for x in args.modes.split(",") if x]
-    return BenchConfig(**values)
+@dataclass
+class InfoConfig:
+    model: ActionDiTConfig = field(default_factory=paper)
+    """The configuration shown (`--preset tiny`: the toy size; `--model.depth 6`: one field)."""
+    json: bool = False
+    """Print the resolved configuration as JSON instead of the parameter counts."""
+
+    @classmethod
+    def paper(cls) -> InfoConfig:
+        return cls()
+
+    @classmethod
+    def tiny(cls) -> InfoConfig:
+        return cls(model=tiny())
