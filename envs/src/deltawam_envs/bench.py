@@ -1,36 +1,25 @@
-"""``python -m deltawam_envs.bench``: what the environments cost on this machine.
+"""``deltawam-envs bench``: what the environments cost on this machine.
 
 Reset and step time of the built-in task and of one LIBERO task at each resolution, split into physics and rendering
 (two views), and evaluation throughput of the built-in expert with 1 and 2 workers. Prints a table and writes
 ``bench.json`` (figures + config + versions) to ``--out-dir``.
 """
 
-import argparse
 import json
 import os
 import platform
 import statistics
 import tempfile
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 
 from tqdm import tqdm
 
 from .base import NOOP, EnvConfig
+from .configs import BenchConfig
 from .pickplace import PickPlaceEnv
 from .versions import versions
-
-
-@dataclass
-class BenchConfig:
-    resolutions: list[int] = field(default_factory=lambda: [128, 256, 512])
-    steps: int = 200  # timed steps per built-in measurement
-    libero_steps: int = 20
-    libero_task: str = "libero_spatial:0"
-    skip_libero: bool = False
-    eval_episodes: int = 16
-    out_dir: str = "runs/bench"
 
 
 def _timed(fn, n: int) -> tuple[float, float]:
@@ -121,12 +110,7 @@ def format_tables(result: dict) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None) -> None:
-    from .cli import add_dataclass_options, config_from_args
-
-    parser = argparse.ArgumentParser(prog="python -m deltawam_envs.bench", description=__doc__.split("\n")[0])
-    add_dataclass_options(parser, BenchConfig)
-    cfg = config_from_args(parser.parse_args(argv), BenchConfig, BenchConfig())
+def bench(cfg: BenchConfig) -> None:
     result = run(cfg)
     result["load_average"] = " / ".join(f"{x:.1f}" for x in os.getloadavg())
     result |= {
@@ -138,7 +122,3 @@ def main(argv=None) -> None:
     out.mkdir(parents=True, exist_ok=True)
     (out / "bench.json").write_text(json.dumps(result, indent=2, default=float))
     print(format_tables(result))
-
-
-if __name__ == "__main__":
-    main()

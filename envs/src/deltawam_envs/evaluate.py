@@ -72,13 +72,6 @@ class EvalConfig:
         return EnvConfig(self.resolution, self.max_steps, self.settle_steps, p, self.object_state)
 
 
-PRESETS = {
-    "protocol": EvalConfig(trials=50, seeds=[7], resolution=256),  # openpi's LIBERO protocol
-    "paper": EvalConfig(trials=50, seeds=[7], resolution=512),
-    "smoke": EvalConfig(trials=2, seeds=[0], resolution=128, max_steps=20, videos_per_task=1),
-}
-
-
 def evaluate(policy, tasks="builtin", trials: int = 50, seeds=(7,), workers: int = 1, **overrides) -> dict:
     """Evaluate ``policy`` on a suite name, a ``suite:task`` string or a list of them; returns the summary."""
     cfg = EvalConfig(tasks=[tasks] if isinstance(tasks, str) else list(tasks), trials=trials, seeds=list(seeds))
