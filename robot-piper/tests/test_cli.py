@@ -7,35 +7,30 @@ import time
 
 import pytest
 from mcap.reader import make_reader
-from robot_piper.cli import PRESETS, main, parse_args
+from robot_piper.cli import main, parse
+from robot_piper.configs import ArmCommandConfig, MoveToConfig
 
 
 def test_every_option_maps_to_a_config_field():
-    command, cfg = parse_args(
-        [
-            "move-to",
-            "--preset",
-            "can0",
-            "--joints",
-            "1",
-            "2",
-            "3",
-            "4",
-            "5",
-            "6",
-            "--degrees",
-            "--speed-pct",
-            "20",
-            "--camera",
-            "front=0",
-            "--camera",
-            "wrist=synthetic",
-        ]
-    )
-    assert command == "move-to" and cfg.robot == "piper" and cfg.channel == "can0"
+    argv = ["move-to", "--preset", "can0", "--joints", "1", "2", "3", "4", "5", "6", "--degrees", "--speed-pct", "20"]
+    cfg, _ = parse(argv)
+    assert isinstance(cfg, MoveToConfig) and cfg.robot == "piper" and cfg.channel == "can0"
     assert cfg.joints == (1.0, 2.0, 3.0, 4.0, 5.0, 6.0) and cfg.degrees and cfg.speed_pct == 20
-    assert cfg.cameras == ("front=0", "wrist=synthetic")
-    assert parse_args(["status"])[1] == PRESETS["sim"]
+    record, _ = parse(["record", "--cameras", "front=0", "wrist=synthetic", "--output", "r.mcap"])
+    assert record.cameras == ("front=0", "wrist=synthetic") and record.joints == () and record.robot == "piper-sim"
+    assert parse(["status"])[0] == ArmCommandConfig.sim()
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["move-to", "--joints", "1", "2"], "--joints needs 6 values, got 2"),
+    (["move-to"], "--joints needs 6 values, got 0"),
+    (["record", "--joints", "1"], "--joints needs 6 values, got 1"),
+    (["status", "--preset", "can1"], "unknown preset 'can1'"),
+])  # fmt: skip
+def test_a_wrong_joint_count_or_preset_is_one_line_of_bad_usage(capsys, argv, says):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"robot-piper: {says}" or says in err and len(err.splitlines()) == 1, err
 
 
 def test_status_and_move_to_against_the_simulated_arm(capsys):
@@ -69,7 +64,7 @@ def test_record_writes_an_mcap(tmp_path):
                 "0.5",
                 "--feedback-timeout-s",  # the simulated arm shares a loaded CPU with the test: its feedback lags
                 "0.5",
-                "--camera",
+                "--cameras",
                 "front=synthetic",
                 "--joints",
                 "0.1",
@@ -148,14 +143,16 @@ def test_a_bad_safety_setting_is_one_line_before_the_arm_is_touched(capsys, monk
     assert opened == []  # refused while building the config: no session, no frame, nothing enabled
 
 
-@pytest.mark.parametrize("option, value", [("--state-hz", "0"), ("--camera-rate-hz", "0"), ("--duration-s", "-1"),
-                                           ("--timeout-s", "nan"), ("--sim-duration-s", "-2")])  # fmt: skip
-def test_a_zero_rate_or_bad_duration_is_refused_as_usage(capsys, monkeypatch, option, value):
+@pytest.mark.parametrize("command, option, value", [
+    ("record", "--state-hz", "0"), ("record", "--camera-rate-hz", "0"), ("record", "--duration-s", "-1"),
+    ("record", "--timeout-s", "nan"), ("sim", "--sim-duration-s", "-2"), ("status", "--connect-timeout-s", "0"),
+])  # fmt: skip
+def test_a_zero_rate_or_bad_duration_is_refused_as_usage(capsys, monkeypatch, command, option, value):
     from robot_piper import session
 
     opened = []
     monkeypatch.setattr(session.ArmSession, "__enter__", lambda self: opened.append(self) or self)
-    code = main(["record", "--output", "r.mcap", "--duration-s", "1", option, value])
+    code = main([command, option, value])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and option in err and "must be" in err, err
     assert opened == []
@@ -206,7 +203,7 @@ def test_sigterm_mid_motion_holds_the_arm_and_finalises_the_log(tmp_path):
 
 def test_recover_salvages_a_log_that_a_kill_cut_off(tmp_path, capsys):
     killed, fixed = tmp_path / "killed.mcap", tmp_path / "fixed.mcap"
-    argv = ["record", "--output", str(killed), "--duration-s", "60", "--camera", "front=synthetic",
+    argv = ["record", "--output", str(killed), "--duration-s", "60", "--cameras", "front=synthetic",
             "--feedback-timeout-s", "0.5"]  # fmt: skip
     proc = subprocess.Popen([sys.executable, "-m", "robot_piper.cli", *argv], stderr=subprocess.DEVNULL)
     try:

@@ -6,29 +6,19 @@ on every joint), send it through the safety layer. Jitter = actual tick period -
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
 import math
 import os
 import platform
 import sys
 import time
-from dataclasses import dataclass
 
 import numpy as np
 from tqdm import tqdm
 
+from .configs import BenchConfig
 from .kinematics import PiperKinematics
 from .safety import SafetyConfig, SafetyError
 from .session import ArmConfig, ArmSession
-
-
-@dataclass(frozen=True)
-class BenchConfig:
-    rate_hz: float = 200.0
-    duration_s: float = 10.0
-    ik_poses: int = 300
-    seed: int = 0
 
 
 def control_loop(cfg: BenchConfig) -> dict[str, float]:
@@ -96,12 +86,7 @@ def ik_timing(cfg: BenchConfig) -> dict[str, float]:
     return out
 
 
-def main(argv: list[str] | None = None) -> None:
-    d = BenchConfig()
-    p = argparse.ArgumentParser(prog="python -m robot_piper.bench", description=__doc__)
-    for f in dataclasses.fields(BenchConfig):
-        p.add_argument(f"--{f.name.replace('_', '-')}", type=type(getattr(d, f.name)), default=getattr(d, f.name))
-    cfg = BenchConfig(**vars(p.parse_args(argv)))
+def bench(cfg: BenchConfig) -> None:
     results = {**control_loop(cfg), **ik_timing(cfg)}
     print(
         f"\nmachine: {platform.processor() or platform.machine()}, {platform.python_implementation()} "
@@ -113,4 +98,6 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from .cli import main
+
+    sys.exit(main(["bench", *sys.argv[1:]]))
