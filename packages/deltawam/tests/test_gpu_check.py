@@ -27,13 +27,13 @@ def test_dry_run_through_the_cli_runs_nothing(capsys, tmp_path):
 
 
 def test_every_step_parses_with_its_command_so_no_window_is_lost_to_a_renamed_option():
-    from action_dit.configuration_bench import build_parser, config_from_args
+    from action_dit.cli import parse as action_dit_parse
     from deltatok.cli import parse as deltatok_parse
     from deltawam.cli import parse as deltawam_parse
     from deltaworld.cli import parse as deltaworld_parse
 
     parsers = {"deltawam": deltawam_parse, "deltaworld": deltaworld_parse, "deltatok": deltatok_parse,
-               "action-dit": lambda argv: config_from_args(build_parser().parse_args(argv[1:]))}  # fmt: skip
+               "action-dit": action_dit_parse}  # fmt: skip
     for step in plan(Path("runs/gpu-check")):
         if step.argv[1:3] == ("-m", "pytest"):
             assert all((ROOT / p).is_dir() for p in step.argv if p.endswith("/tests")), step

@@ -32,7 +32,8 @@ def pop_preset(args: list[str]) -> tuple[str | None, list[str]]:
 
 def parse_command(prog: str, commands: Commands, argv: list[str]) -> tuple[Any, Callable[[Any], Any]]:
     """The config of the command named at the start of `argv` (commands may be several words), starting from
-    `--preset` (a classmethod of the config: `paper`, `tiny`), else from `paper` where the config has one."""
+    `--preset` (a classmethod of the config: `paper` or `tiny`), else from `paper` where the config has one. A config
+    with other presets names them in a `PRESETS` class variable, the default first."""
     words = {name: name.split() for name in commands}
     name = next((n for n in sorted(commands, key=len, reverse=True) if argv[: len(words[n])] == words[n]), None)
     if name is None:
@@ -42,10 +43,11 @@ def parse_command(prog: str, commands: Commands, argv: list[str]) -> tuple[Any, 
         raise UsageError(usage(prog, commands))
     config_class, run = commands[name]
     preset, rest = pop_preset(argv[len(words[name]) :])
-    presets = [p for p in ("paper", "tiny") if callable(getattr(config_class, p, None))]
+    declared = getattr(config_class, "PRESETS", None)
+    presets = [p for p in declared or ("paper", "tiny") if callable(getattr(config_class, p, None))]
     if preset is not None and preset not in presets:
         raise UsageError(f"{name}: unknown preset '{preset}'; presets: {presets or 'none'}")
-    start = preset or ("paper" if "paper" in presets else None)
+    start = preset or (presets[0] if declared else "paper" if "paper" in presets else None)
     default = {"default": getattr(config_class, start)()} if start else {}  # else tyro asks for required fields
     with _refusals_as_usage_errors():
         return tyro.cli(config_class, args=rest, prog=f"{prog} {name}", **default), run

@@ -1,5 +1,5 @@
 """`deltawam demo | train {world,policy} | eval [merge] | deploy | bench | gpu-check | pretrain-backbone | probe |
-info | data {record,convert-libero}`.
+info | data {record,convert-libero,bench}`.
 
 Every option is a field of the command's config dataclass; `--preset NAME` starts from a preset in code (`paper`,
 `tiny`). The configs are torch-free (`deltawam.configs` and the commands' own config modules) and a command's
@@ -11,7 +11,6 @@ import sys
 from deltawam_common.commands import parse_lazy, run_command
 from deltawam_common.commands import resolve as resolve_command
 
-# command words -> (module, config class, function of the config)
 COMMANDS = {  # command words -> (config module, config class, "module:function" run with the config)
     "demo": ("deltawam.demo.config", "DemoConfig", "deltawam.demo.run:demo"),
     "train world": ("deltawam.configs", "WorldStageConfig", "deltawam.train.world:train"),
@@ -26,6 +25,7 @@ COMMANDS = {  # command words -> (config module, config class, "module:function"
     "info": ("deltawam.configs", "InfoConfig", "deltawam.info:info"),
     "data record": ("deltawam.data.record", "RecordConfig", "deltawam.data.record:record"),
     "data convert-libero": ("deltawam.data.convert_libero", "ConvertConfig", "deltawam.data.convert_libero:convert"),
+    "data bench": ("deltawam.configs", "DataBenchConfig", "deltawam.data.bench:bench"),
 }
 
 

@@ -251,3 +251,13 @@ class InfoConfig:
     @classmethod
     def tiny(cls) -> Self:
         return cls(model=WAMConfig.tiny())
+
+
+@dataclass
+class DataBenchConfig:
+    """`deltawam data bench`: the throughput of the data paths (record, convert, cache, samples) on this machine."""
+
+    episodes: int = 10
+    resolution: int = 128
+    samples: int = 200
+    """Random samples read, without and with the feature cache."""

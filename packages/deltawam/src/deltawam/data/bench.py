@@ -1,11 +1,10 @@
-"""`python -m deltawam.data.bench`: throughput of the data paths on this machine (JSON to stdout).
+"""`deltawam data bench`: throughput of the data paths on this machine (JSON to stdout).
 
 Records `--episodes` built-in expert episodes (`data record`), writes them as a LIBERO-layout HDF5 and converts that
 back (`data convert-libero`, replay + re-render + encode), builds the frozen-output cache of the recorded dataset for
 the tiny WAMConfig (random weights; the paper's backbone costs far more per frame), then reads `--samples` training
 samples without and with the cache (random order)."""
 
-import argparse
 import json
 import tempfile
 import time
@@ -14,13 +13,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from deltawam.configs import DataBenchConfig
 
-def main(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(prog="python -m deltawam.data.bench")
-    parser.add_argument("--episodes", type=int, default=10)
-    parser.add_argument("--resolution", type=int, default=128)
-    parser.add_argument("--samples", type=int, default=200)
-    args = parser.parse_args(argv)
+
+def bench(cfg: DataBenchConfig) -> dict:
     from deltawam_envs import expert_episodes, write_hdf5
 
     from deltawam.config import WAMConfig
@@ -31,21 +27,21 @@ def main(argv: list[str] | None = None) -> dict:
     from deltawam.data.samples import PolicySamples
     from deltawam.model import DeltaWAM
 
-    out: dict = {"episodes": args.episodes, "resolution": args.resolution, "torch_threads": torch.get_num_threads()}
+    out: dict = {"episodes": cfg.episodes, "resolution": cfg.resolution, "torch_threads": torch.get_num_threads()}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         tick = time.perf_counter()
-        summary = record(RecordConfig(episodes=args.episodes, resolution=args.resolution, out=str(tmp / "rec")))
+        summary = record(RecordConfig(episodes=cfg.episodes, resolution=cfg.resolution, out=str(tmp / "rec")))
         out["record_s"] = time.perf_counter() - tick
         from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
 
         frames = LeRobotDatasetMetadata("local/rec", root=tmp / "rec").total_frames
         out |= {"record_episodes_per_min": 60 * summary["episodes"] / out["record_s"], "frames": frames}
-        write_hdf5(tmp / "demos.hdf5", expert_episodes(args.episodes, resolution=16))
+        write_hdf5(tmp / "demos.hdf5", expert_episodes(cfg.episodes, resolution=16))
         tick = time.perf_counter()
-        convert(ConvertConfig(sources=[str(tmp / "demos.hdf5")], out=str(tmp / "conv"), resolution=args.resolution))
+        convert(ConvertConfig(sources=[str(tmp / "demos.hdf5")], out=str(tmp / "conv"), resolution=cfg.resolution))
         out["convert_s"] = time.perf_counter() - tick
-        out["convert_demos_per_min"] = 60 * args.episodes / out["convert_s"]
+        out["convert_demos_per_min"] = 60 * cfg.episodes / out["convert_s"]
 
         config = WAMConfig.tiny()
         model = DeltaWAM(config)
@@ -53,7 +49,7 @@ def main(argv: list[str] | None = None) -> dict:
         cache = cache_for(model, tmp / "rec", tmp / "cache")
         out["cache_build_frames_per_s"] = frames / (time.perf_counter() - tick)
         layout = SampleLayout.of(config)
-        order = np.random.default_rng(0).permutation(frames)[: args.samples]
+        order = np.random.default_rng(0).permutation(frames)[: cfg.samples]
         for name, samples in (("uncached", PolicySamples(tmp / "rec", layout, resolution=config.resolution)),
                               ("cached", PolicySamples(tmp / "rec", layout, cache=cache))):  # fmt: skip
             samples[int(order[0])]
@@ -63,7 +59,3 @@ def main(argv: list[str] | None = None) -> dict:
             out[f"samples_per_s_{name}"] = len(order) / (time.perf_counter() - tick)
     print(json.dumps({k: round(v, 2) if isinstance(v, float) else v for k, v in out.items()}, indent=1))
     return out
-
-
-if __name__ == "__main__":
-    main()
