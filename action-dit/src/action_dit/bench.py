@@ -34,7 +34,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import torch
-from torch.utils import flop_counter
+from deltawam_common.measure import count_flops, sync
 from tqdm import tqdm
 
 from . import __version__
@@ -79,47 +79,26 @@ def chunk_fn(model: ActionDiT, forward: Callable, memory: dict, noise: torch.Ten
     return run
 
 
-def count_flops(run: Callable[[], torch.Tensor]) -> int:
-    with torch.no_grad(), flop_counter.FlopCounterMode(display=False) as counter:
-        run()
-    return int(counter.get_total_flops())
-
-
-def _register_cpu_attention_flops() -> None:
-    op = getattr(torch.ops.aten, "_scaled_dot_product_flash_attention_for_cpu", None)
-    if op is None or op in flop_counter.flop_registry:
-        return
-
-    @flop_counter.register_flop_formula(op)
-    def _cpu_sdpa(query_shape, key_shape, value_shape, *args, out_shape=None, **kwargs):
-        return flop_counter.sdpa_flop_count(query_shape, key_shape, value_shape)
-
-
-def _sync(device: torch.device) -> None:
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
-
-
 def time_calls(run: Callable[[], torch.Tensor], device: torch.device, warmup: int, iters: int, desc: str = "") -> dict:
     """The first call is timed on its own (it includes compilation or graph capture), then ``warmup - 1`` more untimed
     calls, then ``iters`` timed ones."""
     bar = tqdm(total=max(warmup, 1) + iters, desc=desc, leave=False, unit="call")
-    _sync(device)
+    sync(device)
     t0 = time.perf_counter()
     output = run()
-    _sync(device)
+    sync(device)
     first = time.perf_counter() - t0
     bar.update()
     for _ in range(max(warmup - 1, 0)):
         run()
         bar.update()
-    _sync(device)
+    sync(device)
     times = []
     for _ in range(iters):
-        _sync(device)
+        sync(device)
         t = time.perf_counter()
         run()
-        _sync(device)
+        sync(device)
         times.append((time.perf_counter() - t) * 1e3)
         bar.update()
     bar.close()
@@ -247,7 +226,6 @@ def run_bench(bc: BenchConfig, log: Callable[[str], None] = print) -> list[dict]
     device = torch.device(("cuda" if torch.cuda.is_available() else "cpu") if bc.device == "auto" else bc.device)
     warmup = bc.warmup if bc.warmup is not None else (5 if device.type == "cuda" else 1)
     iters = bc.iters if bc.iters is not None else (20 if device.type == "cuda" else 3)
-    _register_cpu_attention_flops()
     cfg = dataclasses.replace(bc.model, check_values=False)
     torch.manual_seed(bc.seed)
     base = ActionDiT(cfg).eval()

@@ -4,14 +4,10 @@ peak memory of a call."""
 
 import contextlib
 import os
-import platform
-import statistics
-import time
 from collections.abc import Callable
 
 import torch
-from torch.utils import flop_counter
-from torch.utils.flop_counter import FlopCounterMode
+from deltawam_common.measure import count_flops, describe, matmul_rate, median_seconds, peak_mb
 from tqdm import tqdm
 
 from deltatok.backbone import DinoBackbone
@@ -20,50 +16,8 @@ from deltatok.modeling_deltatok import DeltaTok
 from deltatok.modeling_rgb_head import RGBHead
 
 
-def median_seconds(fn: Callable[[], object], warmup: int, repeats: int, device: torch.device) -> float:
-    def timed() -> float:
-        if device.type == "cuda":
-            torch.cuda.synchronize()
-        start = time.perf_counter()
-        fn()
-        if device.type == "cuda":
-            torch.cuda.synchronize()
-        return time.perf_counter() - start
-
-    for _ in range(warmup):
-        timed()
-    return statistics.median(timed() for _ in range(repeats))
-
-
-def register_cpu_attention_flops() -> None:
-    """`FlopCounterMode` has formulas for the CUDA attention kernels only: without this, attention on the CPU counts
-    zero. Registers the same formula for the CPU kernel (once)."""
-    op = getattr(torch.ops.aten, "_scaled_dot_product_flash_attention_for_cpu", None)
-    if op is None or op in flop_counter.flop_registry:
-        return
-
-    @flop_counter.register_flop_formula(op)
-    def _cpu_sdpa(query_shape, key_shape, value_shape, *args, out_shape=None, **kwargs):
-        return flop_counter.sdpa_flop_count(query_shape, key_shape, value_shape)
-
-
-def count_flops(fn: Callable[[], object]) -> int:
-    """FLOPs of one call of `fn` (matrix products, convolutions and attention; 2 per multiply-add)."""
-    register_cpu_attention_flops()
-    with FlopCounterMode(display=False) as counter:
-        fn()
-    return counter.get_total_flops()
-
-
 def autocast(dtype: str, device: torch.device) -> contextlib.AbstractContextManager:
     return torch.autocast(device.type, torch.bfloat16) if dtype == "bf16" else contextlib.nullcontext()
-
-
-def matmul_rate(n: int, dtype: str, device: torch.device, warmup: int, repeats: int) -> float:
-    """FLOP/s of an n x n x n matrix product in this dtype on this device."""
-    torch_dtype = torch.bfloat16 if dtype == "bf16" else torch.float32
-    a, b = (torch.randn(n, n, device=device, dtype=torch_dtype) for _ in range(2))
-    return 2 * n**3 / median_seconds(lambda: a @ b, warmup, max(repeats, 5), device)
 
 
 @torch.inference_mode()
@@ -132,18 +86,6 @@ def run(config: BenchConfig) -> list[dict]:
     return rows
 
 
-def peak_mb(call: Callable[[], object], device: torch.device) -> float | None:
-    """Peak memory one call allocates beyond what is held before it (CUDA only: the CPU allocator keeps no count)."""
-    if device.type != "cuda":
-        return None
-    torch.cuda.synchronize()
-    held = torch.cuda.memory_allocated(device)
-    torch.cuda.reset_peak_memory_stats(device)
-    call()
-    torch.cuda.synchronize()
-    return (torch.cuda.max_memory_allocated(device) - held) / 2**20
-
-
 def workload(
     part: str, dtype: str, res: int, batch: int, backbone: DinoBackbone, tokenizer: DeltaTok, head: RGBHead | None,
     device: torch.device,
@@ -166,9 +108,3 @@ def workload(
             return calls[part]()
 
     return call
-
-
-def describe(device: torch.device) -> str:
-    if device.type == "cuda":
-        return torch.cuda.get_device_name(device)
-    return f"CPU {platform.processor() or platform.machine()}"

@@ -10,8 +10,8 @@ import multiprocessing as mp
 import platform
 
 import torch
-from deltatok.bench import count_flops, describe, matmul_rate, median_seconds
 from deltawam_common.engine import adamw
+from deltawam_common.measure import count_flops, describe, matmul_rate, median_seconds
 
 from deltaworld.bom import bom_loss
 from deltaworld.configs import BenchConfig

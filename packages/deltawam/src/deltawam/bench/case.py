@@ -12,8 +12,8 @@ from typing import get_args
 
 import torch
 from action_dit.bench import peak_memory, time_calls
-from deltatok.bench import count_flops, matmul_rate
 from deltawam_common.files import atomic_write
+from deltawam_common.measure import count_flops, matmul_rate
 from torch import nn
 
 from deltawam.bench import flops as analytic
