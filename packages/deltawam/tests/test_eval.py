@@ -45,11 +45,17 @@ def test_ablation_flags_reach_the_model_and_bad_ones_fail_early(checkpoint, tmp_
     assert ablated.model.config.conditioning == "current_dino" and not ablated.model.uses_future
     two = CheckpointPolicy(checkpoint, future_steps=2, device="cpu").policy
     assert two.model.config.future_steps == 2 and two.model.uses_future
+    every_step = CheckpointPolicy(checkpoint, execute=1, device="cpu").policy
+    assert every_step.model.config.execute == 1
     base = dict(checkpoint=checkpoint, env="builtin", trials=1, workers=0, device="cpu", out_dir=str(tmp_path))
     with pytest.raises(ValueError, match="needs a policy trained with it"):
         evaluate(EvalConfig(**base, conditioning="decoded_future_dino"))
     with pytest.raises(ValueError, match="0..6"):
         evaluate(EvalConfig(**base, future_steps=7))
+    with pytest.raises(ValueError, match="> the checkpoint's horizon"):
+        evaluate(EvalConfig(**base, execute=99))
+    with pytest.raises(ValueError, match="--execute must be >= 1"):
+        EvalConfig(**base, execute=0)
     with pytest.raises(ValueError, match="--checkpoint is required"):
         evaluate(EvalConfig(env="builtin"))
 
@@ -75,8 +81,8 @@ def test_what_travels_to_a_worker_is_the_settings_not_the_model(checkpoint):
     policy = CheckpointPolicy(checkpoint, conditioning="current_dino", future_steps=3, device="cpu", seed=5)
     assert policy.policy is not None  # loaded here
     copy = pickle.loads(pickle.dumps(policy))  # what a spawned evaluation worker receives
-    assert copy._policy is None and (copy.checkpoint, copy.conditioning, copy.future_steps, copy.seed) == (
-        checkpoint, "current_dino", 3, 5)  # fmt: skip
+    assert copy._policy is None and (copy.checkpoint, copy.runtime, copy.seed) == (
+        checkpoint, {"conditioning": "current_dino", "future_steps": 3}, 5)  # fmt: skip
     assert copy.policy.model.config.future_steps == 3  # and loads itself there
 
 

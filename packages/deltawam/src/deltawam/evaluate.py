@@ -4,6 +4,7 @@
     deltawam eval --env libero --suite all --pro task --checkpoint CKPT          # LIBERO-Pro task perturbation
     deltawam eval --env libero --plus camera --checkpoint CKPT                   # LIBERO-Plus, 1 trial per task
     deltawam eval --env builtin --checkpoint CKPT --conditioning current_dino --future-steps 2   # test-time ablation
+    deltawam eval --env builtin --checkpoint CKPT --execute 2                    # a query every 2 steps
 
 The protocol, the worker pool, per-episode time limits, the episode log, the summary table / JSON and the videos are
 `deltawam_envs.run_evaluation`'s (see envs/README.md); this module only chooses the tasks, turns the checkpoint into a
@@ -53,6 +54,7 @@ class EvalConfig:
     object_state: bool = False  # builtin: the true object state appended to the state (`data record --object-state`)
     conditioning: Conditioning | None = None  # ablation: what the Action DiT sees; None: the checkpoint's
     future_steps: int | None = None  # ablation: predicted future steps per view, 0..6; None: the checkpoint's
+    execute: int | None = None  # actions executed per query (the query period), 1..horizon; None: the checkpoint's
     trials: int | None = None  # per task and seed; None: the protocol's (50; LIBERO-Plus 1)
     seeds: tuple[int, ...] = (7,)
     workers: int = 1  # spawned evaluation processes, each with its own model; 0: in this process
@@ -72,7 +74,7 @@ class EvalConfig:
 
     def __post_init__(self) -> None:
         # A zero limit used to fall back to the suite's; zero trials or negative workers ran and meant nothing.
-        for name in ("trials", "max_steps"):
+        for name in ("trials", "max_steps", "execute"):
             value = getattr(self, name)
             if value is not None and value < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1 (or left out), got {value}")
@@ -130,16 +132,17 @@ def checkpoint_identity(checkpoint: str) -> dict:
     return {"checkpoint": checkpoint, "config": json.loads(config_path.read_text()), "sha256": digest.hexdigest()}
 
 
-def load_online_policy(checkpoint: str, conditioning=None, future_steps=None, device: str = "auto", seed: int = 0,
-                       decode_future: bool = False, precision: str = "fp32", compile: bool = False):  # fmt: skip
-    """`OnlinePolicy(DeltaWAM.from_pretrained(checkpoint, conditioning=..., future_steps=...))` on `device`, in
-    `precision`, its blocks compiled with `compile`."""
+def load_online_policy(checkpoint: str, device: str = "auto", seed: int = 0, decode_future: bool = False,
+                       precision: str = "fp32", compile: bool = False, **runtime):  # fmt: skip
+    """`OnlinePolicy(DeltaWAM.from_pretrained(checkpoint, **runtime))` on `device`, in `precision`, its blocks compiled
+    with `compile`; `runtime`: the test-time settings given (conditioning, future_steps, execute), None: the
+    checkpoint's."""
     import torch
 
     from .model import DeltaWAM
     from .online import OnlinePolicy
 
-    overrides = {k: v for k, v in (("conditioning", conditioning), ("future_steps", future_steps)) if v is not None}
+    overrides = {k: v for k, v in runtime.items() if v is not None}
     if device == "auto":
         device = "cuda" if torch.cuda.is_available() else "cpu"
     model = DeltaWAM.from_pretrained(checkpoint, device=device, **overrides)
@@ -150,9 +153,9 @@ class CheckpointPolicy:
     """The envs' policy protocol (`reset(instruction)`, `act(observation) -> (A,)`) over a checkpoint, loaded lazily
     in the process that runs the episodes; pickles as its settings only."""
 
-    def __init__(self, checkpoint: str, conditioning=None, future_steps=None, device: str = "auto", seed: int = 0,
-                 threads: int = 0, precision: str = "fp32", compile: bool = False):  # fmt: skip
-        self.checkpoint, self.conditioning, self.future_steps = checkpoint, conditioning, future_steps
+    def __init__(self, checkpoint: str, device: str = "auto", seed: int = 0, threads: int = 0, precision: str = "fp32",
+                 compile: bool = False, **runtime):  # fmt: skip
+        self.checkpoint, self.runtime = checkpoint, runtime
         self.device, self.seed, self.threads = device, seed, threads
         self.precision, self.compile = precision, compile
         self._policy = None
@@ -168,8 +171,8 @@ class CheckpointPolicy:
                 import torch
 
                 torch.set_num_threads(self.threads)
-            self._policy = load_online_policy(self.checkpoint, self.conditioning, self.future_steps, self.device,
-                                              precision=self.precision, compile=self.compile)  # fmt: skip
+            self._policy = load_online_policy(self.checkpoint, self.device, precision=self.precision,
+                                              compile=self.compile, **self.runtime)  # fmt: skip
         return self._policy
 
     def reset(self, instruction: str) -> None:
@@ -199,8 +202,13 @@ def _check_same_policy(path: Path, run: dict) -> None:
         return
     before = json.loads(path.read_text())
     before.setdefault("precision", "fp32")  # folders from before --precision ran in fp32
+    before.setdefault(
+        "execute", before.get("model_config", {}).get("execute")
+    )  # and before --execute, the checkpoint's
     changed = [
-        k for k in ("sha256", "conditioning", "future_steps", "seed", "precision") if before.get(k) != run.get(k)
+        k
+        for k in ("sha256", "conditioning", "future_steps", "execute", "seed", "precision")
+        if before.get(k) != run.get(k)
     ]
     if changed:
         diff = ", ".join(f"{k}: {before.get(k)} -> {run.get(k)}" for k in changed)
@@ -266,6 +274,8 @@ def evaluate(cfg: EvalConfig) -> dict:
     trained = model_config.get("conditioning")
     if cfg.conditioning == "decoded_future_dino" and trained != "decoded_future_dino":
         raise ValueError(f"--conditioning decoded_future_dino needs a policy trained with it (this one: {trained})")
+    if cfg.execute is not None and cfg.execute > model_config.get("horizon", 16):
+        raise ValueError(f"--execute {cfg.execute} > the checkpoint's horizon {model_config['horizon']}")
     if cfg.future_steps is not None and cfg.future_steps > model_config.get("max_future_steps", 6):
         raise ValueError(f"--future-steps {cfg.future_steps} > the trained {model_config['max_future_steps']}")
     tasks = task_names(cfg)
@@ -277,6 +287,7 @@ def evaluate(cfg: EvalConfig) -> dict:
         "sha256": identity["sha256"],
         "conditioning": cfg.conditioning or model_config.get("conditioning"),
         "future_steps": cfg.future_steps if cfg.future_steps is not None else model_config.get("future_steps"),
+        "execute": cfg.execute if cfg.execute is not None else model_config.get("execute"),
         "seed": cfg.seed,
         "precision": cfg.precision,
         "checkpoint": cfg.checkpoint,
@@ -303,8 +314,8 @@ def evaluate(cfg: EvalConfig) -> dict:
         shard=cfg.shard,
         out_dir=str(out_dir),
     )
-    policy = CheckpointPolicy(cfg.checkpoint, cfg.conditioning, cfg.future_steps, cfg.device, cfg.seed, cfg.threads,
-                              cfg.precision, cfg.compile)  # fmt: skip
+    runtime = {"conditioning": cfg.conditioning, "future_steps": cfg.future_steps, "execute": cfg.execute}
+    policy = CheckpointPolicy(cfg.checkpoint, cfg.device, cfg.seed, cfg.threads, cfg.precision, cfg.compile, **runtime)
     if cfg.workers <= 0:
         policy.policy  # noqa: B018 (load here: a broken checkpoint fails now, not as one error per episode)
     summary = run_evaluation(policy, envs_cfg)

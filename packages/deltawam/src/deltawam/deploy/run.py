@@ -44,9 +44,10 @@ def check_policy(model_config, config: DeployConfig) -> None:
 def load_policy(config: DeployConfig):
     from ..evaluate import load_online_policy
 
-    return load_online_policy(config.checkpoint, config.conditioning, config.future_steps, config.device,
-                              seed=config.seed, decode_future=config.pictures_every > 0, precision=config.precision,
-                              compile=config.compile)  # fmt: skip
+    return load_online_policy(config.checkpoint, config.device, seed=config.seed,
+                              decode_future=config.pictures_every > 0, precision=config.precision,
+                              compile=config.compile, conditioning=config.conditioning,
+                              future_steps=config.future_steps)  # fmt: skip
 
 
 def load_rgb_head_for(config: DeployConfig, policy):
