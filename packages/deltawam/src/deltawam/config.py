@@ -24,6 +24,10 @@ CONDITIONINGS = ("delta_tokens", "current_dino", "decoded_future_dino")
 TINY_TEXT = "tiny-random-t5"
 
 
+# Fields that only change how the trained model is used, so from_pretrained(..., field=value) may set them.
+RUNTIME_FIELDS = ("conditioning", "future_steps", "flow_steps", "execute", "ensemble_decay", "ensemble")
+
+
 @dataclass
 class WAMConfig:
     """A DeltaWAM policy: frozen backbone + tokenizer, DeltaWorld, and the Action DiT over its memory.

@@ -20,33 +20,25 @@ statistics; they are buffers, saved with the weights (and as stats.json).
 """
 
 import dataclasses
-import json
 from collections.abc import Mapping
-from pathlib import Path
 from typing import Any
 
 import torch
 from action_dit import ActionDiT, MemoryCache, MemoryPart
 from deltatok.official import load_tokenizer
-from deltawam_common.files import CONFIG_NAME, WEIGHTS_NAME, load_safetensors, resolve_file
-from deltawam_common.hub import PretrainedMixin, check_state_dict
 from deltaworld.pipeline import init_world
 from deltaworld.rollout import rollout as world_rollout
 from torch import nn
 
 from deltatok import DinoBackbone
-from deltawam.config import CONDITIONINGS, WAMConfig
+from deltawam.checkpoint import Checkpoints
+from deltawam.config import CONDITIONINGS, RUNTIME_FIELDS, WAMConfig
 from deltawam.objective import TrainingObjective
-from deltawam.parts import TOKENIZER_DIR, build_text_encoder, bundled_tokenizer, random_tokenizer, versions
+from deltawam.parts import build_text_encoder, random_tokenizer
 from deltawam.processing import Normalizer, fit_resolution
 
-STATS_NAME, VERSIONS_NAME = "stats.json", "versions.json"
-SAVED_PREFIXES = ("world.", "dit.", "history_gate", "normalizer.")  # what a checkpoint holds: every trained part
-# Fields that only change how the trained model is used, so from_pretrained(..., field=value) may set them.
-RUNTIME_FIELDS = ("conditioning", "future_steps", "flow_steps", "execute", "ensemble_decay", "ensemble")
 
-
-class DeltaWAM(nn.Module, TrainingObjective, PretrainedMixin):
+class DeltaWAM(nn.Module, TrainingObjective, Checkpoints):
     """The policy. `DeltaWAM(config)` builds every part from its source (hub ids, folders, or random weights);
     `DeltaWAM.from_pretrained(folder_or_hub_id)` loads a trained one."""
 
@@ -298,47 +290,6 @@ class DeltaWAM(nn.Module, TrainingObjective, PretrainedMixin):
     ) -> tuple[torch.Tensor, dict[str, float]]:
         """`loss`, as the forward pass (so that a DistributedDataParallel wrapper all-reduces its gradients)."""
         return self.loss(batch, num_rollouts, p_oracle, reduction)
-
-    # -- checkpoints -----------------------------------------------------------------------------------------------
-    def trained_state(self) -> dict[str, torch.Tensor]:
-        return {k: v for k, v in self.state_dict().items() if k.startswith(SAVED_PREFIXES)}
-
-    state_to_save = trained_state  # the frozen backbone, tokenizer and text encoder are loaded from their sources
-
-    def _save_pretrained(self, save_directory: Path) -> None:
-        """config.json (resolved) + model.safetensors (DeltaWorld, DiT, gate, statistics), and stats.json +
-        versions.json (+ tokenizer/ when the tokenizer has no hub id: random, or a local folder)."""
-        super()._save_pretrained(save_directory)
-        (save_directory / STATS_NAME).write_text(json.dumps(self.normalizer.stats(), indent=2) + "\n")
-        (save_directory / VERSIONS_NAME).write_text(json.dumps(versions(), indent=2) + "\n")
-        if not self.config.tokenizer or Path(self.config.tokenizer).exists():  # no hub id: keep a copy
-            self.tokenizer.save_pretrained(save_directory / TOKENIZER_DIR)
-
-    def load_trained_state(self, state: Mapping[str, torch.Tensor], source: str) -> None:
-        check_state_dict(self, state, source, expected=self.trained_state())
-        self.load_state_dict(dict(state), strict=False)
-
-    @classmethod
-    def _from_pretrained(cls, *, model_id: str, device: str | torch.device = "cpu", revision: str | None = None,
-                         cache_dir: Any = None, force_download: bool = False, local_files_only: bool = False,
-                         token: Any = None, **overrides: Any) -> "DeltaWAM":  # fmt: skip
-        """A trained policy from a save_pretrained folder or hub id. `overrides`: runtime fields (conditioning,
-        future_steps, flow_steps, execute, ensemble_decay, ensemble) or any other WAMConfig field that leaves the
-        trained weights' shapes as they are (e.g. backbone=BackboneConfig(...) pointing at a local copy)."""
-        hub = dict(revision=revision, cache_dir=cache_dir, force_download=force_download,
-                   local_files_only=local_files_only, token=token)  # fmt: skip
-        config = WAMConfig.load(resolve_file(model_id, CONFIG_NAME, **hub))
-        bundled = bundled_tokenizer(model_id, **hub)
-        if bundled is not None:
-            config = dataclasses.replace(config, tokenizer=bundled)
-        runtime = {k: overrides.pop(k) for k in list(overrides) if k in RUNTIME_FIELDS}
-        if overrides:
-            config = dataclasses.replace(config, **overrides)
-        model = cls(config, load_world=False)
-        model.load_trained_state(load_safetensors(resolve_file(model_id, WEIGHTS_NAME, **hub)), model_id)
-        if runtime:
-            model.configure(**runtime)
-        return model.to(device).eval()
 
 
 __all__ = ["CONDITIONINGS", "DeltaWAM"]
