@@ -51,6 +51,7 @@ class DeltaWAMEnv(gym.Env):
         self.action_space = action_space()
         self.steps = 0
         self._last_obs = None
+        self.clean_model_values: dict | None = None  # what every perturbation starts from (perturb.py fills it once)
 
     @classmethod
     def state_width(cls, object_state: bool = False) -> int:

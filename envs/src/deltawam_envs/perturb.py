@@ -57,8 +57,8 @@ class Perturbation:
 
 def _originals(env, model) -> dict:
     # Every reset perturbs from the clean values, never from the previous episode's.
-    if getattr(env, "_perturb_originals", None) is None:
-        env._perturb_originals = {
+    if env.clean_model_values is None:
+        env.clean_model_values = {
             "cam_pos": model.cam_pos.copy(),
             "cam_quat": model.cam_quat.copy(),
             "light_diffuse": model.light_diffuse.copy(),
@@ -67,7 +67,7 @@ def _originals(env, model) -> dict:
             "head_diffuse": model.vis.headlight.diffuse.copy(),
             "head_ambient": model.vis.headlight.ambient.copy(),
         }
-    return env._perturb_originals
+    return env.clean_model_values
 
 
 def _unit(rng) -> np.ndarray:
