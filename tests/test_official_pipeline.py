@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import torch
 from deltatok.official import deltatok_from_state
-from deltaworld.configuration import DeltaWorldConfig
+from deltaworld.configuration_deltaworld import DeltaWorldConfig
 from deltaworld.modeling_deltaworld import DeltaWorld
 from safetensors.torch import load_file
 from transformers import DINOv3ViTConfig, DINOv3ViTModel

@@ -5,7 +5,7 @@ import pytest
 from deltatok.bench import run as bench
 from deltatok.cli import main, parse
 from deltatok.configs import BenchConfig, ReconstructConfig, TrainConfig
-from deltatok.configuration import BackboneConfig
+from deltatok.configuration_deltatok import BackboneConfig
 from deltatok.evaluate import reconstruct
 from deltawam_common.cli import UsageError
 

@@ -2,7 +2,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from deltaworld.configuration import DeltaWorldConfig
+from deltaworld.configuration_deltaworld import DeltaWorldConfig
 from deltaworld.modeling_deltaworld import DeltaWorld
 
 OFFICIAL = Path(__file__).resolve().parents[3] / "shared" / "fixtures" / "official"  # ../shared beside the checkout

@@ -4,7 +4,7 @@ No timing is asserted."""
 
 from deltaworld.bench import run
 from deltaworld.configs import BenchConfig
-from deltaworld.configuration import DeltaWorldConfig
+from deltaworld.configuration_deltaworld import DeltaWorldConfig
 
 
 def test_bench_counts_flops_linear_in_the_candidates(capsys):

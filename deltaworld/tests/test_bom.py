@@ -4,7 +4,7 @@ import torch
 import torch.nn.functional as F
 from conftest import randomise
 from deltaworld.bom import bom_loss
-from deltaworld.configuration import DeltaWorldConfig
+from deltaworld.configuration_deltaworld import DeltaWorldConfig
 from deltaworld.modeling_deltaworld import DeltaWorld
 
 B, T, V, K = 2, 4, 2, 12

@@ -7,13 +7,13 @@ from pathlib import Path
 import pytest
 import torch
 from conftest import randomise
-from deltatok.configuration import RGBHeadConfig
+from deltatok.configuration_deltatok import RGBHeadConfig
 from deltatok.modeling_rgb_head import RGBHead
 from deltatok.synthetic import make_moving_shapes_video
 from deltawam_common.cli import UsageError
 from deltaworld.cli import main, parse
 from deltaworld.configs import FinetuneConfig, PretrainConfig
-from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
+from deltaworld.configuration_deltaworld import DeltaWorldConfig, TextEncoderConfig
 from deltaworld.modeling_deltaworld import DeltaWorld
 from deltaworld.pipeline import write_pipeline
 

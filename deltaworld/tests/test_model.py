@@ -3,7 +3,7 @@
 import pytest
 import torch
 from conftest import randomise
-from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
+from deltaworld.configuration_deltaworld import DeltaWorldConfig, TextEncoderConfig
 from deltaworld.language import TextEncoder
 from deltaworld.modeling_deltaworld import DeltaWorld
 from deltaworld.rope import TemporalRope

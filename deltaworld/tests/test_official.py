@@ -4,7 +4,7 @@ import json
 
 import pytest
 import torch
-from deltaworld.configuration import DeltaWorldConfig
+from deltaworld.configuration_deltaworld import DeltaWorldConfig
 from deltaworld.modeling_deltaworld import DeltaWorld, load_official
 from safetensors.torch import load_file
 

@@ -5,7 +5,7 @@ import json
 import pytest
 import torch
 from conftest import randomise
-from deltaworld.configuration import DeltaWorldConfig
+from deltaworld.configuration_deltaworld import DeltaWorldConfig
 from deltaworld.metrics import ForecastMetrics, write_metrics
 from deltaworld.modeling_deltaworld import DeltaWorld
 from deltaworld.predictor import Predictor

@@ -6,7 +6,7 @@ import json
 import pytest
 import torch
 from deltaworld.configs import FinetuneConfig, PretrainConfig
-from deltaworld.configuration import TextEncoderConfig
+from deltaworld.configuration_deltaworld import TextEncoderConfig
 from deltaworld.modeling_deltaworld import DeltaWorld
 from deltaworld.train import train
 from safetensors.torch import load_file

@@ -7,10 +7,10 @@ from deltawam_common.exports import lazy_exports
 
 __version__ = "0.1.0"
 _EXPORTS = {
-    "DINOV3_VITB16": "deltatok.configuration",
-    "BackboneConfig": "deltatok.configuration",
-    "DeltaTokConfig": "deltatok.configuration",
-    "RGBHeadConfig": "deltatok.configuration",
+    "DINOV3_VITB16": "deltatok.configuration_deltatok",
+    "BackboneConfig": "deltatok.configuration_deltatok",
+    "DeltaTokConfig": "deltatok.configuration_deltatok",
+    "RGBHeadConfig": "deltatok.configuration_deltatok",
     "RGBHead": "deltatok.modeling_rgb_head",
     "DeltaTok": "deltatok.modeling_deltatok",
     "DinoBackbone": "deltatok.backbone",

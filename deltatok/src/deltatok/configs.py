@@ -7,7 +7,7 @@ from typing import Self
 
 from deltawam_common.loop import LoopConfig
 
-from deltatok.configuration import BackboneConfig, DeltaTokConfig, RGBHeadConfig
+from deltatok.configuration_deltatok import BackboneConfig, DeltaTokConfig, RGBHeadConfig
 
 
 @dataclass

@@ -11,7 +11,7 @@ import torch
 from deltawam_common.hub import PretrainedMixin
 from torch import nn
 
-from deltatok.configuration import DeltaTokConfig
+from deltatok.configuration_deltatok import DeltaTokConfig
 from deltatok.layers import PatchRope2D, TokenizerBlock
 
 

@@ -13,7 +13,7 @@ from deltawam_common.hub import PretrainedMixin
 from torch import nn
 
 from deltatok.backbone import IMAGENET_MEAN, IMAGENET_STD, DinoBackbone
-from deltatok.configuration import RGBHeadConfig
+from deltatok.configuration_deltatok import RGBHeadConfig
 
 
 def sincos_table(grid: int, dim: int) -> torch.Tensor:

@@ -13,7 +13,7 @@ from deltawam_common.files import resolve_file
 from deltawam_common.hub import check_state_dict
 
 from deltatok.backbone import DinoBackbone
-from deltatok.configuration import DeltaTokConfig, RGBHeadConfig
+from deltatok.configuration_deltatok import DeltaTokConfig, RGBHeadConfig
 from deltatok.modeling_deltatok import DeltaTok
 from deltatok.modeling_rgb_head import RGBHead
 

@@ -11,7 +11,12 @@ from deltatok.configs import TrainConfig as TokenizerTrainConfig
 from deltawam_common.loop import LoopConfig
 
 from deltatok import BackboneConfig
-from deltaworld.configuration import DELTATOK_KINETICS, DELTAWORLD_KINETICS, DeltaWorldConfig, TextEncoderConfig
+from deltaworld.configuration_deltaworld import (
+    DELTATOK_KINETICS,
+    DELTAWORLD_KINETICS,
+    DeltaWorldConfig,
+    TextEncoderConfig,
+)
 
 
 @dataclass

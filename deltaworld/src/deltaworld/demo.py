@@ -16,7 +16,7 @@ from deltatok.synthetic import make_video_folder
 from deltatok.train import train as train_tokenizer
 
 from deltaworld.configs import DemoConfig, EvalConfig, PredictConfig
-from deltaworld.configuration import TextEncoderConfig
+from deltaworld.configuration_deltaworld import TextEncoderConfig
 from deltaworld.evaluate import evaluate
 from deltaworld.language import build_tiny_text_encoder
 from deltaworld.predict import predict

@@ -7,7 +7,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from deltaworld.configuration import TextEncoderConfig
+from deltaworld.configuration_deltaworld import TextEncoderConfig
 from deltaworld.predictor import NUM_MODULATIONS
 
 

@@ -13,7 +13,7 @@ from deltatok.official import read_official
 from deltawam_common.hub import PretrainedMixin, check_state_dict
 from torch import nn
 
-from deltaworld.configuration import DeltaWorldConfig
+from deltaworld.configuration_deltaworld import DeltaWorldConfig
 from deltaworld.language import LanguageModulation
 from deltaworld.predictor import History, Predictor
 

@@ -15,7 +15,7 @@ from deltawam_common.files import atomic_write, load_safetensors
 from deltawam_common.hub import check_state_dict
 
 from deltatok import BackboneConfig, DinoBackbone
-from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
+from deltaworld.configuration_deltaworld import DeltaWorldConfig, TextEncoderConfig
 from deltaworld.language import TextEncoder
 from deltaworld.modeling_deltaworld import DeltaWorld, load_official
 

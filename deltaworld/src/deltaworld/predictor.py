@@ -13,7 +13,7 @@ import torch.nn.functional as F
 from deltatok.layers import LayerScale, Mlp
 from torch import nn
 
-from deltaworld.configuration import DeltaWorldConfig
+from deltaworld.configuration_deltaworld import DeltaWorldConfig
 from deltaworld.rope import TemporalRope
 
 NUM_MODULATIONS = 6  # (scale, shift, gate) for the attention branch, then for the MLP branch

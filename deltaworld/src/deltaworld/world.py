@@ -8,7 +8,7 @@ import torch
 from deltatok.modeling_deltatok import DeltaTok
 
 from deltatok import BackboneConfig, DinoBackbone
-from deltaworld.configuration import DELTATOK_KINETICS, TextEncoderConfig
+from deltaworld.configuration_deltaworld import DELTATOK_KINETICS, TextEncoderConfig
 from deltaworld.language import TextEncoder
 from deltaworld.modeling_deltaworld import DeltaWorld, load_official
 from deltaworld.pipeline import frozen_backbone, frozen_tokenizer, read_pipeline, text_encoder

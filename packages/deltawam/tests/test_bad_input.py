@@ -6,8 +6,8 @@ import shutil
 
 import pytest
 from deltawam import cli
-from deltawam.config import WAMConfig
-from deltawam.model import DeltaWAM
+from deltawam.configuration_deltawam import WAMConfig
+from deltawam.modeling_deltawam import DeltaWAM
 
 
 @pytest.fixture(scope="module")

@@ -7,13 +7,13 @@ import json
 import pytest
 import torch
 from action_dit import paper as dit_paper
-from deltatok.configuration import BackboneConfig, DeltaTokConfig
+from deltatok.configuration_deltatok import BackboneConfig, DeltaTokConfig
 from deltawam.bench import bench
 from deltawam.bench import flops as analytic
 from deltawam.bench.query import STAGE_NAMES
 from deltawam.bench.report import markdown, summary
-from deltawam.config import WAMConfig
 from deltawam.configs import BenchConfig
+from deltawam.configuration_deltawam import WAMConfig
 
 
 @pytest.fixture(scope="module")

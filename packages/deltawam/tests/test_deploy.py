@@ -17,14 +17,14 @@ import numpy as np
 import pytest
 import torch
 from action_dit import ChunkExecutor, ExecutorConfig
-from deltatok.configuration import RGBHeadConfig
+from deltatok.configuration_deltatok import RGBHeadConfig
 from deltatok.modeling_rgb_head import RGBHead
 from deltawam import cli
-from deltawam.config import WAMConfig
+from deltawam.configuration_deltawam import WAMConfig
 from deltawam.deploy import DeployConfig, cameras_of, deploy
 from deltawam.deploy.log import DeployRecorder
 from deltawam.deploy.timeline import ChunkTimeline, LateChunk
-from deltawam.model import DeltaWAM
+from deltawam.modeling_deltawam import DeltaWAM
 from deltawam.online import OnlinePolicy
 from deltawam_common.commands import parse_command
 from mcap.reader import make_reader

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import torch
 from deltawam import cli
-from deltawam.config import WAMConfig
+from deltawam.configuration_deltawam import WAMConfig
 from deltawam.evaluate import CheckpointPolicy, EvalConfig, evaluate, task_names
-from deltawam.model import DeltaWAM
+from deltawam.modeling_deltawam import DeltaWAM
 
 
 @pytest.fixture(scope="module")

@@ -4,10 +4,10 @@ import json
 
 import torch
 from action_dit import ActionDiT, paper
-from deltawam.config import WAMConfig
 from deltawam.configs import InfoConfig
+from deltawam.configuration_deltawam import WAMConfig
 from deltawam.info import count, info, parameter_counts
-from deltawam.model import DeltaWAM
+from deltawam.modeling_deltawam import DeltaWAM
 
 
 def test_paper_preset_counts_match_the_published_shapes():

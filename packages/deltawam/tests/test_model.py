@@ -5,8 +5,8 @@ import os
 
 import pytest
 import torch
-from deltawam.config import WAMConfig
-from deltawam.model import DeltaWAM
+from deltawam.configuration_deltawam import WAMConfig
+from deltawam.modeling_deltawam import DeltaWAM
 
 
 def randomise(model: DeltaWAM, seed: int = 0) -> DeltaWAM:

@@ -5,8 +5,8 @@ import pickle
 import numpy as np
 import pytest
 import torch
-from deltawam.config import WAMConfig
-from deltawam.model import DeltaWAM
+from deltawam.configuration_deltawam import WAMConfig
+from deltawam.modeling_deltawam import DeltaWAM
 from deltawam.online import OnlinePolicy
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 from deltawam.data.record import RecordConfig, record
-from deltawam.model import DeltaWAM
+from deltawam.modeling_deltawam import DeltaWAM
 from deltawam.online import OnlinePolicy
 from deltawam.train import policy as policy_stage
 from deltawam.train import world as world_stage

@@ -13,7 +13,7 @@ import torch
 from deltawam_common.files import CONFIG_NAME, WEIGHTS_NAME, load_safetensors, resolve_file
 from deltawam_common.hub import PretrainedMixin, check_state_dict
 
-from deltawam.config import RUNTIME_FIELDS, WAMConfig
+from deltawam.configuration_deltawam import RUNTIME_FIELDS, WAMConfig
 from deltawam.parts import TOKENIZER_DIR, bundled_tokenizer, versions
 
 STATS_NAME, VERSIONS_NAME = "stats.json", "versions.json"

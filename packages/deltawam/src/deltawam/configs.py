@@ -13,7 +13,7 @@ from deltawam_envs.pickplace_scene import SEGMENTS
 
 from deltatok import BackboneConfig
 from deltawam.choices import Mode, Precision
-from deltawam.config import WAMConfig
+from deltawam.configuration_deltawam import WAMConfig
 
 if TYPE_CHECKING:
     import torch

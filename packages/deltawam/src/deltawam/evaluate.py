@@ -139,7 +139,7 @@ def load_online_policy(checkpoint: str, device: str = "auto", seed: int = 0, dec
     checkpoint's."""
     import torch
 
-    from .model import DeltaWAM
+    from .modeling_deltawam import DeltaWAM
     from .online import OnlinePolicy
 
     overrides = {k: v for k, v in runtime.items() if v is not None}

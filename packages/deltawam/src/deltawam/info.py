@@ -12,12 +12,12 @@ from typing import Any
 
 import torch
 from deltawam_common.files import CONFIG_NAME
-from deltaworld.configuration import T5_BASE
+from deltaworld.configuration_deltaworld import T5_BASE
 from torch import nn
 
-from deltawam.config import TINY_TEXT, WAMConfig
 from deltawam.configs import InfoConfig
-from deltawam.model import DeltaWAM
+from deltawam.configuration_deltawam import TINY_TEXT, WAMConfig
+from deltawam.modeling_deltawam import DeltaWAM
 from deltawam.parts import tiny_text_folder
 
 PAPER_TOTAL, PAPER_TRAINABLE = 725e6, 120.3e6

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from action_dit import ChunkExecutor, ExecutorConfig
 
-from deltawam.model import DeltaWAM
+from deltawam.modeling_deltawam import DeltaWAM
 from deltawam.precision import autocast, check_precision, compile_blocks, weights_dtype
 from deltawam.processing import fit_resolution
 

@@ -13,12 +13,12 @@ from typing import Any
 
 import torch
 from deltawam_common.files import CONFIG_NAME, WEIGHTS_NAME, follow_umask, resolve_file
-from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
+from deltaworld.configuration_deltaworld import DeltaWorldConfig, TextEncoderConfig
 from deltaworld.language import TextEncoder, build_tiny_text_encoder
 from deltaworld.pipeline import read_pipeline
 
 from deltatok import BackboneConfig, DeltaTok, DeltaTokConfig
-from deltawam.config import TINY_TEXT, WAMConfig
+from deltawam.configuration_deltawam import TINY_TEXT, WAMConfig
 
 TOKENIZER_DIR = "tokenizer"  # a checkpoint's own copy of a tokenizer that has no hub id (random or a local folder)
 VERSIONED = ("deltawam", "deltatok", "deltaworld", "action-dit", "torch", "transformers", "lerobot")

@@ -20,7 +20,7 @@ from deltawam.bench import flops as analytic
 from deltawam.bench.query import STAGE_NAMES, QueryInputs, run_chain, stage_arguments, stage_functions
 from deltawam.choices import Mode
 from deltawam.info import parameter_counts
-from deltawam.model import DeltaWAM
+from deltawam.modeling_deltawam import DeltaWAM
 from deltawam.precision import PRECISIONS, autocast, check_precision, compile_blocks, weights_dtype
 
 MODES = get_args(Mode)

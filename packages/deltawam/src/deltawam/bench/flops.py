@@ -4,8 +4,8 @@ the counter: a stage whose counted and analytic figures disagree has either a bu
 expected (a recomputed history, a quadratic attention where a linear one was meant)."""
 
 from action_dit import ActionDiTConfig
-from deltatok.configuration import BackboneConfig, DeltaTokConfig
-from deltaworld.configuration import DeltaWorldConfig
+from deltatok.configuration_deltatok import BackboneConfig, DeltaTokConfig
+from deltaworld.configuration_deltaworld import DeltaWorldConfig
 
 
 def attention(queries: int, keys: int, width: int) -> int:

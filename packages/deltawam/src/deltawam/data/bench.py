@@ -19,13 +19,13 @@ from deltawam.configs import DataBenchConfig
 def bench(cfg: DataBenchConfig) -> dict:
     from deltawam_envs import expert_episodes, write_hdf5
 
-    from deltawam.config import WAMConfig
+    from deltawam.configuration_deltawam import WAMConfig
     from deltawam.data.cache import cache_for
     from deltawam.data.convert_libero import ConvertConfig, convert
     from deltawam.data.layout import SampleLayout
     from deltawam.data.record import RecordConfig, record
     from deltawam.data.samples import PolicySamples
-    from deltawam.model import DeltaWAM
+    from deltawam.modeling_deltawam import DeltaWAM
 
     out: dict = {"episodes": cfg.episodes, "resolution": cfg.resolution, "torch_threads": torch.get_num_threads()}
     with tempfile.TemporaryDirectory() as tmp:

@@ -7,11 +7,11 @@ from pathlib import Path
 from typing import Self
 
 from deltawam_envs.pickplace import PickPlaceEnv
-from deltaworld.configuration import DeltaWorldConfig, TextEncoderConfig
+from deltaworld.configuration_deltaworld import DeltaWorldConfig, TextEncoderConfig
 
 from deltatok import BackboneConfig, DeltaTokConfig, RGBHeadConfig
-from deltawam.config import TINY_TEXT, WAMConfig
 from deltawam.configs import BackboneStageConfig, ProbeConfig
+from deltawam.configuration_deltawam import TINY_TEXT, WAMConfig
 
 # The built-in task's pretrained backbone (`deltawam pretrain-backbone`; PROVENANCE.md beside it says how it was made).
 SHIPPED_BACKBONE = Path(__file__).parent / "assets" / "backbone"

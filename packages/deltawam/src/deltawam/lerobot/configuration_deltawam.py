@@ -15,7 +15,7 @@ from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamWConfig
 from lerobot.optim.schedulers import ConstantWithWarmupSchedulerConfig
 
-from deltawam.config import WAMConfig
+from deltawam.configuration_deltawam import WAMConfig
 from deltawam.data.layout import IMAGE_PREFIX, SampleLayout
 
 PRESETS = ("paper", "paper_offline", "tiny")

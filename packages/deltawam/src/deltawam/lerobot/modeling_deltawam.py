@@ -19,7 +19,7 @@ from safetensors.torch import save_file
 
 from deltawam.data.layout import IMAGE_PREFIX, SampleLayout, from_lerobot, to_uint8
 from deltawam.lerobot.configuration_deltawam import DeltaWAMConfig
-from deltawam.model import DeltaWAM
+from deltawam.modeling_deltawam import DeltaWAM
 from deltawam.online import OnlinePolicy
 from deltawam.processing import fit_resolution
 

@@ -19,12 +19,12 @@ from deltawam_common.engine import TrainingRun, begin_run, write_config
 from torch import nn
 from torch.utils.data import Dataset
 
-from deltawam.config import WAMConfig
 from deltawam.configs import PolicyStageConfig
+from deltawam.configuration_deltawam import WAMConfig
 from deltawam.data.cache import cache_for
 from deltawam.data.layout import SampleLayout
 from deltawam.data.samples import PolicySamples, open_metadata, policy_stats
-from deltawam.model import DeltaWAM
+from deltawam.modeling_deltawam import DeltaWAM
 from deltawam.parts import config_from_world
 
 

@@ -12,11 +12,11 @@ import dataclasses
 from pathlib import Path
 
 from deltaworld.configs import ClipConfig, FinetuneConfig
-from deltaworld.configuration import TextEncoderConfig
+from deltaworld.configuration_deltaworld import TextEncoderConfig
 from deltaworld.train import train as deltaworld_train
 
-from deltawam.config import TINY_TEXT
 from deltawam.configs import WorldStageConfig
+from deltawam.configuration_deltawam import TINY_TEXT
 from deltawam.parts import random_tokenizer, tiny_text_folder
 
 

@@ -3,7 +3,7 @@
 from dataclasses import dataclass
 from typing import Self
 
-from deltatok.configuration import JsonConfig
+from deltatok.configuration_deltatok import JsonConfig
 
 # The released checkpoints (hub ids): what a pipeline starts from unless told otherwise.
 DELTATOK_KINETICS = "Amazon-FAR/deltatok-kinetics"

@@ -32,7 +32,7 @@ from torch import nn
 
 from deltatok import DinoBackbone
 from deltawam.checkpoint import Checkpoints
-from deltawam.config import CONDITIONINGS, RUNTIME_FIELDS, WAMConfig
+from deltawam.configuration_deltawam import CONDITIONINGS, RUNTIME_FIELDS, WAMConfig
 from deltawam.objective import TrainingObjective
 from deltawam.parts import build_text_encoder, random_tokenizer
 from deltawam.processing import Normalizer, fit_resolution

@@ -14,7 +14,12 @@ from typing import Any, Self
 
 from action_dit import ActionDiTConfig, FlowConfig, MemoryPartConfig
 from deltawam_common.files import read_json
-from deltaworld.configuration import DELTATOK_KINETICS, DELTAWORLD_KINETICS, DeltaWorldConfig, TextEncoderConfig
+from deltaworld.configuration_deltaworld import (
+    DELTATOK_KINETICS,
+    DELTAWORLD_KINETICS,
+    DeltaWorldConfig,
+    TextEncoderConfig,
+)
 
 from deltatok import BackboneConfig, DeltaTokConfig
 from deltawam.choices import Conditioning
