@@ -16,8 +16,8 @@ def test_every_option_maps_to_a_config_field():
     cfg, _ = parse(argv)
     assert isinstance(cfg, MoveToConfig) and cfg.robot == "piper" and cfg.channel == "can0"
     assert cfg.joints == (1.0, 2.0, 3.0, 4.0, 5.0, 6.0) and cfg.degrees and cfg.speed_pct == 20
-    record, _ = parse(["record", "--cameras", "front=0", "wrist=synthetic", "--output", "r.mcap"])
-    assert record.cameras == ("front=0", "wrist=synthetic") and record.joints == () and record.robot == "piper-sim"
+    record, _ = parse(["record", "--camera", "front=0", "--camera", "wrist=synthetic", "--output", "r.mcap"])
+    assert record.camera == ("front=0", "wrist=synthetic") and record.joints == () and record.robot == "piper-sim"
     assert parse(["status"])[0] == ArmCommandConfig.sim()
 
 
@@ -64,7 +64,7 @@ def test_record_writes_an_mcap(tmp_path):
                 "0.5",
                 "--feedback-timeout-s",  # the simulated arm shares a loaded CPU with the test: its feedback lags
                 "0.5",
-                "--cameras",
+                "--camera",
                 "front=synthetic",
                 "--joints",
                 "0.1",
@@ -203,7 +203,7 @@ def test_sigterm_mid_motion_holds_the_arm_and_finalises_the_log(tmp_path):
 
 def test_recover_salvages_a_log_that_a_kill_cut_off(tmp_path, capsys):
     killed, fixed = tmp_path / "killed.mcap", tmp_path / "fixed.mcap"
-    argv = ["record", "--output", str(killed), "--duration-s", "60", "--cameras", "front=synthetic",
+    argv = ["record", "--output", str(killed), "--duration-s", "60", "--camera", "front=synthetic",
             "--feedback-timeout-s", "0.5"]  # fmt: skip
     proc = subprocess.Popen([sys.executable, "-m", "robot_piper.cli", *argv], stderr=subprocess.DEVNULL)
     try:

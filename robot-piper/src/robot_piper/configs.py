@@ -5,8 +5,9 @@ these by `ArmCommandConfig.arm_config` when the command runs."""
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar, Literal
+from typing import Annotated, ClassVar, Literal
 
+import tyro
 from deltawam_common.checks import require_non_negative, require_positive
 from deltawam_common.cli import UsageError
 
@@ -102,8 +103,8 @@ class RecordConfig(MoveToConfig):
     output: str = "piper.mcap"
     duration_s: float = 5.0
     state_hz: float = 50.0
-    cameras: tuple[str, ...] = ()
-    """name=source, e.g. front=0 wrist=/dev/video2 front=synthetic (an OpenCV index or path, or synthetic)."""
+    camera: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()
+    """NAME=SOURCE, once per camera (as `deltawam deploy --camera`): an OpenCV index or path, or synthetic."""
     camera_rate_hz: float = 15.0
 
     def __post_init__(self) -> None:
@@ -115,7 +116,7 @@ class RecordConfig(MoveToConfig):
         from .cameras import CameraConfig
 
         out = []
-        for spec in self.cameras:
+        for spec in self.camera:
             name, _, source = spec.partition("=")
             out.append(CameraConfig(name=name, source=source or "0", width=320, height=240))
         return out
