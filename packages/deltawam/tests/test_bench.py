@@ -121,3 +121,26 @@ def test_tiny_bench_on_cuda(tmp_path):
         assert r["memory"]["peak_mb"] >= r["resident_weights_mb"] > 0
         assert sum(r["flops"]["counted"].values()) == r["flops"]["counted_chunk"]
     assert "peak_gb" in result["summary"]
+
+
+def test_peers_are_timed_beside_deltawam_and_one_that_cannot_be_built_says_why(tmp_path, capsys, monkeypatch):
+    from deltawam.bench.peers import peers
+    from huggingface_hub import constants
+
+    monkeypatch.setattr(constants, "HF_HUB_OFFLINE", True)  # no network, and no retries to learn it
+    from deltawam.configs import PeersConfig
+
+    config = dataclasses.replace(PeersConfig.tiny(), peers=["act", "smolvla"], repeats=1, out=str(tmp_path))
+    result = peers(config)
+    ours, act, smolvla = result["rows"]
+    assert (ours["policy"], act["policy"], smolvla["policy"]) == ("deltawam", "act", "smolvla")
+    assert ours["chunk"] == 16 and act["chunk"] == 100  # ACT's default chunk
+    for r in (ours, act):
+        assert r["median_ms"] > 0 and r["flops"] > 0 and r["params"] > 0
+    assert act["params"] > 50e6 > ours["params"]  # ACT's default size (ResNet-18 and 512-wide transformer)
+    assert "error" in smolvla  # its VLM's config lives on the Hub: offline, a row with the reason, not a crash
+    saved = json.loads((tmp_path / "peers.json").read_text())
+    assert saved["rows"] == json.loads(json.dumps(result["rows"]))
+    table = (tmp_path / "peers.md").read_text()
+    assert "| ACT | " in table and "| SmolVLA | not built here:" in table and "| DeltaWAM | " in table
+    assert table.strip() in capsys.readouterr().out

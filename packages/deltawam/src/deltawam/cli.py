@@ -1,5 +1,5 @@
-"""`deltawam demo | train {world,policy} | eval [merge] | deploy | bench | gpu-check | pretrain-backbone | probe |
-info | data {record,convert-libero,bench}`.
+"""`deltawam demo | train {world,policy} | eval [merge] | deploy | bench [peers] | gpu-check | pretrain-backbone |
+probe | info | data {record,convert-libero,bench}`.
 
 Every option is a field of the command's config dataclass; `--preset NAME` starts from a preset in code (`paper`,
 `tiny`). The configs are torch-free (`deltawam.configs` and the commands' own config modules) and a command's
@@ -19,6 +19,7 @@ COMMANDS = {  # command words -> (config module, config class, "module:function"
     "eval merge": ("deltawam.evaluate", "MergeConfig", "deltawam.evaluate:merge"),
     "deploy": ("deltawam.deploy", "DeployConfig", "deltawam.deploy:deploy"),
     "bench": ("deltawam.configs", "BenchConfig", "deltawam.bench:bench"),
+    "bench peers": ("deltawam.configs", "PeersConfig", "deltawam.bench.peers:peers"),
     "gpu-check": ("deltawam.gpu_check", "GpuCheckConfig", "deltawam.gpu_check:gpu_check"),
     "pretrain-backbone": ("deltawam.configs", "BackboneStageConfig", "deltawam.backbone:pretrain_backbone"),
     "probe": ("deltawam.configs", "ProbeConfig", "deltawam.probe:probe"),

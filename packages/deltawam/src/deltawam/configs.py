@@ -5,7 +5,7 @@ answers without importing torch. Each is a dataclass whose fields are the comman
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Self, get_args
+from typing import TYPE_CHECKING, Literal, Self, get_args
 
 from deltatok.configs import PairConfig, PretrainConfig, demo_backbone
 from deltawam_common.loop import LoopConfig
@@ -236,6 +236,48 @@ class BenchConfig:
             raise ValueError(f"device {device!r} asked for, but torch sees no CUDA device on this machine")
         if (self.warmup is not None and self.warmup < 0) or (self.repeats is not None and self.repeats < 1):
             raise ValueError("warmup must be >= 0 and repeats >= 1")
+
+
+Peer = Literal["act", "diffusion", "smolvla", "pi0"]
+
+
+@dataclass
+class PeersConfig:
+    """`deltawam bench peers` (protocol: `deltawam.bench.peers`): one chunk query of the policies a user would pick
+    instead, from LeRobot with random weights at their default sizes, beside DeltaWAM's, in one process."""
+
+    peers: list[Peer] = field(default_factory=lambda: ["act", "diffusion", "smolvla"])
+    """pi0 is left out by default: 4.0 B parameters, 17.6 GB resident in fp32, and its forward needs transformers < 5.6
+    (README, Speed and memory)."""
+    model: WAMConfig = field(default_factory=WAMConfig.paper_offline)
+    """DeltaWAM, timed beside them."""
+    resolution: int | None = None
+    """Side of the two square camera frames every policy is given; None: DeltaWAM's (`model.resolution`)."""
+    device: str = "cpu"
+    warmup: int = 1
+    repeats: int = 3
+    text_tokens: int = 16
+    """Length of DeltaWAM's encoded instruction (as `deltawam bench`)."""
+    threads: int | None = None
+    """torch CPU threads (default: torch's)."""
+    seed: int = 0
+    out: str = "runs/bench-peers"
+    """peers.json (every record, the machine) and peers.md (the table)."""
+
+    @classmethod
+    def paper(cls) -> "PeersConfig":
+        return cls()
+
+    @classmethod
+    def tiny(cls) -> "PeersConfig":
+        """Seconds: ACT at 64 px beside the tiny DeltaWAM; checks the command end to end, measures nothing."""
+        return cls(peers=["act"], model=WAMConfig.tiny(), resolution=64, repeats=2)
+
+    def __post_init__(self) -> None:
+        if self.warmup < 0 or self.repeats < 1:
+            raise ValueError("warmup must be >= 0 and repeats >= 1")
+        if self.resolution is not None and self.resolution < 32:
+            raise ValueError(f"--resolution must be at least 32, got {self.resolution}")
 
 
 @dataclass
