@@ -120,6 +120,14 @@ def test_train_step_and_select_action_through_lerobot_factory(dataset, tmp_path)
     loaded = DeltaWAMPolicy.from_pretrained(tmp_path / "ckpt")
     for k, v in policy.model.trained_state().items():
         torch.testing.assert_close(loaded.model.trained_state()[k], v, msg=k)
+    # a state dict handed over (LeRobot's FSDP path) is what is written, not the module's own
+    given = {k: v + 1 if k.startswith("model.dit.") else v for k, v in policy.state_dict().items()}
+    policy.save_pretrained(tmp_path / "given", state_dict=given)
+    written = DeltaWAMPolicy.from_pretrained(tmp_path / "given").model.trained_state()
+    dit = next(k for k in written if k.startswith("dit."))
+    torch.testing.assert_close(written[dit], policy.model.trained_state()[dit] + 1)
+    with pytest.raises(ValueError, match="lacks"):
+        policy.save_pretrained(tmp_path / "partial", state_dict={k: v for k, v in given.items() if "dit." not in k})
     # lerobot-eval always overrides the rename and device steps (pitfall 3): they must be there
     overrides = {"device_processor": {"device": "cpu"}, "rename_observations_processor": {"rename_map": {}}}
     pre2, _ = make_pre_post_processors(loaded.config, pretrained_path=str(tmp_path / "ckpt"),

@@ -7,8 +7,9 @@
   `deltawam.online.OnlinePolicy` (ring buffers of DINO maps and delta tokens, the executed-action history, a query
   every `n_action_steps`, ensembled chunks); `reset()` drops them all. Actions come out in dataset units.
 - `predict_action_chunk(batch)`: observes the batch's frame into the same buffers and returns the whole chunk.
-- Saving keeps the trained parts only (DeltaWorld, the DiT, the history gate, the normalisation statistics); the
-  frozen backbone, tokenizer and text encoder are rebuilt from their sources in the config.
+- Saving keeps the trained parts only (DeltaWorld, the DiT, the history gate, the normalisation statistics), from the
+  state dict LeRobot hands over where it gives one; the frozen backbone, tokenizer and text encoder are rebuilt from
+  their sources in the config.
 """
 
 import numpy as np
@@ -117,8 +118,13 @@ class DeltaWAMPolicy(PreTrainedPolicy):
 
     # -- persistence ---------------------------------------------------------------------------------------------
     def _save_pretrained(self, save_directory, state_dict=None) -> None:
+        """The trained parts, from `state_dict` when one is given (LeRobot gathers it under FSDP), else the module's."""
         self.config._save_pretrained(save_directory)
-        trained = {PREFIX + k: v.detach().contiguous().cpu() for k, v in self.model.trained_state().items()}
+        keys = [PREFIX + k for k in self.model.trained_state()]
+        source = self.state_dict() if state_dict is None else state_dict
+        if missing := [k for k in keys if k not in source]:
+            raise ValueError(f"the state dict to save lacks {len(missing)} trained tensors ({missing[:3]} ...)")
+        trained = {k: source[k].detach().contiguous().cpu() for k in keys}
         save_file(trained, str(save_directory / WEIGHTS), metadata={"format": "pt"})
 
     @classmethod
