@@ -26,7 +26,7 @@ def _seed():
 
 @pytest.fixture(scope="session")
 def video_folder(tmp_path_factory) -> Path:
-    from deltatok.synthetic import make_video_folder
+    from deltawam_common.synthetic import make_video_folder
 
     return make_video_folder(
         tmp_path_factory.mktemp("videos"), num_classes=2, per_class=1, num_frames=40, height=64, width=64

@@ -5,7 +5,7 @@ import pytest
 import torch
 from deltatok.configs import PairConfig
 from deltatok.data import LeRobotPairs, make_pairs
-from deltatok.synthetic import moving_shapes
+from deltawam_common.synthetic import moving_shapes
 
 
 @pytest.fixture(scope="module")

@@ -40,7 +40,7 @@ def tiny_world() -> DeltaWorld:
 @pytest.fixture(scope="session")
 def assets(tmp_path_factory, text_encoder_dir):
     """Tiny random backbone + tokenizer folders, a folder of generated videos and a 2-camera LeRobot dataset."""
-    from deltatok.synthetic import make_video_folder
+    from deltawam_common.synthetic import make_video_folder
     from deltaworld.synthetic import make_lerobot_dataset, make_tiny_backbone, make_tiny_tokenizer
 
     root = tmp_path_factory.mktemp("assets")

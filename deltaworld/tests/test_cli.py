@@ -9,8 +9,8 @@ import torch
 from conftest import randomise
 from deltatok.configuration_deltatok import RGBHeadConfig
 from deltatok.modeling_rgb_head import RGBHead
-from deltatok.synthetic import make_moving_shapes_video
 from deltawam_common.cli import UsageError
+from deltawam_common.synthetic import make_moving_shapes_video
 from deltaworld.cli import main, parse
 from deltaworld.configs import FinetuneConfig, PretrainConfig
 from deltaworld.configuration_deltaworld import DeltaWorldConfig, TextEncoderConfig

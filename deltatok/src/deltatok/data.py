@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as F
+from deltawam_common.video import VideoError, VideoInfo, index_videos, list_videos, read_frames
 from torch.utils.data import Dataset
 
 from deltatok.configs import PairConfig
-from deltatok.video import VideoError, VideoInfo, index_videos, list_videos, read_frames
 
 log = logging.getLogger(__name__)
 

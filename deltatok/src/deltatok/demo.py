@@ -3,9 +3,10 @@ reconstructions."""
 
 from pathlib import Path
 
+from deltawam_common.synthetic import make_video_folder
+
 from deltatok.configs import DemoConfig, EvalConfig, ReconstructConfig
 from deltatok.evaluate import evaluate, markdown_table, reconstruct
-from deltatok.synthetic import make_video_folder
 from deltatok.train import train
 
 

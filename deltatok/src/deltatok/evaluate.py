@@ -7,6 +7,8 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 from deltawam_common.files import atomic_write
+from deltawam_common.video import read_video
+from deltawam_common.visualize import FeaturePCA, image_grid, save_png
 from tqdm import tqdm
 
 from deltatok.backbone import DinoBackbone
@@ -14,8 +16,6 @@ from deltatok.configs import EvalConfig, ReconstructConfig
 from deltatok.data import make_pairs
 from deltatok.modeling_deltatok import DeltaTok
 from deltatok.official import load_rgb_head, load_tokenizer
-from deltatok.video import read_video
-from deltatok.visualize import FeaturePCA, image_grid, save_png
 
 
 def map_metrics(pred_nd: torch.Tensor, target_nd: torch.Tensor) -> dict[str, float]:

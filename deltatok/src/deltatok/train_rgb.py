@@ -7,6 +7,7 @@ from pathlib import Path
 
 import torch
 from deltawam_common.engine import TrainingRun, begin_run
+from deltawam_common.visualize import image_grid, save_png
 from tqdm import tqdm
 
 from deltatok.backbone import DinoBackbone
@@ -15,7 +16,6 @@ from deltatok.data import make_pairs
 from deltatok.evaluate import psnr, write_json
 from deltatok.modeling_rgb_head import RGBHead
 from deltatok.official import load_rgb_head
-from deltatok.visualize import image_grid, save_png
 
 
 def pixel_l1(rgb_b3hw: torch.Tensor, frames_b3hw: torch.Tensor) -> torch.Tensor:

@@ -11,8 +11,8 @@ from dataclasses import asdict
 from pathlib import Path
 
 import torch
-from deltatok.video import read_video
 from deltawam_common.files import atomic_write
+from deltawam_common.video import read_video
 from safetensors.torch import load_file, save_file
 from torch.utils.data import Dataset
 from tqdm import tqdm

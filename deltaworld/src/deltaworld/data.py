@@ -13,7 +13,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from deltatok.data import random_resized_crop
-from deltatok.video import VideoError, index_videos, list_videos, read_frames
+from deltawam_common.video import VideoError, index_videos, list_videos, read_frames
 from torch.utils.data import Dataset
 
 from deltaworld.configs import ClipConfig

@@ -12,8 +12,8 @@ import json
 from pathlib import Path
 
 import torch
-from deltatok.synthetic import make_video_folder
 from deltatok.train import train as train_tokenizer
+from deltawam_common.synthetic import make_video_folder
 
 from deltaworld.configs import DemoConfig, EvalConfig, PredictConfig
 from deltaworld.configuration_deltaworld import TextEncoderConfig

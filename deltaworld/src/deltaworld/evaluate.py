@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from deltatok.official import load_rgb_head
-from deltatok.visualize import image_grid, save_png
+from deltawam_common.visualize import image_grid, save_png
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 

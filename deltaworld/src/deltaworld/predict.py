@@ -15,8 +15,8 @@ import numpy as np
 import torch
 from deltatok.modeling_rgb_head import RGBHead
 from deltatok.official import load_rgb_head
-from deltatok.video import probe_video, read_frames, write_video
-from deltatok.visualize import FeaturePCA, image_grid, save_png
+from deltawam_common.video import probe_video, read_frames, write_video
+from deltawam_common.visualize import FeaturePCA, image_grid, save_png
 
 from deltaworld.configs import PredictConfig
 from deltaworld.data import as_pictures, center_resize

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from deltatok.synthetic import moving_shapes
+from deltawam_common.synthetic import moving_shapes
 
 from deltatok import BackboneConfig, DeltaTok, DeltaTokConfig
 

@@ -20,7 +20,7 @@ import math
 import cv2
 import numpy as np
 import torch
-from deltatok.visualize import FeaturePCA, image_grid
+from deltawam_common.visualize import FeaturePCA, image_grid
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from robot_piper.cameras import encode_jpeg
 from robot_piper.foxglove_schemas import CLAMP, SCHEMAS

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import numpy as np
 
-from deltatok.video import write_video
+from deltawam_common.video import write_video
 
 
 def moving_shapes(
