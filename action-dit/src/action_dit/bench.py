@@ -23,19 +23,12 @@ call); everything else is ``ActionDiT``'s own code path (``precompute``, then th
 from __future__ import annotations
 
 import dataclasses
-import datetime
 import json
-import os
-import platform
-import statistics
 import sys
-import time
 from collections.abc import Callable
-from pathlib import Path
 
 import torch
-from deltawam_common.measure import count_flops, sync
-from tqdm import tqdm
+from deltawam_common.measure import count_flops, machine_info, peak_memory, time_calls
 
 from . import __version__
 from . import flow_matching as fm
@@ -79,94 +72,6 @@ def chunk_fn(model: ActionDiT, forward: Callable, memory: dict, noise: torch.Ten
     return run
 
 
-def time_calls(run: Callable[[], torch.Tensor], device: torch.device, warmup: int, iters: int, desc: str = "") -> dict:
-    """The first call is timed on its own (it includes compilation or graph capture), then ``warmup - 1`` more untimed
-    calls, then ``iters`` timed ones."""
-    bar = tqdm(total=max(warmup, 1) + iters, desc=desc, leave=False, unit="call")
-    sync(device)
-    t0 = time.perf_counter()
-    output = run()
-    sync(device)
-    first = time.perf_counter() - t0
-    bar.update()
-    for _ in range(max(warmup - 1, 0)):
-        run()
-        bar.update()
-    sync(device)
-    times = []
-    for _ in range(iters):
-        sync(device)
-        t = time.perf_counter()
-        run()
-        sync(device)
-        times.append((time.perf_counter() - t) * 1e3)
-        bar.update()
-    bar.close()
-    times.sort()
-    return {
-        "first_ms": first * 1e3,
-        "median_ms": statistics.median(times),
-        "p90_ms": times[min(len(times) - 1, int(round(0.9 * (len(times) - 1))))],
-        "mean_ms": statistics.fmean(times),
-        "std_ms": statistics.stdev(times) if len(times) > 1 else 0.0,
-        "iters": iters,
-        "output": output,
-    }
-
-
-def _rss_bytes(field_name: str) -> int | None:
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith(field_name + ":"):
-                return int(line.split()[1]) * 1024
-    except OSError:
-        return None
-    return None
-
-
-def _fix_malloc_threshold() -> None:
-    """glibc only: a fixed mmap threshold makes every large buffer its own mapping, returned to the system when freed,
-    so that the resident set follows the live tensors (otherwise freed heap memory stays resident and is reused)."""
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL("libc.so.6")
-        libc.mallopt(-3, 64 * 1024)  # M_MMAP_THRESHOLD
-        libc.malloc_trim(0)
-    except (OSError, AttributeError):
-        pass
-
-
-def peak_memory(run: Callable[[], torch.Tensor], device: torch.device) -> dict:
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
-        torch.cuda.reset_peak_memory_stats(device)
-        before = torch.cuda.memory_allocated(device)
-        run()
-        torch.cuda.synchronize(device)
-        peak = torch.cuda.max_memory_allocated(device)
-        return {
-            "peak_mb": peak / 2**20,
-            "peak_above_start_mb": (peak - before) / 2**20,
-            "memory_measure": "torch.cuda.max_memory_allocated",
-        }
-    _fix_malloc_threshold()
-    try:
-        Path("/proc/self/clear_refs").write_text("5")  # resets VmHWM to the current RSS
-    except OSError:
-        return {"peak_above_start_mb": None, "memory_measure": "unavailable (no /proc/self/clear_refs)"}
-    before = _rss_bytes("VmRSS")
-    run()
-    peak = _rss_bytes("VmHWM")
-    if before is None or peak is None:
-        return {"peak_above_start_mb": None, "memory_measure": "unavailable"}
-    return {
-        "peak_rss_mb": peak / 2**20,
-        "peak_above_start_mb": (peak - before) / 2**20,
-        "memory_measure": "peak RSS growth over one call (VmHWM after clear_refs)",
-    }
-
-
 def cuda_graph_fn(model: ActionDiT, memory: dict, noise: torch.Tensor, grid: torch.Tensor, cached: bool):
     """Captures one whole query into a CUDA graph over static input buffers; replaying copies the inputs in first."""
     static_mem = {
@@ -197,29 +102,6 @@ def cuda_graph_fn(model: ActionDiT, memory: dict, noise: torch.Tensor, grid: tor
 
 
 # -- the driver --------------------------------------------------------------------------------------------------------
-def machine_info(device: torch.device) -> dict:
-    info = {
-        "torch": torch.__version__,
-        "action_dit": __version__,
-        "python": platform.python_version(),
-        "threads": torch.get_num_threads(),
-        "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d"),
-    }
-    if device.type == "cuda":
-        info["device_name"] = torch.cuda.get_device_name(device)
-    else:
-        name = platform.processor() or platform.machine()
-        try:
-            for line in Path("/proc/cpuinfo").read_text().splitlines():
-                if line.startswith("model name"):
-                    name = line.split(":", 1)[1].strip()
-                    break
-        except OSError:
-            pass
-        info["device_name"] = f"{name} ({os.cpu_count()} logical CPUs visible, {torch.get_num_threads()} torch threads)"
-    return info
-
-
 def run_bench(bc: BenchConfig, log: Callable[[str], None] = print) -> list[dict]:
     if bc.threads:
         torch.set_num_threads(bc.threads)
@@ -230,7 +112,7 @@ def run_bench(bc: BenchConfig, log: Callable[[str], None] = print) -> list[dict]
     torch.manual_seed(bc.seed)
     base = ActionDiT(cfg).eval()
     counts = base.num_parameters_by_part()
-    info = machine_info(device)
+    info = machine_info(device) | {"action_dit": __version__}
     size = f"{cfg.depth} x {cfg.width}, {counts['total'] / 1e6:.1f}M parameters"
     log(f"# action-dit bench: {size}, {info['device_name']}")
     records = []

@@ -7,7 +7,7 @@ import os
 from collections.abc import Callable
 
 import torch
-from deltawam_common.measure import count_flops, describe, matmul_rate, median_seconds, peak_mb
+from deltawam_common.measure import count_flops, machine_info, matmul_rate, median_seconds, peak_memory
 from tqdm import tqdm
 
 from deltatok.backbone import DinoBackbone
@@ -47,7 +47,8 @@ def run(config: BenchConfig) -> list[dict]:
         backbone.bf16 = dtype == "bf16"
         call = workload(part, dtype, res, batch, backbone, tokenizer, head, device)
         seconds = median_seconds(call, config.warmup, config.repeats, device)
-        peak = peak_mb(call, device)
+        # CUDA only: the CPU measure changes the allocator for every case timed after it
+        peak = peak_memory(call, device)["peak_above_start_mb"] if device.type == "cuda" else None
         flops = count_flops(call)
         achieved = flops / seconds
         rows.append(
@@ -69,7 +70,8 @@ def run(config: BenchConfig) -> list[dict]:
     rates = {dt: max(before[dt], after[dt]) for dt in config.dtypes}
     for r in rows:
         r["of_matmul"] = r["tflop_s"] * 1e12 / rates[r["dtype"]]
-    print(f"\ndevice: {describe(device)}; torch {torch.__version__}, {torch.get_num_threads()} threads{load}")
+    name = machine_info(device)["device_name"]
+    print(f"\ndevice: {name}; torch {torch.__version__}, {torch.get_num_threads()} threads{load}")
     for dt, rate in rates.items():
         print(
             f"matmul {config.matmul_size}^3 {dt}: {rate / 1e12:.3f} TFLOP/s "

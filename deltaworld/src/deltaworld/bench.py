@@ -11,7 +11,7 @@ import platform
 
 import torch
 from deltawam_common.engine import adamw
-from deltawam_common.measure import count_flops, describe, matmul_rate, median_seconds
+from deltawam_common.measure import count_flops, machine_info, matmul_rate, median_seconds
 
 from deltaworld.bom import bom_loss
 from deltaworld.configs import BenchConfig
@@ -96,7 +96,8 @@ def run(config: BenchConfig) -> list[dict]:
         proc.join()
     params = sum(p.numel() for p in DeltaWorld(config.model).parameters())
     m = config.model
-    print(f"\ndeltaworld bench on {describe(device)} ({platform.machine()}, torch {torch.__version__}, "
+    name = machine_info(device)["device_name"]
+    print(f"\ndeltaworld bench on {name} ({platform.machine()}, torch {torch.__version__}, "
           f"{torch.get_num_threads()} threads), {'bf16' if config.bf16 else 'fp32'}, DeltaWorld {params / 1e6:.1f}M "
           f"params (hidden {m.hidden_size}, {m.num_layers} blocks, text_dim {m.text_dim})")  # fmt: skip
     print(f"BoM train step: B={config.batch_size} clips x {config.num_frames} frames x {config.num_views} views "

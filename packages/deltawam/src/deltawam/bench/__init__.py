@@ -25,8 +25,8 @@ import multiprocessing as mp
 from pathlib import Path
 
 import torch
-from action_dit.bench import machine_info
 from deltawam_common.files import atomic_write
+from deltawam_common.measure import machine_info
 
 from deltawam.bench.case import run_case
 from deltawam.bench.report import markdown, summary

@@ -11,9 +11,8 @@ from pathlib import Path
 from typing import get_args
 
 import torch
-from action_dit.bench import peak_memory, time_calls
 from deltawam_common.files import atomic_write
-from deltawam_common.measure import count_flops, matmul_rate
+from deltawam_common.measure import count_flops, matmul_rate, peak_memory, time_calls
 from torch import nn
 
 from deltawam.bench import flops as analytic

@@ -8,7 +8,9 @@ observation (Diffusion Policy: its `n_obs_steps` frames; SmolVLA and pi0: a toke
 for DeltaWAM the whole query `deltawam bench` times (uint8 frames in, chunk out; one sampled future). `warmup`
 untimed calls, then `repeats` timed ones, synchronised on CUDA; median and p90. FLOPs: `FlopCounterMode` over one
 call; peak memory: the growth of the peak resident set over one call on the CPU (`max_memory_allocated` on CUDA), on
-top of the resident weights. A policy that cannot be built here is a row with the reason.
+top of the resident weights. On the CPU glibc's mmap threshold is fixed before anything is timed, so that the memory
+measure of one policy does not change the allocator under the next one's timing. A policy that cannot be built here
+is a row with the reason.
 """
 
 import dataclasses
@@ -18,10 +20,9 @@ import os
 from pathlib import Path
 
 import torch
-from action_dit.bench import machine_info, peak_memory, time_calls
 from deltawam_common.cli import one_line
 from deltawam_common.files import atomic_write
-from deltawam_common.measure import count_flops
+from deltawam_common.measure import count_flops, fix_malloc_threshold, machine_info, peak_memory, time_calls
 
 from deltawam.bench.case import build_model, make_inputs, with_autocast
 from deltawam.bench.query import run_chain, stage_functions
@@ -40,12 +41,16 @@ def deltawam_query(config: PeersConfig, device: torch.device):
     return (lambda: run_chain(inputs, device, fns)), model, config.model.horizon
 
 
+def frame_px(config: PeersConfig) -> int:
+    return config.resolution or config.model.resolution
+
+
 def peer_query(name: str, config: PeersConfig, device: torch.device):
     """(the query, the policy, the chunk length) of LeRobot's `name` policy at its default size, random weights."""
     from lerobot.configs.types import FeatureType, PolicyFeature
     from lerobot.policies.factory import get_policy_class, make_policy_config
 
-    r = config.resolution or config.model.resolution
+    r = frame_px(config)
     inputs = {**{c: PolicyFeature(FeatureType.VISUAL, (3, r, r)) for c in CAMERAS},
               STATE: PolicyFeature(FeatureType.STATE, (9,))}  # fmt: skip
     outputs = {ACTION: PolicyFeature(FeatureType.ACTION, (7,))}
@@ -93,6 +98,8 @@ def peers(config: PeersConfig) -> dict:
     if config.threads:
         torch.set_num_threads(config.threads)
     device = torch.device(config.device)
+    if device.type == "cpu":
+        fix_malloc_threshold()
     rows = [measure("deltawam", *deltawam_query(config, device), config, device)]
     for name in config.peers:
         print(f"== {NAMES[name]}", flush=True)
@@ -105,6 +112,7 @@ def peers(config: PeersConfig) -> dict:
         "machine": machine_info(device),
         "load_average": list(os.getloadavg()),
         "config": dataclasses.asdict(config),
+        "frame_px": frame_px(config),
         "rows": rows,
     }
     out = Path(config.out)
@@ -122,7 +130,7 @@ def markdown(result: dict) -> str:
     ours = rows[0]
     lines = [
         f"{result['machine']['device_name']}, load average {result['load_average'][0]:.1f}, "
-        f"{result['config']['resolution'] or result['config']['model']['resolution']} px frames x 2, batch 1",
+        f"{result['frame_px']} px frames x 2, batch 1",
         "",
         "| policy | parameters | chunk | median (p90) ms | x DeltaWAM | GFLOP per chunk | peak memory growth MB |",
         "|---|---|---|---|---|---|---|",
