@@ -120,11 +120,12 @@ class DeltaWAMPolicy(PreTrainedPolicy):
     def _save_pretrained(self, save_directory, state_dict=None) -> None:
         """The trained parts, from `state_dict` when one is given (LeRobot gathers it under FSDP), else the module's."""
         self.config._save_pretrained(save_directory)
-        keys = [PREFIX + k for k in self.model.trained_state()]
-        source = self.state_dict() if state_dict is None else state_dict
-        if missing := [k for k in keys if k not in source]:
-            raise ValueError(f"the state dict to save lacks {len(missing)} trained tensors ({missing[:3]} ...)")
-        trained = {k: source[k].detach().contiguous().cpu() for k in keys}
+        trained = {PREFIX + k: v for k, v in self.model.trained_state().items()}
+        if state_dict is not None:
+            if missing := [k for k in trained if k not in state_dict]:
+                raise ValueError(f"the state dict to save lacks {len(missing)} trained tensors ({missing[:3]} ...)")
+            trained = {k: state_dict[k] for k in trained}
+        trained = {k: v.detach().contiguous().cpu() for k, v in trained.items()}
         save_file(trained, str(save_directory / WEIGHTS), metadata={"format": "pt"})
 
     @classmethod
