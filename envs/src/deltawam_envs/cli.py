@@ -1,5 +1,6 @@
-"""``deltawam-envs list | eval | merge | demos | bench``: list tasks, evaluate a policy (or a share of it, ``--shard
-K/N``), merge shards, record expert demonstrations, and time the environments.
+"""``deltawam-envs list | eval | merge | demos | bench | lerobot-libero``: list tasks, evaluate a policy (or a share of
+it, ``--shard K/N``), merge shards, record expert demonstrations, time the environments, and give LeRobot's LIBERO
+env the initial states it loads.
 
 Every option is a field of the command's config (``deltawam_envs.configs``; ``--preset`` picks the starting values),
 e.g. ``deltawam-envs eval --tasks libero_spatial --policy random --trials 2 --workers 2 --out-dir runs/x``.
@@ -10,7 +11,7 @@ import sys
 
 from deltawam_common.commands import parse_lazy, run_command
 
-from .configs import DemosConfig, EvalRunConfig, ListConfig, MergeConfig
+from .configs import DemosConfig, EvalRunConfig, LeRobotLiberoConfig, ListConfig, MergeConfig
 
 COMMANDS = {  # command words -> (config module, config class, "module:function" run with the config)
     "list": ("deltawam_envs.configs", "ListConfig", "deltawam_envs.cli:list_tasks"),
@@ -18,6 +19,7 @@ COMMANDS = {  # command words -> (config module, config class, "module:function"
     "merge": ("deltawam_envs.configs", "MergeConfig", "deltawam_envs.cli:merge_shards"),
     "demos": ("deltawam_envs.configs", "DemosConfig", "deltawam_envs.cli:record_demos"),
     "bench": ("deltawam_envs.configs", "BenchConfig", "deltawam_envs.bench:bench"),
+    "lerobot-libero": ("deltawam_envs.configs", "LeRobotLiberoConfig", "deltawam_envs.cli:lerobot_libero"),
 }
 
 
@@ -50,6 +52,13 @@ def record_demos(config: DemosConfig) -> None:
     failed: list = []
     path = write_hdf5(config.out, expert_episodes(config.n, resolution=32, seed=config.seed, failed=failed))
     print(json.dumps({"path": str(path), "episodes": config.n, "failed_seeds": failed}))
+
+
+def lerobot_libero(config: LeRobotLiberoConfig) -> None:
+    from .libero_setup import write_lerobot_init_states
+
+    folder = write_lerobot_init_states(config.folder or None)
+    print(f"lerobot-eval --env.type=libero now loads them (LIBERO_CONFIG_PATH={folder})")
 
 
 def parse(argv: list[str]):

@@ -12,8 +12,15 @@ import gymnasium as gym
 import numpy as np
 
 VIEWS = ("agentview", "eye_in_hand")
+# What public LIBERO data calls the views (lerobot/libero, HuggingFaceVLA/libero: image, wrist_image; LeRobot's LIBERO
+# env: image, image2), and the width of LIBERO's own state there: state[:LIBERO_STATE_DIM].
+PUBLIC_VIEW_NAMES = {"image": "agentview", "wrist_image": "eye_in_hand", "image2": "eye_in_hand"}
+LIBERO_STATE_DIM = 8
 STATE_DIM = 9
 ACTION_DIM = 7
+STATE_NAMES = ("eef_x", "eef_y", "eef_z", "eef_axis_angle_x", "eef_axis_angle_y", "eef_axis_angle_z",
+               "gripper_finger_0", "gripper_finger_1", "gripper_opening")  # fmt: skip
+ACTION_NAMES = ("eef_dx", "eef_dy", "eef_dz", "eef_droll", "eef_dpitch", "eef_dyaw", "gripper")
 GRIPPER_OPEN, GRIPPER_CLOSED = -1.0, 1.0
 DEFAULT_RESOLUTION = 256
 

@@ -2,8 +2,11 @@
 naming convention, a training step on a generated dataset loaded with LeRobot's delta timestamps, select_action with
 queues that reset() clears, and save/load."""
 
+import dataclasses
 import json
+import shutil
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -196,3 +199,75 @@ def test_inference_precision_reaches_the_online_policies_and_bf16_weights_is_ref
     assert next(policy.model.dit.parameters()).dtype == torch.float32  # the weights training updates stay fp32
     with pytest.raises(ValueError, match="inference_precision"):
         tiny_config(inference_precision="bf16-weights")
+
+
+def test_a_saved_policy_stands_alone_and_pushes_everything_it_needs(dataset, tmp_path, monkeypatch):
+    """`--policy.world=FOLDER` takes the world's architecture and frozen parts from its pipeline.json; the saved
+    policy then loads and acts the same with the training folders gone, and `push_to_hub` uploads all of it."""
+    from deltawam.configuration_deltawam import WAMConfig
+    from deltawam.parts import random_tokenizer
+    from deltaworld.modeling_deltaworld import DeltaWorld
+    from deltaworld.pipeline import write_pipeline
+    from lerobot.configs.default import DatasetConfig
+    from lerobot.configs.train import TrainPipelineConfig
+
+    root, meta = dataset
+    wam = WAMConfig.tiny()
+    training = tmp_path / "training"
+    random_tokenizer(dataclasses.replace(wam, init_seed=5)).save_pretrained(training / "tokenizer")
+    torch.manual_seed(3)
+    DeltaWorld(wam.world_config).save_pretrained(training / "world")
+    write_pipeline(training / "world", wam.backbone, str(training / "tokenizer"), wam.text, wam.resolution)
+    world_weights = load_file(training / "world" / "model.safetensors")
+    tokenizer_weights = load_file(training / "tokenizer" / "model.safetensors")
+
+    config = tiny_config(world=str(training / "world"))
+    policy = make_policy(config, ds_meta=meta).eval()
+    assert policy.model.config.tokenizer == str(training / "tokenizer")
+    for k, v in world_weights.items():  # the world it starts from, not a random one
+        torch.testing.assert_close(policy.model.world.state_dict()[k], v, msg=k)
+    policy.save_pretrained(tmp_path / "ckpt")
+    shutil.rmtree(training)
+
+    frames = LeRobotDataset("local/synthetic", root=root)
+    saved = PreTrainedConfig.from_pretrained(tmp_path / "ckpt")
+    saved.pretrained_path = tmp_path / "ckpt"  # what lerobot-eval --policy.path does
+    for loaded in (make_policy(saved, ds_meta=meta), DeltaWAMPolicy.from_pretrained(tmp_path / "ckpt")):
+        for k, v in tokenizer_weights.items():
+            torch.testing.assert_close(loaded.model.tokenizer.state_dict()[k], v, msg=k)
+        for k, v in policy.model.trained_state().items():
+            torch.testing.assert_close(loaded.model.trained_state()[k], v, msg=k)
+        loaded.reset()
+        policy.reset()
+        torch.testing.assert_close(loaded.select_action(pre_obs(frames)), policy.select_action(pre_obs(frames)))
+
+    uploaded = {}
+
+    class Api:  # huggingface_hub's HfApi up to the network: what would be uploaded is kept
+        def create_repo(self, repo_id, **kw):
+            return type("Repo", (), {"repo_id": repo_id})()
+
+        def upload_folder(self, repo_id, folder_path, allow_patterns=None, ignore_patterns=None, **kw):
+            from huggingface_hub.utils import filter_repo_objects
+
+            files = [p.relative_to(folder_path).as_posix() for p in Path(folder_path).rglob("*") if p.is_file()]
+            for rel in filter_repo_objects(files, allow_patterns=allow_patterns, ignore_patterns=ignore_patterns):
+                (tmp_path / "uploaded" / rel).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy(Path(folder_path) / rel, tmp_path / "uploaded" / rel)
+            uploaded["repo"] = repo_id
+            return type("Commit", (), {"repo_url": type("Url", (), {"url": "offline"})()})()
+
+    monkeypatch.setattr("lerobot.policies.pretrained.HfApi", Api)
+    monkeypatch.setattr("huggingface_hub.repocard.RepoCard.validate", lambda *a, **kw: None)  # a Hub request too
+    policy.config.repo_id = "user/deltawam-test"
+    train_cfg = TrainPipelineConfig(dataset=DatasetConfig(repo_id="local/synthetic", root=str(root)),
+                                    policy=policy.config)  # fmt: skip
+    policy.push_model_to_hub(train_cfg)
+    assert uploaded["repo"] == "user/deltawam-test"
+    files = {p.relative_to(tmp_path / "uploaded").as_posix() for p in (tmp_path / "uploaded").rglob("*.*")}
+    assert {"config.json", "model.safetensors", "deltawam.json", "tokenizer/model.safetensors",
+            "tokenizer/config.json", "stats.json", "train_config.json"} <= files  # fmt: skip
+    pushed = DeltaWAMPolicy.from_pretrained(tmp_path / "uploaded")
+    pushed.reset()
+    policy.reset()
+    torch.testing.assert_close(pushed.select_action(pre_obs(frames)), policy.select_action(pre_obs(frames)))

@@ -32,10 +32,23 @@ class Checkpoints(PretrainedMixin):
         """config.json (resolved) + model.safetensors (DeltaWorld, DiT, gate, statistics), and stats.json +
         versions.json (+ tokenizer/ when the tokenizer has no hub id: random, or a local folder)."""
         super()._save_pretrained(save_directory)
+        self.save_companions(save_directory)
+
+    def save_companions(self, save_directory: Path) -> None:
+        """What a checkpoint keeps beside its config and weights, so that no training folder is needed to act:
+        stats.json, versions.json, and tokenizer/ when the tokenizer has no hub id (random, or a local folder)."""
         (save_directory / STATS_NAME).write_text(json.dumps(self.normalizer.stats(), indent=2) + "\n")
         (save_directory / VERSIONS_NAME).write_text(json.dumps(versions(), indent=2) + "\n")
-        if not self.config.tokenizer or Path(self.config.tokenizer).exists():  # no hub id: keep a copy
+        if self.tokenizer_is_local:  # no hub id to load it from elsewhere: keep a copy
             self.tokenizer.save_pretrained(save_directory / TOKENIZER_DIR)
+
+    @staticmethod
+    def saved_config(model_id: str, filename: str = CONFIG_NAME, **hub: Any) -> WAMConfig:
+        """The config a checkpoint was saved with (in `filename`), its tokenizer read from the checkpoint's own copy
+        if it kept one."""
+        config = WAMConfig.load(resolve_file(model_id, filename, **hub))
+        bundled = bundled_tokenizer(model_id, **hub)
+        return config if bundled is None else dataclasses.replace(config, tokenizer=bundled)
 
     def load_trained_state(self, state: Mapping[str, torch.Tensor], source: str) -> None:
         check_state_dict(self, state, source, expected=self.trained_state())
@@ -50,10 +63,7 @@ class Checkpoints(PretrainedMixin):
         trained weights' shapes as they are (e.g. backbone=BackboneConfig(...) pointing at a local copy)."""
         hub = dict(revision=revision, cache_dir=cache_dir, force_download=force_download,
                    local_files_only=local_files_only, token=token)  # fmt: skip
-        config = WAMConfig.load(resolve_file(model_id, CONFIG_NAME, **hub))
-        bundled = bundled_tokenizer(model_id, **hub)
-        if bundled is not None:
-            config = dataclasses.replace(config, tokenizer=bundled)
+        config = cls.saved_config(model_id, **hub)
         runtime = {k: overrides.pop(k) for k in list(overrides) if k in RUNTIME_FIELDS}
         if overrides:
             config = dataclasses.replace(config, **overrides)

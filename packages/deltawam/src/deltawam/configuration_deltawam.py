@@ -8,6 +8,7 @@ cameras, future steps, history length), so it can never disagree with what feeds
 
 import dataclasses
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Self
@@ -131,6 +132,16 @@ class WAMConfig:
     def dt(self) -> float:
         """Seconds between consecutive context (and future) frames."""
         return self.stride / self.fps
+
+    def at_fps(self, fps: float) -> Self:
+        """This policy on frames recorded at `fps`: the stride keeps the spacing `dt` in seconds (0.1 s is stride 2
+        at 20 Hz, stride 1 at 10 Hz), so DeltaWorld sees the time steps it was trained on. The action horizon, the
+        history and the query period stay counted in control steps, one per frame."""
+        frames = self.dt * fps
+        if fps <= 0 or round(frames) < 1 or not math.isclose(frames, round(frames), abs_tol=1e-6):
+            raise ValueError(f"at {fps:g} fps the context spacing of {self.dt:g} s is {frames:g} frames, not a whole "
+                             "number: set the stride (frames between context frames) yourself")  # fmt: skip
+        return dataclasses.replace(self, fps=float(fps), stride=round(frames))
 
     @property
     def has_text(self) -> bool:

@@ -24,7 +24,7 @@ import hashlib
 import json
 import math
 import zlib
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -49,6 +49,7 @@ class EvalConfig:
     task: tuple[str, ...] = ()  # task ids or names within each suite; empty: every task
     pro: ProPerturbation | None = None  # LIBERO-Pro perturbation of the suites (the paper reports "task")
     plus: PlusCategory | None = None  # LIBERO-Plus category (all suites of that category; needs LIBERO-Plus)
+    camera_map: dict[str, str] = field(default_factory=dict)  # checkpoint camera -> view, beyond public LIBERO's names
     perturbation: Literal["camera", "lighting", "robot_init"] | None = None  # the envs' built-in families
     severity: float = 0.5  # of `perturbation`, in [0, 1]
     object_state: bool = False  # builtin: the true object state appended to the state (`data record --object-state`)
@@ -122,6 +123,40 @@ def task_names(cfg: EvalConfig) -> list[str]:
     return [f"{s}:{t}" for s in suites for t in cfg.task] or suites
 
 
+def view_map(cameras: tuple[str, ...], given: dict[str, str]) -> dict[str, str]:
+    """Checkpoint camera -> simulator view: the simulator's own names, then `given`, then public LIBERO's names."""
+    from deltawam_envs.convention import PUBLIC_VIEW_NAMES, VIEWS
+
+    out, unknown = {}, []
+    for cam in cameras:
+        view = cam if cam in VIEWS else given.get(cam, PUBLIC_VIEW_NAMES.get(cam))
+        if view not in VIEWS:
+            unknown.append(cam)
+        out[cam] = view
+    if unknown:
+        raise ValueError(f"the checkpoint's cameras {unknown} are none of the simulator's views {VIEWS}: map them, "
+                         f"e.g. --camera-map {unknown[0]} agentview")  # fmt: skip
+    return out
+
+
+def check_widths(model_config: dict, object_state: bool) -> int:
+    """The checkpoint's state width, refused unless the simulator's state holds it: the full state, or LIBERO's own
+    first eight values (public LIBERO data); the action width must be the simulator's."""
+    from deltawam_envs.convention import ACTION_DIM, LIBERO_STATE_DIM
+    from deltawam_envs.pickplace import PickPlaceEnv
+
+    full = PickPlaceEnv.state_width(object_state)  # any task's without the object state (refused for LIBERO)
+    state_dim = int(model_config.get("state_dim", full))
+    if state_dim not in (full, LIBERO_STATE_DIM):
+        hint = " (it was trained with the object state: add --object-state)"
+        hint = hint if state_dim == PickPlaceEnv.state_width(True) and not object_state else ""
+        raise ValueError(f"the checkpoint's state_dim is {state_dim}, the simulator's is {full} (or LIBERO's "
+                         f"{LIBERO_STATE_DIM}){hint}")  # fmt: skip
+    if model_config.get("action_dim", ACTION_DIM) != ACTION_DIM:
+        raise ValueError(f"the checkpoint's action_dim is {model_config['action_dim']}, the simulator's {ACTION_DIM}")
+    return state_dim
+
+
 def checkpoint_identity(checkpoint: str) -> dict:
     """What identifies the weights a run used: the resolved config and the SHA-256 of model.safetensors."""
     config_path = resolve_file(checkpoint, CONFIG_NAME)
@@ -154,8 +189,10 @@ class CheckpointPolicy:
     in the process that runs the episodes; pickles as its settings only."""
 
     def __init__(self, checkpoint: str, device: str = "auto", seed: int = 0, threads: int = 0, precision: str = "fp32",
-                 compile: bool = False, **runtime):  # fmt: skip
+                 compile: bool = False, views: dict[str, str] | None = None, state_dim: int | None = None,
+                 **runtime):  # fmt: skip
         self.checkpoint, self.runtime = checkpoint, runtime
+        self.views, self.state_dim = views, state_dim  # checkpoint camera -> simulator view; state[:state_dim]
         self.device, self.seed, self.threads = device, seed, threads
         self.precision, self.compile = precision, compile
         self._policy = None
@@ -184,7 +221,18 @@ class CheckpointPolicy:
             state = np.asarray(observation["state"], dtype=np.float32).tobytes()
             self.policy.reset(self._instruction, seed=zlib.crc32(state + self._instruction.encode(), self.seed))
             self._seeded = True
-        return self.policy.act(observation)
+        return self.policy.act(self.adapt(observation))
+
+    def adapt(self, observation: dict) -> dict:
+        """The simulator's observation under the checkpoint's camera names and state width."""
+        if self.views is None and self.state_dim is None:
+            return observation
+        out = dict(observation)
+        for cam, view in (self.views or {}).items():
+            out[cam] = observation[view]
+        if self.state_dim is not None:
+            out["state"] = np.asarray(observation["state"])[: self.state_dim]
+        return out
 
 
 def _default_out_dir(cfg: EvalConfig, tasks: list[str], model_config: dict) -> str:
@@ -254,23 +302,14 @@ def evaluate(cfg: EvalConfig) -> dict:
         raise ValueError(f"--future-steps must be in 0..6, got {cfg.future_steps}")
     identity = checkpoint_identity(cfg.checkpoint)
     model_config = identity["config"]
-    cameras = tuple(model_config.get("cameras", ()))
-    from deltawam_envs.convention import ACTION_DIM, VIEWS
-    from deltawam_envs.pickplace import PickPlaceEnv
-
-    if cameras and not set(cameras) <= set(VIEWS):
-        raise ValueError(f"the checkpoint's cameras {cameras} are not the simulator's views {VIEWS}")
+    views = view_map(tuple(model_config.get("cameras", ())), cfg.camera_map)
     if cfg.object_state and cfg.env != "builtin":
         raise ValueError("--object-state is the built-in task's (LIBERO gives no object state here)")
-    state_dim = PickPlaceEnv.state_width(cfg.object_state)  # any task's without the object state (refused above)
-    for key, want in (("state_dim", state_dim), ("action_dim", ACTION_DIM)):
-        if key in model_config and model_config[key] != want:
-            hint = ""
-            if key == "state_dim" and model_config[key] == PickPlaceEnv.state_width(True) and not cfg.object_state:
-                hint = " (it was trained with the object state: add --object-state)"
-            raise ValueError(f"the checkpoint's {key} is {model_config[key]}, the simulator's is {want}{hint}")
-    if not math.isclose(float(model_config.get("fps", SIM_FPS)), SIM_FPS):
-        raise ValueError(f"the checkpoint runs at {model_config['fps']} Hz, the simulator at {SIM_FPS} Hz")
+    state_dim = check_widths(model_config, cfg.object_state)
+    fps = float(model_config.get("fps", SIM_FPS))
+    if not math.isclose(fps, SIM_FPS):  # public LIBERO data: 20 Hz control steps, labelled 10 fps
+        print(f"the checkpoint's frames were labelled {fps:g} fps; the simulator steps at {SIM_FPS:g} Hz, one frame "
+              "per step, as lerobot-eval runs it")  # fmt: skip
     trained = model_config.get("conditioning")
     if cfg.conditioning == "decoded_future_dino" and trained != "decoded_future_dino":
         raise ValueError(f"--conditioning decoded_future_dino needs a policy trained with it (this one: {trained})")
@@ -315,7 +354,8 @@ def evaluate(cfg: EvalConfig) -> dict:
         out_dir=str(out_dir),
     )
     runtime = {"conditioning": cfg.conditioning, "future_steps": cfg.future_steps, "execute": cfg.execute}
-    policy = CheckpointPolicy(cfg.checkpoint, cfg.device, cfg.seed, cfg.threads, cfg.precision, cfg.compile, **runtime)
+    policy = CheckpointPolicy(cfg.checkpoint, cfg.device, cfg.seed, cfg.threads, cfg.precision, cfg.compile,
+                              views=views, state_dim=state_dim, **runtime)  # fmt: skip
     if cfg.workers <= 0:
         policy.policy  # noqa: B018 (load here: a broken checkpoint fails now, not as one error per episode)
     summary = run_evaluation(policy, envs_cfg)

@@ -21,6 +21,7 @@ statistics; they are buffers, saved with the weights (and as stats.json).
 
 import dataclasses
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -53,6 +54,8 @@ class DeltaWAM(nn.Module, TrainingObjective, Checkpoints):
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(c.init_seed)
             self.backbone = DinoBackbone.from_config(c.backbone)
+            # a tokenizer without a hub id (random, or read from a folder) is copied into every checkpoint
+            self.tokenizer_is_local = not c.tokenizer or Path(c.tokenizer).expanduser().exists()
             if c.tokenizer:
                 self.tokenizer = load_tokenizer(c.tokenizer)
                 self.config = c = dataclasses.replace(c, tokenizer_config=self.tokenizer.config)

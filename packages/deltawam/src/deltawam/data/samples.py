@@ -41,6 +41,32 @@ def check_dataset(meta, layout: SampleLayout) -> None:
         raise ValueError(f"dataset {meta.root} runs at {meta.fps} fps, the policy at {layout.fps}: set its fps")
 
 
+def match_dataset(config, meta):
+    """`config` (a `WAMConfig`) fitted to a dataset as users have it: its frame rate (the stride keeping the context
+    spacing in seconds, `WAMConfig.at_fps`), its cameras where the config's are not all in it (the dataset's, in its
+    order, when there are as many), its state and action widths. What changed is printed."""
+    import dataclasses
+
+    changes = {}
+    cameras = [k.removeprefix("observation.images.") for k in meta.camera_keys]
+    if not set(config.cameras) <= set(cameras) and len(cameras) == len(config.cameras):
+        changes["cameras"] = tuple(cameras)
+    for field, key in (("state_dim", "observation.state"), ("action_dim", "action")):
+        if key in meta.features and tuple(meta.features[key]["shape"]) != (getattr(config, field),):
+            changes[field] = int(meta.features[key]["shape"][0])
+    if "action_dim" in changes:
+        keep = tuple(d for d in config.gripper_dims if -changes["action_dim"] <= d < changes["action_dim"])
+        changes["gripper_dims"] = keep
+    out = dataclasses.replace(config, **changes)
+    if abs(float(meta.fps) - config.fps) > 1e-6:
+        out = out.at_fps(float(meta.fps))
+        changes |= {"fps": out.fps, "stride": out.stride}
+    said = ", ".join(f"{k} {getattr(config, k)} -> {v}" for k, v in changes.items() if k != "gripper_dims")
+    if said:
+        print(f"model fitted to {meta.root}: {said}")
+    return out
+
+
 def clamped(positions: np.ndarray, length: int) -> tuple[np.ndarray, np.ndarray]:
     """Positions within an episode of `length` frames, clamped to its edges, and the padding flags (LeRobot's rule)."""
     return np.clip(positions, 0, length - 1), (positions < 0) | (positions >= length)

@@ -40,13 +40,19 @@ def synthetic_episode(length: int, resolution: int, cameras: list[str], seed: in
 
 def write_synthetic_dataset(root: str | Path, episodes: int = 3, length: int = 30, resolution: int = 64,
                             cameras: tuple[str, ...] = ("agentview", "eye_in_hand"), fps: int = 20,
-                            seed: int = 0) -> Path:  # fmt: skip
+                            seed: int = 0, state_dim: int = 9) -> Path:  # fmt: skip
     """`episodes` episodes of `length` frames (lengths vary by up to 20% per episode) at `fps`."""
     settings = {"synthetic": True, "resolution": resolution, "cameras": list(cameras), "seed": seed}
     with EpisodeWriter(root, fps, settings, commit_every=max(1, episodes)) as writer:
         for e in range(episodes):
             n = max(2, int(length * (1 - 0.2 * (e % 3) / 2)))
-            writer.add(
-                f"synthetic {seed + e}", synthetic_episode(n, resolution, list(cameras), seed + e), list(cameras)
-            )
+            steps = synthetic_episode(n, resolution, list(cameras), seed + e, state_dim=state_dim)
+            writer.add(f"synthetic {seed + e}", steps, list(cameras))
     return Path(root)
+
+
+def write_public_libero_layout(root: str | Path, episodes: int = 2, length: int = 30, seed: int = 0) -> Path:
+    """A generated dataset in the layout of the public LIBERO sets (lerobot/libero, HuggingFaceVLA/libero): cameras
+    `image` and `wrist_image` at 256 x 256, an 8-d state, 7-d actions, 10 fps."""
+    return write_synthetic_dataset(root, episodes, length, resolution=256, cameras=("image", "wrist_image"), fps=10,
+                                   seed=seed, state_dim=8)  # fmt: skip

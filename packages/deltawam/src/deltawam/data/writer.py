@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 from deltawam_common.files import atomic_write
+from deltawam_envs.convention import ACTION_NAMES, STATE_NAMES
 
 JOURNAL_DIR = ".deltawam"
 JOURNAL = "journal.json"
@@ -42,9 +43,21 @@ def features_of(observation: dict, action: np.ndarray, cameras: list[str], use_v
         out[f"observation.images.{c}"] = {"dtype": "video" if use_videos else "image", "shape": tuple(image.shape),
                                           "names": IMAGE_NAMES}  # fmt: skip
     s, a = np.asarray(observation["state"]).shape, np.asarray(action).shape
-    out["observation.state"] = {"dtype": "float32", "shape": s, "names": [f"state_{i}" for i in range(s[0])]}
-    out["action"] = {"dtype": "float32", "shape": a, "names": [f"action_{i}" for i in range(a[0])]}
+    out["observation.state"] = {
+        "dtype": "float32",
+        "shape": s,
+        "names": value_names(s[0], STATE_NAMES, "state", "object_state"),
+    }
+    out["action"] = {"dtype": "float32", "shape": a, "names": value_names(a[0], ACTION_NAMES, "action")}
     return out
+
+
+def value_names(width: int, known: tuple[str, ...], prefix: str, extra: str | None = None) -> list[str]:
+    """The convention's names of a vector's values, then `extra`_0.. for values past them (the built-in task's
+    object state); a vector shorter than the convention's is of another layout: `prefix`_0.."""
+    if width < len(known):
+        return [f"{prefix}_{i}" for i in range(width)]
+    return [*known, *(f"{extra or prefix}_{i}" for i in range(width - len(known)))]
 
 
 def frame_of(observation: dict, action: np.ndarray, instruction: str, cameras: list[str]) -> dict:

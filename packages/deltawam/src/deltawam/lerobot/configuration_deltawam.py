@@ -1,7 +1,10 @@
 """`DeltaWAMConfig`: the LeRobot policy config of type `deltawam` (`--policy.type=deltawam`).
 
 It names a `WAMConfig` preset and the fields that matter to override; `wam_config()` builds the `WAMConfig` the
-policy runs (cameras, state and action widths from the dataset's features). The delta indices follow the training
+policy runs: cameras, state and action widths from the dataset's features, a trained `world` folder's architecture and
+frozen parts from its pipeline.json, and `fps` for data recorded at another rate than the preset's 20 Hz (the stride
+then keeps the context spacing in seconds: `--policy.fps=10` gives stride 1). A saved policy is rebuilt from the
+`WAMConfig` it saved, not from these fields, so it loads wherever its training folders are not. The delta indices follow the training
 sample layout of `deltawam.data` (frames -6..+12 at stride 2, actions -8..15), so `lerobot-train` loads exactly what
 `DeltaWAM.loss` needs. Normalisation is IDENTITY in LeRobot's processors: the policy normalises inside (state mean/std,
 actions min-max from the dataset statistics it is built with, saved with its weights), the same way in and outside
@@ -10,6 +13,7 @@ LeRobot, so nothing is ever normalised twice.
 
 import dataclasses
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamWConfig
@@ -17,6 +21,7 @@ from lerobot.optim.schedulers import ConstantWithWarmupSchedulerConfig
 
 from deltawam.configuration_deltawam import WAMConfig
 from deltawam.data.layout import IMAGE_PREFIX, SampleLayout
+from deltawam.parts import config_from_world
 
 PRESETS = ("paper", "paper_offline", "tiny")
 
@@ -32,8 +37,9 @@ class DeltaWAMConfig(PreTrainedConfig):
     tokenizer: str | None = None  # DeltaTok: folder, official .bin or hub id
     world: str | None = None  # DeltaWorld to start from (a stage-1 folder, or official weights)
     text_model: str | None = None  # frozen text encoder ("" = no language)
+    fps: float | None = None  # the dataset's frame rate (the stride then keeps the preset's spacing in seconds)
     context: int | None = None
-    stride: int | None = None
+    stride: int | None = None  # frames between context frames
     max_future_steps: int | None = None  # the trained lookahead L (DiT memory slots)
     future_steps: int | None = None  # future steps fed at inference (0..max_future_steps)
     conditioning: str | None = None  # delta_tokens | current_dino | decoded_future_dino
@@ -76,7 +82,13 @@ class DeltaWAMConfig(PreTrainedConfig):
         return [k.removeprefix(IMAGE_PREFIX) for k in (self.input_features or {}) if k.startswith(IMAGE_PREFIX)]
 
     def wam_config(self) -> WAMConfig:
+        """The preset, then the trained world's folder (its architecture and the frozen parts its pipeline.json
+        names), then the fps, then every other override given."""
         base = getattr(WAMConfig, self.preset)()
+        if self.world is not None and Path(self.world).is_dir():
+            base = config_from_world(base, self.world)
+        if self.fps is not None:
+            base = base.at_fps(self.fps)
         changes = {}
         simple = {"resolution": "resolution", "tokenizer": "tokenizer", "world": "world", "context": "context",
                   "stride": "stride", "max_future_steps": "max_future_steps", "future_steps": "future_steps",
@@ -101,6 +113,12 @@ class DeltaWAMConfig(PreTrainedConfig):
             dims = tuple(d for d in base.gripper_dims if -changes["action_dim"] <= d < changes["action_dim"])
             changes["gripper_dims"] = dims
         return dataclasses.replace(base, **changes)
+
+    def runtime_overrides(self) -> dict:
+        """The test-time settings this config gives (`WAMConfig` names), which a saved policy takes over its own."""
+        names = {"conditioning": "conditioning", "future_steps": "future_steps", "n_action_steps": "execute",
+                 "flow_steps": "flow_steps"}  # fmt: skip
+        return {theirs: getattr(self, ours) for ours, theirs in names.items() if getattr(self, ours) is not None}
 
     @property
     def layout(self) -> SampleLayout:

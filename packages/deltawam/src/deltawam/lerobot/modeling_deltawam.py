@@ -12,6 +12,8 @@
   their sources in the config.
 """
 
+from pathlib import Path
+
 import numpy as np
 import torch
 from deltawam_common.files import load_safetensors
@@ -26,6 +28,7 @@ from deltawam.processing import fit_resolution
 
 WEIGHTS = "model.safetensors"
 PREFIX = "model."
+WAM_CONFIG = "deltawam.json"  # the resolved WAMConfig beside LeRobot's config.json
 
 
 class DeltaWAMPolicy(PreTrainedPolicy):
@@ -36,16 +39,33 @@ class DeltaWAMPolicy(PreTrainedPolicy):
         super().__init__(config)
         config.validate_features()
         config.cameras = config.feature_cameras()  # saved resolved: the view order is part of the trained policy
-        wam = config.wam_config()
+        if config.pretrained_path:  # a saved policy: what it is comes from its own folder, not the training folders
+            wam = DeltaWAM.saved_config(str(config.pretrained_path), WAM_CONFIG, revision=config.pretrained_revision)
+        else:
+            wam = config.wam_config()
         if dataset_meta is not None and abs(float(dataset_meta.fps) - wam.fps) > 1e-6:
-            raise ValueError(f"the dataset runs at {dataset_meta.fps} fps, the policy at {wam.fps}: strides are "
-                             "counted in control steps, so they must agree")  # fmt: skip
-        self.model = DeltaWAM(wam)
+            raise ValueError(f"the dataset runs at {dataset_meta.fps:g} fps, the policy at {wam.fps:g}: set "
+                             f"--policy.fps={dataset_meta.fps:g} (LeRobot turns the frame offsets into times before "
+                             "it builds the policy, so the policy cannot follow the dataset by itself)")  # fmt: skip
+        self.model = DeltaWAM(wam, load_world=not config.pretrained_path)
         self.model.set_stage("policy")
+        if config.pretrained_path and (runtime := config.runtime_overrides()):
+            self.model.configure(**runtime)
         if dataset_stats is not None:
             self.model.set_stats(dataset_stats)
         self.layout = SampleLayout.of(self.model.config)
         self._online: list[OnlinePolicy] = []
+
+    @classmethod
+    def from_pretrained(cls, pretrained_name_or_path, *, config: DeltaWAMConfig | None = None, **kwargs):
+        """LeRobot's loading, with `config.pretrained_path` naming the checkpoint, which `__init__` reads (LeRobot's
+        own commands set it; a direct call does not)."""
+        hub = {k: kwargs[k] for k in ("force_download", "token", "cache_dir", "local_files_only", "revision")
+               if k in kwargs}  # fmt: skip
+        config = config or DeltaWAMConfig.from_pretrained(pretrained_name_or_path, **hub)
+        config.pretrained_path = config.pretrained_path or pretrained_name_or_path
+        config.pretrained_revision = config.pretrained_revision or hub.get("revision")
+        return super().from_pretrained(pretrained_name_or_path, config=config, **kwargs)
 
     # -- training ----------------------------------------------------------------------------------------------------
     def get_optim_params(self) -> list[torch.nn.Parameter]:
@@ -118,7 +138,10 @@ class DeltaWAMPolicy(PreTrainedPolicy):
 
     # -- persistence ---------------------------------------------------------------------------------------------
     def _save_pretrained(self, save_directory, state_dict=None) -> None:
-        """The trained parts, from `state_dict` when one is given (LeRobot gathers it under FSDP), else the module's."""
+        """LeRobot's config, the trained parts (from `state_dict` when one is given: LeRobot gathers it under FSDP),
+        and what acting needs beyond them: the resolved `WAMConfig` (the world's architecture, the frozen parts'
+        sources) and the companions `DeltaWAM` checkpoints keep (the tokenizer when it has no hub id)."""
+        save_directory = Path(save_directory)
         self.config._save_pretrained(save_directory)
         trained = {PREFIX + k: v for k, v in self.model.trained_state().items()}
         if state_dict is not None:
@@ -127,6 +150,8 @@ class DeltaWAMPolicy(PreTrainedPolicy):
             trained = {k: state_dict[k] for k in trained}
         trained = {k: v.detach().contiguous().cpu() for k, v in trained.items()}
         save_file(trained, str(save_directory / WEIGHTS), metadata={"format": "pt"})
+        self.model.config.save(save_directory / WAM_CONFIG)
+        self.model.save_companions(save_directory)
 
     @classmethod
     def _load_as_safetensor(cls, model: "DeltaWAMPolicy", model_file: str, map_location: str, strict: bool):

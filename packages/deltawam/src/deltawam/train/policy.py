@@ -23,7 +23,7 @@ from deltawam.configs import PolicyStageConfig
 from deltawam.configuration_deltawam import WAMConfig
 from deltawam.data.cache import cache_for
 from deltawam.data.layout import SampleLayout
-from deltawam.data.samples import PolicySamples, open_metadata, policy_stats
+from deltawam.data.samples import PolicySamples, match_dataset, open_metadata, policy_stats
 from deltawam.modeling_deltawam import DeltaWAM
 from deltawam.parts import config_from_world
 
@@ -104,6 +104,7 @@ def train(config: PolicyStageConfig) -> Path:
     """Returns the folder of the trained policy (`<out>/model`)."""
     if not config.sources:
         raise ValueError("no data: set --sources to one or more LeRobot datasets")
+    config = dataclasses.replace(config, model=match_dataset(config.model, open_metadata(config.sources[0])))
     procs = begin_run(config)
     model = build_model(config).to(procs.device)
     model.set_stage("policy")

@@ -17,6 +17,7 @@ from deltaworld.train import train as deltaworld_train
 
 from deltawam.configs import WorldStageConfig
 from deltawam.configuration_deltawam import TINY_TEXT
+from deltawam.data.samples import match_dataset, open_metadata
 from deltawam.parts import random_tokenizer, tiny_text_folder
 
 
@@ -78,4 +79,5 @@ def train(config: WorldStageConfig) -> Path:
     """Returns the trained DeltaWorld folder (`<out>/model`, with pipeline.json)."""
     if not config.sources:
         raise ValueError("no data: set --sources to one or more LeRobot datasets")
+    config = dataclasses.replace(config, model=match_dataset(config.model, open_metadata(config.sources[0])))
     return deltaworld_train(finetune_config(config))
