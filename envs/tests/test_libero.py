@@ -106,6 +106,38 @@ def test_libero_task_steps_renders_upright_and_validates_actions(spatial):
     assert d_agent > 5 and d_agent > 3 * d_wrist
 
 
+@pytest.mark.slow
+def test_libero_plus_families_offline_on_a_libero_scene(spatial):
+    """~25 s: one LIBERO reset (model rebuild) per family."""
+
+    def reset(perturbation):
+        spatial.config.perturbation = perturbation
+        try:
+            obs, info = spatial.reset(seed=7, options={"init_state": 0})
+        finally:
+            spatial.config.perturbation = None
+        model, data = spatial.mj_model_data()
+        objects = np.array([data.qpos[a : a + 2] for a in spatial.layout_space().qpos])
+        return obs, info["instruction"], spatial.get_state(), objects
+
+    clean, instruction, state, objects = reset(None)
+    zero = reset(Perturbation("layout", 0.0))
+    assert all(np.array_equal(zero[0][v], clean[v]) for v in ("agentview", "eye_in_hand"))  # severity 0: clean images
+    np.testing.assert_array_equal(zero[2], state)
+    said = reset(Perturbation("language", 1.0))
+    assert said[1] != instruction and said[0]["instruction"] == said[1] and "black" in said[1]
+    np.testing.assert_array_equal(said[2], state)  # only the words change
+    assert reset(None)[1] == instruction  # and the next clean episode has the task's own instruction again
+    recoloured = reset(Perturbation("background", 1.0))[0]
+    assert np.abs(recoloured["agentview"].astype(float) - clean["agentview"]).mean() > 10
+    noisy = reset(Perturbation("noise", 1.0))[0]
+    assert np.abs(noisy["agentview"].astype(float) - clean["agentview"]).mean() > 5
+    np.testing.assert_array_equal(noisy["eye_in_hand"], clean["eye_in_hand"])
+    moved = reset(Perturbation("layout", 1.0))[3]
+    shift = np.linalg.norm(moved - objects, axis=1)
+    assert shift.max() == pytest.approx(0.10, abs=1e-6) and np.all((shift < 1e-9) | (np.abs(shift - 0.10) < 1e-6))
+
+
 def test_object_state_is_refused_where_the_task_has_none():
     with pytest.raises(ValueError, match="no object state"):
         LiberoEnv("libero_spatial", 0, EnvConfig(resolution=128, object_state=True))

@@ -6,7 +6,7 @@ import pytest
 from deltawam_envs.base import EnvConfig
 from deltawam_envs.convention import ActionError
 from deltawam_envs.expert import PickPlaceExpert
-from deltawam_envs.perturb import Perturbation
+from deltawam_envs.perturb import FAMILIES, Perturbation
 from deltawam_envs.pickplace import OBJECT_STATE, PickPlaceEnv
 from deltawam_envs.pickplace_scene import BLOCK_HALF, PAD_COLORS
 from deltawam_envs.policies import RandomPolicy
@@ -223,3 +223,129 @@ def test_the_exploring_expert_mixes_random_segments_into_the_expert_and_keeps_ev
     assert not any(e.success for e in episodes)  # failures are kept: renders, not demonstrations
     again = next(exploring_episodes(1, resolution=32, seed=40, random_prob=1.0))
     assert np.array_equal(again.actions, episodes[0].actions)  # a pure function of the seed
+
+
+def _episode(perturbation, seed=11, steps=3):
+    """The observations of a reset and `steps` fixed actions under `perturbation`, and the block's position."""
+    e = PickPlaceEnv(EnvConfig(resolution=64, perturbation=perturbation))
+    try:
+        obs, info = e.reset(seed=seed)
+        frames = [obs] + [e.step([0.5, -0.3, -0.2, 0, 0, 0.4, -1])[0] for _ in range(steps)]
+        return frames, info["instruction"], e.block_pos()
+    finally:
+        e.close()
+
+
+def _same(a, b) -> bool:
+    return all(np.array_equal(x[k], y[k]) for x, y in zip(a, b, strict=True) for k in x)
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_every_family_is_clean_at_severity_zero_reproducible_and_changes_the_episode(family):
+    clean, clean_instruction, clean_block = _episode(None)
+    zero, zero_instruction, _ = _episode(Perturbation(family, 0.0))
+    assert _same(zero, clean) and zero_instruction == clean_instruction  # severity 0: the clean episode, bit for bit
+    strong, instruction, block = _episode(Perturbation(family, 0.8))
+    again, instruction_again, _ = _episode(Perturbation(family, 0.8))
+    assert _same(strong, again) and instruction == instruction_again  # the draw is a function of (seed, family)
+    changed = instruction != clean_instruction or not _same(strong, clean) or not np.allclose(block, clean_block)
+    assert changed
+
+
+def test_language_rewrites_the_instruction_and_leaves_the_task_alone():
+    for seed in range(5):
+        _, clean, _ = _episode(None, seed=seed, steps=0)
+        _, rewritten, _ = _episode(Perturbation("language", 1.0), seed=seed, steps=0)
+        colour = next(c for c in PAD_COLORS if c in clean)
+        assert rewritten != clean and colour in rewritten and "yellow" in rewritten  # the same block, the same pad
+    expert = PickPlaceExpert()
+    for perturbation in (None, Perturbation("language", 1.0)):
+        env = PickPlaceEnv(EnvConfig(resolution=32, perturbation=perturbation))
+        obs, info = env.reset(seed=5)
+        assert obs["instruction"] == info["instruction"] == env.instruction  # what evaluate hands the policy
+        expert.bind(env)
+        expert.reset(obs["instruction"])
+        done = False
+        while not done:
+            obs, _, terminated, truncated, step_info = env.step(expert.act(obs))
+            done = terminated or truncated
+        if perturbation is None:
+            clean_end = (step_info["success"], env.steps, env.block_pos())
+        else:
+            assert (step_info["success"], env.steps) == clean_end[:2] and clean_end[0]
+            np.testing.assert_array_equal(env.block_pos(), clean_end[2])  # the physics never saw the rewrite
+        env.close()
+
+
+def test_language_rewrites_grow_with_severity():
+    from deltawam_envs.instructions import CONTEXT, rewrite
+
+    text = "put the yellow block on the green pad"
+    draw = lambda s: rewrite(text, s, np.random.default_rng(3))
+    assert draw(0.0) == text
+    contexts = [sum(c in draw(s) for c in CONTEXT) for s in (0.2, 0.5, 1.0)]
+    assert contexts == [0, 1, 2]
+    words = draw(1.0).split()
+    assert "block" not in words and "pad" not in words and "yellow" in words and "green" in words
+
+
+def test_noise_corrupts_the_agentview_more_with_severity_and_only_what_the_policy_sees():
+    from deltawam_envs.corruptions import KINDS, corrupt
+
+    env = PickPlaceEnv(EnvConfig(resolution=64, perturbation=Perturbation("noise", 0.6)))
+    try:
+        (clean, *_), _, _ = _episode(None, seed=3, steps=0)
+        obs, _ = env.reset(seed=3)
+        assert np.abs(obs["agentview"].astype(float) - clean["agentview"]).mean() > 1
+        np.testing.assert_array_equal(obs["eye_in_hand"], clean["eye_in_hand"])  # LIBERO-Plus corrupts agentview only
+        np.testing.assert_array_equal(obs["state"], clean["state"])
+        np.testing.assert_array_equal(env.rerender()["agentview"], clean["agentview"])  # the clean render stays
+        image = clean["agentview"]
+        for kind in KINDS:
+            diff = [np.abs(corrupt(image, kind, s, np.random.default_rng(0)).astype(float) - image).mean()
+                    for s in (0.0, 0.3, 1.0)]  # fmt: skip
+            assert diff[0] == 0 < diff[1] < diff[2], kind
+        fogs = [corrupt(image, "fog", 0.5, np.random.default_rng(step)) for step in (1, 2)]
+        assert not np.array_equal(*fogs)  # a new fog each step
+    finally:
+        env.close()
+
+
+def test_background_recolours_the_floor_and_table_not_the_task_objects_and_restores_each_reset():
+    from deltawam_envs.pickplace import SEGMENTS
+
+    env = PickPlaceEnv(EnvConfig(resolution=64, perturbation=Perturbation("background", 1.0)))
+    try:
+        (clean, *_), _, _ = _episode(None, seed=3, steps=0)
+        obs, _ = env.reset(seed=3)
+        seg = env.segment("agentview")
+        background = seg == SEGMENTS.index("background")  # the floor and the table
+        diff = np.abs(obs["agentview"].astype(float) - clean["agentview"]).sum(-1)
+        assert diff[background].mean() > 30 and diff[~background].max() == 0  # block, pads and gripper untouched
+        env.reset(seed=4)
+        again, _ = env.reset(seed=3)
+        np.testing.assert_array_equal(again["agentview"], obs["agentview"])  # from the clean colours, every reset
+    finally:
+        env.close()
+
+
+def test_layout_moves_the_block_clear_of_the_pads_and_the_expert_still_succeeds():
+    from deltawam_envs.pickplace import WORKSPACE
+
+    expert = PickPlaceExpert()
+    for seed in range(4):
+        _, _, clean = _episode(None, seed=seed, steps=0)
+        env = PickPlaceEnv(EnvConfig(resolution=32, perturbation=Perturbation("layout", 0.5)))
+        obs, _ = env.reset(seed=seed)
+        block = env.block_pos()
+        assert np.linalg.norm(block[:2] - clean[:2]) == pytest.approx(0.05, abs=0.003)  # severity x 10 cm
+        assert np.all(np.abs(block[:2]) <= WORKSPACE + 1e-6)
+        assert np.linalg.norm(env.layout.pads - block[:2], axis=1).min() > 0.09  # on no pad
+        expert.bind(env)
+        expert.reset(obs["instruction"])
+        done = False
+        while not done:
+            obs, _, terminated, truncated, info = env.step(expert.act(obs))
+            done = terminated or truncated
+        assert info["success"], f"seed {seed}"
+        env.close()

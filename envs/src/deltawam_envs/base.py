@@ -28,6 +28,7 @@ class EnvConfig:
     policies that cannot see well enough); only tasks with `object_state_dim > 0` have one"""
 
 
+BACKGROUND_BODIES = ("table", "floor")  # besides the world body's own geoms: LIBERO's table arena and floor scenes
 NOOP = np.array([0, 0, 0, 0, 0, 0, GRIPPER_OPEN], dtype=np.float64)
 
 
@@ -51,6 +52,7 @@ class DeltaWAMEnv(gym.Env):
         self.action_space = action_space()
         self.steps = 0
         self._last_obs = None
+        self._seed: int | None = None  # of the episode: the noise family's draws depend on it
         self.clean_model_values: dict | None = None  # what every perturbation starts from (perturb.py fills it once)
 
     @classmethod
@@ -61,12 +63,13 @@ class DeltaWAMEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         self._reset_sim(seed, options or {})
+        self._seed = seed
         if self.config.perturbation is not None:
             self.config.perturbation.apply(self, seed)
         for _ in range(self.config.settle_steps):
             self._physics_step(NOOP)
         self.steps = 0
-        self._last_obs = self._observe()
+        self._last_obs = self._observation()
         return self._last_obs, {"success": False, "instruction": self.instruction}
 
     def step(self, action):
@@ -74,9 +77,15 @@ class DeltaWAMEnv(gym.Env):
         self._physics_step(a)
         self.steps += 1
         success = self._success()
-        self._last_obs = self._observe()
+        self._last_obs = self._observation()
         truncated = self.steps >= self.max_steps and not success
         return self._last_obs, float(success), success, truncated, {"success": success}
+
+    def _observation(self) -> dict:
+        """What the policy sees: the clean render of `_observe()`, through the perturbation (``noise`` corrupts it)."""
+        obs = self._observe()
+        p = self.config.perturbation
+        return obs if p is None else p.observe(obs, self._seed, self.steps)
 
     def render(self):
         return np.concatenate([self._last_obs[v] for v in VIEWS], axis=1)
@@ -88,8 +97,19 @@ class DeltaWAMEnv(gym.Env):
     def robot_joint_qpos_indices(self) -> np.ndarray:
         raise NotImplementedError
 
+    def background_geoms(self) -> np.ndarray:
+        """The geoms of the floor, walls and table, which the ``background`` family recolours: the world body's own
+        and those of the `BACKGROUND_BODIES`."""
+        model, _ = self.mj_model_data()
+        bodies = [0, *(b for b in range(model.nbody) if model.body(b).name in BACKGROUND_BODIES)]
+        return np.flatnonzero(np.isin(model.geom_bodyid, bodies))
+
+    def layout_space(self):
+        """The `perturb.LayoutSpace` of the task: its free objects and where the ``layout`` family may move them."""
+        raise NotImplementedError
+
     def rerender(self) -> dict:
-        """Render both views of the current state again (what a step spends on rendering)."""
+        """Render both views of the current state again, unperturbed (what a step spends on rendering)."""
         return self._observe()
 
     def after_state_edit(self):

@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 from .base import EnvConfig
 from .episode import EpisodeRunner, EpisodeSpec
-from .perturb import Perturbation
+from .perturb import Family, Perturbation
 from .registry import resolve_tasks
 from .results import append_record, format_table, latest_by_key, read_records, summarize
 from .versions import versions
@@ -40,8 +40,8 @@ class EvalConfig:
     resolution: int = 256
     max_steps: int | None = None  # None: each suite's standard limit
     settle_steps: int = 10
-    perturbation: str | None = None  # camera | lighting | robot_init
-    severity: float = 0.5
+    perturbation: Family | None = None  # a built-in family (LIBERO-Plus's seven dimensions, offline; perturb.py)
+    severity: float = 0.5  # of `perturbation`, in [0, 1] (0: the clean scene)
     object_state: bool = False  # the built-in task's true object state appended to "state" (EnvConfig.object_state)
     timeout_s: float = 900.0  # per episode, including a fresh worker's start-up and environment creation
     videos_per_task: int = 1

@@ -6,10 +6,12 @@ import io
 import numpy as np
 
 from ._gl import gl_error
-from .base import DeltaWAMEnv, EnvConfig
+from ._mujoco import mujoco
+from .base import BACKGROUND_BODIES, DeltaWAMEnv, EnvConfig
 from .convention import make_state, rotate_upright
 from .libero_setup import libero_modules
 from .libero_suites import LiberoTask, get_task
+from .perturb import LAYOUT_SHIFT, LayoutSpace
 
 CAMERAS = {"agentview": "agentview", "eye_in_hand": "robot0_eye_in_hand"}
 
@@ -53,6 +55,7 @@ class LiberoEnv(DeltaWAMEnv):
             self._env.seed(int(seed))
         self._raw = self._env.reset()
         self._done = False
+        self.instruction = self.task.instruction  # the language family rewrites it per episode
         if "state" in options:
             self._raw = self._env.set_init_state(np.asarray(options["state"]))
         elif self._states is not None:
@@ -88,12 +91,65 @@ class LiberoEnv(DeltaWAMEnv):
     def robot_joint_qpos_indices(self) -> np.ndarray:
         return np.asarray(self._env.env.robots[0]._ref_joint_pos_indexes)
 
+    def layout_space(self) -> LayoutSpace:
+        """The task's free objects move; the fixtures (cabinets, stoves, ...) are obstacles. Centres stay within the
+        box around the objects' clean positions widened by half the largest shift, and on the table top if there is
+        one (LIBERO's floor scenes have none). Footprints: the circles around each body's geoms' bounding spheres."""
+        model, data = self.mj_model_data()
+        free = np.flatnonzero(model.jnt_type == mujoco.mjtJoint.mjJNT_FREE)
+        objects = model.jnt_bodyid[free]
+        xy = data.xpos[objects, :2]
+        low, high = xy.min(axis=0) - LAYOUT_SHIFT / 2, xy.max(axis=0) + LAYOUT_SHIFT / 2
+        top = self._table_top(margin=0.03)
+        if top is not None:
+            low, high = np.maximum(low, top[0]), np.minimum(high, top[1])
+        fixtures = self._fixtures()
+        return LayoutSpace(list(model.jnt_qposadr[free]), list(model.jnt_dofadr[free]), self._footprints(objects),
+                           data.xpos[fixtures, :2].reshape(-1, 2), self._footprints(fixtures), low, high)  # fmt: skip
+
+    def _table_top(self, margin: float):
+        """(low, high) xy corners of the table's top box shrunk by `margin`, or None without a "table" body."""
+        model, data = self.mj_model_data()
+        tables = [b for b in range(model.nbody) if model.body(b).name == "table"]
+        if not tables:
+            return None
+        boxes = [
+            g for g in np.flatnonzero(model.geom_bodyid == tables[0]) if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX
+        ]
+        half = max((model.geom_size[g, :2] for g in boxes), key=np.prod)
+        centre = data.xpos[tables[0], :2]
+        return centre - half + margin, centre + half - margin
+
+    def _fixtures(self) -> list[int]:
+        """The scene's fixed bodies other than the robot, table and floor: cabinets, stoves, racks, ..."""
+        model, _ = self.mj_model_data()
+        robot = {model.body_rootid[b] for b in range(model.nbody) if model.body(b).name.startswith("robot")}
+        return [b for b in range(1, model.nbody) if model.body_parentid[b] == 0 and model.body_jntnum[b] == 0
+                and b not in robot and model.body(b).name not in BACKGROUND_BODIES]  # fmt: skip
+
+    def _footprints(self, bodies) -> np.ndarray:
+        model, data = self.mj_model_data()
+        geom_root = model.body_rootid[model.geom_bodyid]
+        out = []
+        for b in bodies:
+            g = np.flatnonzero(geom_root == b)
+            reach = np.linalg.norm(data.geom_xpos[g, :2] - data.xpos[b, :2], axis=1) + model.geom_rbound[g]
+            out.append(reach.max(initial=0.0))
+        return np.array(out)
+
     def after_state_edit(self):
         self._env.env.sim.forward()
         self.rerender()
 
     def rerender(self) -> dict:
-        self._raw = self._env.env._get_observations(force_update=True)  # updates (renders) every observable once
+        # A forced update renders every observable once, but also advances each observable's sampling clock by a
+        # physics step and marks its period sampled: restored, so that the steps after it sample (render) at the
+        # same physics steps as without it, and a perturbation of severity 0 gives the clean images exactly.
+        observables = list(self._env.env._observables.values())
+        clocks = [(o._time_since_last_sample, o._sampled) for o in observables]
+        self._raw = self._env.env._get_observations(force_update=True)
+        for o, (elapsed, sampled) in zip(observables, clocks, strict=True):
+            o._time_since_last_sample, o._sampled = elapsed, sampled
         return self._observe()
 
     def close(self):

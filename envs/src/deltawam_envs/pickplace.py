@@ -16,6 +16,7 @@ from ._gl import gl_error
 from ._mujoco import mujoco
 from .base import DeltaWAMEnv, EnvConfig
 from .convention import VIEWS, make_state
+from .perturb import LayoutSpace
 from .pickplace_scene import BLOCK_HALF, FINGER_CLOSED, PAD_COLORS, PAD_HALF, SEGMENTS, scene_xml
 
 SUITE = "builtin"
@@ -63,7 +64,7 @@ class PickPlaceEnv(DeltaWAMEnv):
         m = self.model
         self._jnt = {n: m.joint(n).qposadr[0] for n in ("x", "y", "z", "yaw", "finger_0", "finger_1")}
         self._act = {n: m.actuator(n).id for n in ("x", "y", "z", "yaw", "finger_0", "finger_1")}
-        self._block_q = m.joint("block").qposadr[0]
+        self._block_q, self._block_v = m.joint("block").qposadr[0], m.joint("block").dofadr[0]
         self._pad_bodies = [m.body(f"pad_{c}").id for c in _COLORS]
         self._tcp = m.site("tcp").id
         self._block_geom = m.geom("block").id
@@ -224,6 +225,14 @@ class PickPlaceEnv(DeltaWAMEnv):
 
     def robot_joint_qpos_indices(self) -> np.ndarray:
         return np.array([self._jnt[n] for n in ("x", "y", "z")])
+
+    def layout_space(self) -> LayoutSpace:
+        """The block moves within the workspace, clear of the pads: it must not start on one (or the episode would
+        succeed before it began); the pads stay where the instruction's colour names them."""
+        corner = np.sqrt(2.0)  # a square's footprint: its circumscribed circle
+        return LayoutSpace([self._block_q], [self._block_v], np.array([BLOCK_HALF * corner]), self.layout.pads.copy(),
+                           np.full(len(self.layout.pads), PAD_HALF * corner), np.full(2, -WORKSPACE),
+                           np.full(2, WORKSPACE))  # fmt: skip
 
     def after_state_edit(self):
         self._hold_position()
