@@ -46,3 +46,38 @@ def test_lerobot_train_then_fine_tune_from_the_policy_path_with_no_flag(tmp_path
     second = tmp_path / "second" / "checkpoints" / "last"
     assert json.loads((second / "training_state" / "training_step.json").read_text())["step"] == 1
     assert json.loads((second / "pretrained_model" / "config.json").read_text())["type"] == "deltawam"
+
+
+@pytest.mark.slow
+def test_public_libero_layout_trains_and_lerobot_eval_runs_it_in_libero(tmp_path):
+    """A dataset in the public LIBERO layout (image / wrist_image, 8-d state, 10 fps) through `lerobot-train`, then
+    one episode of LeRobot's own LIBERO env through `lerobot-eval --policy.path`, its initial states from
+    `deltawam-envs lerobot-libero`."""
+    import os
+
+    from deltawam.data.synthetic import write_public_libero_layout
+
+    root = write_public_libero_layout(tmp_path / "libero", episodes=2, length=24)
+    data = ["--dataset.repo_id=local/libero", f"--dataset.root={root}"]
+    common = ["--policy.type=deltawam", "--policy.preset=tiny", "--policy.device=cpu", "--policy.push_to_hub=false"]
+    refused = subprocess.run([str(BIN / "lerobot-train"), *common, *data, f"--output_dir={tmp_path / 'no'}",
+                              "--steps=1", "--wandb.enable=false"], capture_output=True, text=True)  # fmt: skip
+    assert refused.returncode != 0 and "--policy.fps=10" in refused.stderr
+    lerobot_train(*common, "--policy.fps=10", *data, f"--output_dir={tmp_path / 'run'}")
+    ckpt = tmp_path / "run" / "checkpoints" / "last" / "pretrained_model"
+    assert json.loads((ckpt / "deltawam.json").read_text())["stride"] == 1  # 0.1 s at 10 fps
+
+    env = {**os.environ, "LIBERO_CONFIG_PATH": str(tmp_path / "libero-config"), "MUJOCO_GL": "egl"}
+    subprocess.run([str(BIN / "deltawam-envs"), "lerobot-libero", "--folder", env["LIBERO_CONFIG_PATH"]], env=env,
+                   check=True, capture_output=True)  # fmt: skip
+    result = subprocess.run([str(BIN / "lerobot-eval"), f"--policy.path={ckpt}", "--policy.device=cpu",
+                             "--env.type=libero", "--env.task=libero_spatial", "--env.task_ids=[0]",
+                             "--env.episode_length=4", "--env.observation_height=256",
+                             "--env.observation_width=256", "--eval.n_episodes=1", "--eval.batch_size=1",
+                             "--eval.use_async_envs=false",
+                             '--rename_map={"observation.images.image2": "observation.images.wrist_image"}',
+                             f"--output_dir={tmp_path / 'eval'}"],
+                            env=env, capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert result.returncode == 0, result.stderr[-3000:]
+    info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
+    assert info["overall"]["n_episodes"] == 1

@@ -31,6 +31,7 @@ from typing import Annotated, Literal
 import numpy as np
 import tyro
 from deltawam_common.files import CONFIG_NAME, WEIGHTS_NAME, resolve_file
+from deltawam_envs.perturb import Family
 
 from deltawam.choices import Conditioning, Precision
 
@@ -50,7 +51,7 @@ class EvalConfig:
     pro: ProPerturbation | None = None  # LIBERO-Pro perturbation of the suites (the paper reports "task")
     plus: PlusCategory | None = None  # LIBERO-Plus category (all suites of that category; needs LIBERO-Plus)
     camera_map: dict[str, str] = field(default_factory=dict)  # checkpoint camera -> view, beyond public LIBERO's names
-    perturbation: Literal["camera", "lighting", "robot_init"] | None = None  # the envs' built-in families
+    perturbation: Family | None = None  # a built-in family of deltawam_envs (LIBERO-Plus's seven dimensions, offline)
     severity: float = 0.5  # of `perturbation`, in [0, 1]
     object_state: bool = False  # builtin: the true object state appended to the state (`data record --object-state`)
     conditioning: Conditioning | None = None  # ablation: what the Action DiT sees; None: the checkpoint's
