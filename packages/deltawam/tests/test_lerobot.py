@@ -271,3 +271,37 @@ def test_a_saved_policy_stands_alone_and_pushes_everything_it_needs(dataset, tmp
     pushed.reset()
     policy.reset()
     torch.testing.assert_close(pushed.select_action(pre_obs(frames)), policy.select_action(pre_obs(frames)))
+
+
+def test_the_built_in_task_is_a_lerobot_env(dataset):
+    """`--env.type=deltawam_pickplace` through LeRobot's own factory and observation conversion: the features it
+    declares are those its observations carry, and a policy acts on them."""
+    from deltawam.lerobot import DeltaWAMPickPlaceEnv
+    from lerobot.envs.configs import EnvConfig
+    from lerobot.envs.factory import make_env
+    from lerobot.envs.utils import env_to_policy_features, preprocess_observation
+
+    _, meta = dataset
+    assert EnvConfig.get_choice_class("deltawam_pickplace") is DeltaWAMPickPlaceEnv
+    cfg = DeltaWAMPickPlaceEnv(resolution=32, episode_length=6, perturbation="language", severity=1.0)
+    envs = make_env(cfg, n_envs=2)
+    env = envs["deltawam_pickplace"][0]
+    obs, info = env.reset(seed=[0, 1])
+    batch = preprocess_observation(obs)
+    features = env_to_policy_features(cfg)
+    assert {k: tuple(v.shape) for k, v in batch.items()} == {k: (2, *f.shape) for k, f in features.items()
+                                                             if k != "action"}  # fmt: skip
+    assert env.call("_max_episode_steps")[0] == 6 and not any(info["is_success"])
+    tasks = list(env.call("task_description"))
+    assert all(tasks) and tasks == list(env.call("task"))  # the language family's rewrite is what LeRobot reads
+
+    policy = make_policy(tiny_config(), ds_meta=meta).eval()
+    pre, post = make_pre_post_processors(policy.config, dataset_stats=meta.stats)
+    policy.reset()
+    for _ in range(3):
+        batch = preprocess_observation(obs) | {"task": tasks}
+        action = post(policy.select_action(pre(batch)))
+        assert action.shape == (2, 7)
+        obs, _, _, _, info = env.step(action.numpy())
+    assert "is_success" in info
+    env.close()

@@ -1,6 +1,7 @@
-"""LeRobot finds the plugin by itself: its own discovery imports the distribution, and `lerobot-train` trains a
-`deltawam` policy, then fine-tunes it from `--policy.path`, with no `--policy.discover_packages_path` flag (each run
-through LeRobot's console script, in a fresh process, as a user types it)."""
+"""LeRobot finds the plugin by itself: its own discovery imports the distribution, `lerobot-train` trains a `deltawam`
+policy, then fine-tunes it from `--policy.path`, and `lerobot-eval --policy.path` runs it on the built-in task
+(`--env.type=deltawam_pickplace`) and in LeRobot's LIBERO env, with no `--policy.discover_packages_path` flag (each
+run through LeRobot's console script, in a fresh process, as a user types it)."""
 
 import json
 import subprocess
@@ -46,6 +47,14 @@ def test_lerobot_train_then_fine_tune_from_the_policy_path_with_no_flag(tmp_path
     second = tmp_path / "second" / "checkpoints" / "last"
     assert json.loads((second / "training_state" / "training_step.json").read_text())["step"] == 1
     assert json.loads((second / "pretrained_model" / "config.json").read_text())["type"] == "deltawam"
+    # lerobot-eval on the built-in task, registered by the plugin as --env.type=deltawam_pickplace
+    result = subprocess.run([str(BIN / "lerobot-eval"), f"--policy.path={second / 'pretrained_model'}",
+                             "--policy.device=cpu", "--env.type=deltawam_pickplace", "--env.resolution=32",
+                             "--env.episode_length=10", "--eval.n_episodes=2", "--eval.batch_size=2",
+                             "--eval.use_async_envs=false", f"--output_dir={tmp_path / 'eval'}"],
+                            capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert json.loads((tmp_path / "eval" / "eval_info.json").read_text())["overall"]["n_episodes"] == 2
 
 
 @pytest.mark.slow

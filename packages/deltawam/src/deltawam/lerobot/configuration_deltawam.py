@@ -4,11 +4,12 @@ It names a `WAMConfig` preset and the fields that matter to override; `wam_confi
 policy runs: cameras, state and action widths from the dataset's features, a trained `world` folder's architecture and
 frozen parts from its pipeline.json, and `fps` for data recorded at another rate than the preset's 20 Hz (the stride
 then keeps the context spacing in seconds: `--policy.fps=10` gives stride 1). A saved policy is rebuilt from the
-`WAMConfig` it saved, not from these fields, so it loads wherever its training folders are not. The delta indices follow the training
-sample layout of `deltawam.data` (frames -6..+12 at stride 2, actions -8..15), so `lerobot-train` loads exactly what
-`DeltaWAM.loss` needs. Normalisation is IDENTITY in LeRobot's processors: the policy normalises inside (state mean/std,
-actions min-max from the dataset statistics it is built with, saved with its weights), the same way in and outside
-LeRobot, so nothing is ever normalised twice.
+`WAMConfig` it saved, not from these fields, so it loads wherever its training folders are not.
+
+The delta indices follow the training sample layout of `deltawam.data` (frames -6..+12 at stride 2, actions -8..15),
+so `lerobot-train` loads exactly what `DeltaWAM.loss` needs. Normalisation is IDENTITY in LeRobot's processors: the
+policy normalises inside (state mean/std, actions min-max from the dataset statistics it is built with, saved with its
+weights), the same way in and outside LeRobot, so nothing is ever normalised twice.
 """
 
 import dataclasses
