@@ -9,6 +9,7 @@ import warnings
 import numpy as np
 import pytest
 from deltawam.data.convert_libero import ConvertConfig, convert
+from deltawam.data.writer import JOURNAL_DIR
 from deltawam_envs import expert_episodes, write_hdf5
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from test_data_record import killed_after
@@ -32,7 +33,7 @@ def test_convert_leaves_out_failed_replays_and_resumes_after_a_kill(demos, tmp_p
     config = ConvertConfig(sources=[str(folder)], out=str(out), resolution=48, commit_every=2)
     proc = killed_after(3, f"from deltawam.data.convert_libero import *; convert({config!r})")
     assert proc.returncode == -signal.SIGKILL, proc.stderr[-2000:]
-    journal = json.loads((out / ".deltawam" / "journal.json").read_text())
+    journal = json.loads((out / JOURNAL_DIR / "journal.json").read_text())
     assert journal["done"] == ["pick_place_demo.hdf5:demo_0", "pick_place_demo.hdf5:demo_2"]
     assert list(journal["notes"]["failed"]) == ["pick_place_demo.hdf5:demo_1"]
 

@@ -7,10 +7,12 @@ import signal
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
 from deltawam.data.record import RecordConfig, record
+from deltawam.data.writer import JOURNAL_DIR
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 
@@ -42,7 +44,7 @@ def test_record_killed_mid_session_keeps_committed_episodes_and_resumes(tmp_path
     # a run that is SIGKILLed after its third episode is saved (one commit of 2 done, the second session open)
     proc = killed_after(3, f"from deltawam.data.record import *; record({config!r})")
     assert proc.returncode == -signal.SIGKILL, proc.stderr[-2000:]
-    journal = json.loads((out / ".deltawam" / "journal.json").read_text())
+    journal = json.loads((out / JOURNAL_DIR / "journal.json").read_text())
     assert journal["done"] == ["expert seed 3", "expert seed 4"]
     # the killed session left an unreadable data file and an info.json that counts 3 episodes
     assert json.loads((out / "meta" / "info.json").read_text())["total_episodes"] == 3
@@ -148,11 +150,12 @@ def write_killed_at_step(root, step: int) -> None:
 
 
 def test_a_kill_at_any_step_of_a_commit_leaves_a_readable_dataset_that_resumes(tmp_path):
-    # commit 1 (episode 0) is steps 1-5; a kill before each step 6..10 of commit 2 leaves commit 1 or commit 2, whole.
+    # commit 1 (episode 0) is steps 1-6 (4 copies, the journal, the drop); a kill before each step 7..12 of commit 2
+    # leaves commit 1 or commit 2, whole.
     # The writers fork from one server that imported LeRobot once (20 s of imports each otherwise).
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(["deltawam.data.writer", "lerobot.datasets.lerobot_dataset"])
-    roots = {k: tmp_path / f"kill-{k}" for k in range(6, 11)}
+    roots = {k: tmp_path / f"kill-{k}" for k in range(7, 13)}
     procs = {k: ctx.Process(target=write_killed_at_step, args=(root, k)) for k, root in roots.items()}
     for proc in procs.values():
         proc.start()
@@ -160,14 +163,14 @@ def test_a_kill_at_any_step_of_a_commit_leaves_a_readable_dataset_that_resumes(t
         proc.join(300)
         assert proc.exitcode == -signal.SIGKILL, (k, proc.exitcode)
     for k, root in roots.items():
-        done = json.loads((root / ".deltawam" / "journal.json").read_text())["done"]
-        assert done == (["ep0"] if k <= 9 else ["ep0", "ep1"]), (k, done)  # the journal is the switch
+        done = json.loads((root / JOURNAL_DIR / "journal.json").read_text())["done"]
+        assert done == (["ep0"] if k <= 11 else ["ep0", "ep1"]), (k, done)  # the journal is the switch
         write_two_episodes(root)  # reopen (rollback to the journal's commit) and finish
         ds = LeRobotDataset("local/x", root=root)
         assert ds.meta.total_episodes == 2, k
         np.testing.assert_allclose([a[:, 0] for a in actions_of(ds)], [[0, 0.1, 0.2, 0.3], [1, 1.1, 1.2, 1.3]],
                                    rtol=1e-6)  # fmt: skip
-        assert [p.name for p in (root / ".deltawam").glob("committed*")] == ["committed-000002"], k
+        assert [p.name for p in (root / JOURNAL_DIR).glob("committed*")] == ["committed-000002"], k
 
 
 def test_a_failed_first_record_does_not_pin_the_folder_to_its_settings(tmp_path):
@@ -177,3 +180,37 @@ def test_a_failed_first_record_does_not_pin_the_folder_to_its_settings(tmp_path)
     summary = record(RecordConfig(episodes=1, resolution=32, out=str(out)))  # the corrected command, same folder
     assert summary["episodes"] == 1
     assert LeRobotDataset("local/builtin", root=out).meta.total_episodes == 1
+
+
+def test_a_dataset_names_its_values_and_pushes_its_provenance_not_its_journal(tmp_path, monkeypatch):
+    """LeRobotDataset.push_to_hub, up to the upload call, with the ignore patterns huggingface_hub adds."""
+    from deltawam.data.synthetic import write_synthetic_dataset
+    from deltawam_envs.convention import ACTION_NAMES, STATE_NAMES
+    from huggingface_hub.utils import filter_repo_objects
+    from huggingface_hub.utils._paths import DEFAULT_IGNORE_PATTERNS
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    root = write_synthetic_dataset(tmp_path / "synthetic", episodes=2, length=10, resolution=32)
+    features = json.loads((root / "meta" / "info.json").read_text())["features"]
+    assert features["observation.state"]["names"] == list(STATE_NAMES)
+    assert features["action"]["names"] == list(ACTION_NAMES)
+    provenance = json.loads((root / "meta" / "deltawam.json").read_text())
+    assert provenance["episodes"] == 2 and provenance["settings"]["synthetic"] and provenance["fps"] == 20
+
+    uploaded = []
+
+    class Api:
+        def create_repo(self, **kw):
+            pass
+
+        def upload_folder(self, folder_path, allow_patterns=None, ignore_patterns=None, **kw):
+            files = [p.relative_to(folder_path).as_posix() for p in Path(folder_path).rglob("*") if p.is_file()]
+            ignore = [*ignore_patterns, *DEFAULT_IGNORE_PATTERNS]
+            uploaded.extend(filter_repo_objects(files, allow_patterns=allow_patterns, ignore_patterns=ignore))
+
+    monkeypatch.setattr("lerobot.datasets.lerobot_dataset.HfApi", Api)
+    monkeypatch.setattr("huggingface_hub.DatasetCard.push_to_hub", lambda *a, **kw: None)
+    LeRobotDataset("user/synthetic", root=root).push_to_hub(tag_version=False)
+    assert "meta/deltawam.json" in uploaded and "meta/info.json" in uploaded
+    assert (root / JOURNAL_DIR / "journal.json").is_file()
+    assert not [f for f in uploaded if "journal" in f or "committed" in f]

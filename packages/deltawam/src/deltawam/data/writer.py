@@ -23,9 +23,12 @@ import numpy as np
 from deltawam_common.files import atomic_write
 from deltawam_envs.convention import ACTION_NAMES, STATE_NAMES
 
-JOURNAL_DIR = ".deltawam"
+# The journal and its copies are this writer's, never the dataset's: under .cache/huggingface, which huggingface_hub
+# never uploads (LeRobotDataset.push_to_hub uploads everything else but images/).
+JOURNAL_DIR = ".cache/huggingface/deltawam"
 JOURNAL = "journal.json"
-REWRITTEN = ("meta/info.json", "meta/stats.json", "meta/tasks.parquet")  # what a resumed session rewrites in place
+PROVENANCE = "meta/deltawam.json"  # what was recorded and how (settings, fps, counters): uploaded with the data
+REWRITTEN = ("meta/info.json", "meta/stats.json", "meta/tasks.parquet", PROVENANCE)  # rewritten in place
 IMAGE_NAMES = ["height", "width", "channels"]
 
 
@@ -66,6 +69,10 @@ def frame_of(observation: dict, action: np.ndarray, instruction: str, cameras: l
     frame["action"] = np.asarray(action, dtype=np.float32)
     frame["task"] = instruction
     return frame
+
+
+def _internal(rel: Path) -> bool:
+    return rel.parts[: len(Path(JOURNAL_DIR).parts)] == Path(JOURNAL_DIR).parts
 
 
 def _jsonable(features: dict) -> dict:
@@ -125,7 +132,7 @@ class EpisodeWriter:
         return {
             str(p.relative_to(self.root)): p.stat().st_size
             for p in sorted(self.root.rglob("*"))
-            if p.is_file() and JOURNAL_DIR not in p.relative_to(self.root).parts
+            if p.is_file() and not _internal(p.relative_to(self.root))
         }
 
     def _rollback(self, state: dict) -> None:
@@ -141,7 +148,7 @@ class EpisodeWriter:
                 shutil.copy2(saved, self.root / rel)
         self._drop_copies_but(copies.name)
         for d in sorted((p for p in self.root.rglob("*") if p.is_dir()), reverse=True):
-            if JOURNAL_DIR not in d.relative_to(self.root).parts and not any(d.iterdir()):
+            if not _internal(d.relative_to(self.root)) and not any(d.iterdir()):
                 d.rmdir()
         changed = [r for r, size in kept.items() if (self.root / r).stat().st_size != size]
         missing = [r for r in kept if not (self.root / r).is_file()]
@@ -157,6 +164,9 @@ class EpisodeWriter:
         self._commits += 1
         copies = self.root / JOURNAL_DIR / f"committed-{self._commits:06d}"
         shutil.rmtree(copies, ignore_errors=True)  # left by a commit killed before its journal: never named
+        provenance = {"fps": self.fps, "settings": _jsonable(self.settings), "episodes": len(self.done),
+                      "notes": self.notes}  # fmt: skip
+        (self.root / PROVENANCE).write_text(json.dumps(provenance, indent=1) + "\n")
         for rel in REWRITTEN:  # copies into a folder of their own first, the journal that names it last
             if (self.root / rel).is_file():
                 (copies / rel).parent.mkdir(parents=True, exist_ok=True)
