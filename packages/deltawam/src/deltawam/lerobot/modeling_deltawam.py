@@ -42,6 +42,8 @@ class DeltaWAMPolicy(PreTrainedPolicy):
         if config.pretrained_path:  # a saved policy: what it is comes from its own folder, not the training folders
             wam = DeltaWAM.saved_config(str(config.pretrained_path), WAM_CONFIG, revision=config.pretrained_revision)
         else:
+            if config.init_seed is None:  # as every LeRobot policy: fresh ones differ, lerobot-train's --seed fixes it
+                config.init_seed = int(torch.randint(2**31 - 1, ()))
             wam = config.wam_config()
         if dataset_meta is not None and abs(float(dataset_meta.fps) - wam.fps) > 1e-6:
             raise ValueError(f"the dataset runs at {dataset_meta.fps:g} fps, the policy at {wam.fps:g}: set "
