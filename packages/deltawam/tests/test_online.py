@@ -287,3 +287,35 @@ def test_compile_compiles_every_block_once(model, monkeypatch):
     blocks = [b for m in model.modules() if isinstance(m, torch.nn.ModuleList) for b in m]
     assert policy.compiled and len(compiled) == len(blocks) > 4 and {id(b) for b in compiled} == {id(b) for b in blocks}
     assert not OnlinePolicy(model).compiled
+
+
+def test_several_futures_answer_one_chunk_their_mean(model, monkeypatch):
+    """`futures` K: one rollout of K futures, one DiT batch of K chunks, each conditioned on its own future, and the
+    mean chunk; K = 1 is the single-future query."""
+    seen = {}
+    rollout, sample = model.rollout, model.sample
+
+    def spy_rollout(*args):
+        seen["futures"] = out = rollout(*args)
+        return out
+
+    def spy_sample(cache, **kw):
+        seen["chunks"] = out = sample(cache, **kw)
+        return out
+
+    monkeypatch.setattr(model, "rollout", spy_rollout)
+    monkeypatch.setattr(model, "sample", spy_sample)
+    try:
+        model.configure(futures=4)
+        policy = OnlinePolicy(model)
+        policy.reset("open the drawer")
+        policy.observe(observation(model.config, 0))
+        chunk = policy.query()
+        futures, chunks = seen["futures"][0], seen["chunks"]
+        assert futures.shape[0] == 4 and not torch.allclose(futures[0], futures[1])  # four distinct futures
+        assert chunks.shape == (4, 16, 7) and not torch.allclose(chunks[0], chunks[1])  # each answered on its own
+        torch.testing.assert_close(chunk, chunks.mean(0))
+    finally:
+        model.configure(futures=1)
+    with pytest.raises(ValueError, match="futures must be >= 1"):
+        WAMConfig.tiny().replace(futures=0)

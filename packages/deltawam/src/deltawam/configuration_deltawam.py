@@ -31,7 +31,7 @@ TINY_TEXT = "tiny-random-t5"
 
 
 # Fields that only change how the trained model is used, so from_pretrained(..., field=value) may set them.
-RUNTIME_FIELDS = ("conditioning", "future_steps", "flow_steps", "execute", "ensemble_decay", "ensemble")
+RUNTIME_FIELDS = ("conditioning", "future_steps", "flow_steps", "execute", "ensemble_decay", "ensemble", "futures")
 
 
 @dataclass
@@ -78,6 +78,7 @@ class WAMConfig:
     # -- acting ----------------------------------------------------------------------------------------------------
     flow_steps: int = 10  # Euler steps per chunk
     execute: int = 8  # actions executed per query (the query period)
+    futures: int = 1  # futures sampled per query; the chunk is the mean of the DiT's chunks, one per future
     ensemble_decay: float = 0.1  # temporal ensembling weight exp(-decay * age): newer chunks weigh more
     ensemble: bool = True
 
@@ -100,6 +101,8 @@ class WAMConfig:
             raise ValueError(
                 f"{len(self.cameras)} cameras, but world_config.max_cameras is {self.world_config.max_cameras}"
             )
+        if self.futures < 1:
+            raise ValueError(f"futures must be >= 1, got {self.futures}")
         if not 1 <= self.execute <= self.horizon:
             raise ValueError(f"execute must be in 1..horizon ({self.horizon}), got {self.execute}")
         for name in ("context", "stride", "horizon", "flow_steps", "state_dim", "action_dim"):

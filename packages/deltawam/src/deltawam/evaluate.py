@@ -57,6 +57,7 @@ class EvalConfig:
     conditioning: Conditioning | None = None  # ablation: what the Action DiT sees; None: the checkpoint's
     future_steps: int | None = None  # ablation: predicted future steps per view, 0..6; None: the checkpoint's
     execute: int | None = None  # actions executed per query (the query period), 1..horizon; None: the checkpoint's
+    futures: int | None = None  # futures sampled per query, the chunk their mean; None: the checkpoint's (1)
     trials: int | None = None  # per task and seed; None: the protocol's (50; LIBERO-Plus 1)
     seeds: tuple[int, ...] = (7,)
     workers: int = 1  # spawned evaluation processes, each with its own model; 0: in this process
@@ -76,7 +77,7 @@ class EvalConfig:
 
     def __post_init__(self) -> None:
         # A zero limit used to fall back to the suite's; zero trials or negative workers ran and meant nothing.
-        for name in ("trials", "max_steps", "execute"):
+        for name in ("trials", "max_steps", "execute", "futures"):
             value = getattr(self, name)
             if value is not None and value < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1 (or left out), got {value}")
@@ -251,12 +252,13 @@ def _check_same_policy(path: Path, run: dict) -> None:
         return
     before = json.loads(path.read_text())
     before.setdefault("precision", "fp32")  # folders from before --precision ran in fp32
+    before.setdefault("futures", 1)  # and before --futures, one future per query
     before.setdefault(
         "execute", before.get("model_config", {}).get("execute")
     )  # and before --execute, the checkpoint's
     changed = [
         k
-        for k in ("sha256", "conditioning", "future_steps", "execute", "seed", "precision")
+        for k in ("sha256", "conditioning", "future_steps", "execute", "futures", "seed", "precision")
         if before.get(k) != run.get(k)
     ]
     if changed:
@@ -328,6 +330,7 @@ def evaluate(cfg: EvalConfig) -> dict:
         "conditioning": cfg.conditioning or model_config.get("conditioning"),
         "future_steps": cfg.future_steps if cfg.future_steps is not None else model_config.get("future_steps"),
         "execute": cfg.execute if cfg.execute is not None else model_config.get("execute"),
+        "futures": cfg.futures or model_config.get("futures", 1),
         "seed": cfg.seed,
         "precision": cfg.precision,
         "checkpoint": cfg.checkpoint,
@@ -354,7 +357,8 @@ def evaluate(cfg: EvalConfig) -> dict:
         shard=cfg.shard,
         out_dir=str(out_dir),
     )
-    runtime = {"conditioning": cfg.conditioning, "future_steps": cfg.future_steps, "execute": cfg.execute}
+    runtime = {"conditioning": cfg.conditioning, "future_steps": cfg.future_steps, "execute": cfg.execute,
+               "futures": cfg.futures}  # fmt: skip
     policy = CheckpointPolicy(cfg.checkpoint, cfg.device, cfg.seed, cfg.threads, cfg.precision, cfg.compile,
                               views=views, state_dim=state_dim, **runtime)  # fmt: skip
     if cfg.workers <= 0:

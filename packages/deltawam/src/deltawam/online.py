@@ -181,7 +181,8 @@ class OnlinePolicy:
 
     @torch.no_grad()
     def query(self) -> torch.Tensor:
-        """A normalised chunk (H, A) for the current step: one sampled future, the memory cache, Euler steps."""
+        """A normalised chunk (H, A) for the current step: `config.futures` sampled futures, the memory cache, Euler
+        steps, the mean chunk."""
         self._check_started()
         if not self.steps:
             raise RuntimeError("no observation yet: observe(observation) first")
@@ -194,32 +195,34 @@ class OnlinePolicy:
         tick = time.perf_counter()
         context, anchor = self.context()
         latency["context"] = time.perf_counter() - tick
-        future = None
-        if m.uses_future:
+        future, k = None, 1
+        if m.uses_future:  # K futures: the DiT answers each, the chunk is their mean (DeltaWorld's uncertainty)
             tick = time.perf_counter()
+            k = c.futures
             times = torch.tensor([c.context_times()], device=m.device)
             future_times = torch.tensor([c.future_times(c.future_steps)], device=m.device)
-            future = m.rollout(context, times, future_times, self._text, 1, self._generator)[:, 0]  # (1, L, V, D)
+            future = m.rollout(context, times, future_times, self._text, k, self._generator)[0]  # (K, L, V, D)
             latency["world"] = time.perf_counter() - tick
         tick = time.perf_counter()
         history, mask = self.history()
-        memory = m.memory(
-            anchor, future, m.normalize_state(self.state[None]), history[None], self._text, history_mask=mask[None]
-        )
+        text = None if self._text is None else tuple(t.expand(k, *t.shape[1:]) for t in self._text)
+        memory = m.memory(anchor.expand(k, *anchor.shape[1:]), future,
+                          m.normalize_state(self.state[None]).expand(k, -1), history[None].expand(k, -1, -1), text,
+                          history_mask=mask[None].expand(k, -1))  # fmt: skip
         cache = m.precompute(memory)
         latency["memory"] = time.perf_counter() - tick
         tick = time.perf_counter()
-        chunk = m.sample(cache, generator=self._generator)[0]  # (H, A) normalised
+        chunk = m.sample(cache, generator=self._generator).mean(0)  # (H, A) normalised
         latency["dit"] = time.perf_counter() - tick
         self.last_query = {
             "step": self.steps - 1,
             "context_tokens": context[0].cpu(),
             "latency_s": latency,
-            "future_tokens": None if future is None else future[0].cpu(),
+            "future_tokens": None if future is None else future[0].cpu(),  # the first of the K futures
             "chunk": chunk.cpu(),
         }
         if self.decode_future and future is not None:
-            self.last_query["future_features"] = m.decode_future(future, anchor)[0].cpu()  # (L, V, N, D)
+            self.last_query["future_features"] = m.decode_future(future[:1], anchor)[0].cpu()  # (L, V, N, D)
         return chunk
 
     def history(self) -> tuple[torch.Tensor, torch.Tensor]:
