@@ -1,5 +1,5 @@
-"""`deltawam demo | train {world,policy} | eval [merge] | deploy | bench [peers] | gpu-check | pretrain-backbone |
-probe | info | data {record,convert-libero,bench}`.
+"""`deltawam demo | train {world,policy} | eval [merge] | deploy | serve | bench [peers] | gpu-check |
+pretrain-backbone | probe | info | data {record,convert-libero,bench}`.
 
 Every option is a field of the command's config dataclass; `--preset NAME` starts from a preset in code (`paper`,
 `tiny`). The configs are torch-free (`deltawam.configs` and the commands' own config modules) and a command's
@@ -18,6 +18,7 @@ COMMANDS = {  # command words -> (config module, config class, "module:function"
     "eval": ("deltawam.evaluate", "EvalConfig", "deltawam.evaluate:evaluate"),
     "eval merge": ("deltawam.evaluate", "MergeConfig", "deltawam.evaluate:merge"),
     "deploy": ("deltawam.deploy", "DeployConfig", "deltawam.deploy:deploy"),
+    "serve": ("deltawam.configs", "ServeConfig", "deltawam.lerobot.serve:serve"),
     "bench": ("deltawam.configs", "BenchConfig", "deltawam.bench:bench"),
     "bench peers": ("deltawam.configs", "PeersConfig", "deltawam.bench.peers:peers"),
     "gpu-check": ("deltawam.gpu_check", "GpuCheckConfig", "deltawam.gpu_check:gpu_check"),

@@ -303,3 +303,18 @@ class DataBenchConfig:
     resolution: int = 128
     samples: int = 200
     """Random samples read, without and with the feature cache."""
+
+
+@dataclass
+class ServeConfig:
+    """`deltawam serve`: LeRobot's async-inference policy server with the DeltaWAM plugin in (`--policy_type=deltawam`
+    from LeRobot's `robot_client`); the fields are LeRobot's `PolicyServerConfig`'s, and the client's aggregation."""
+
+    host: str = "localhost"
+    port: int = 8080
+    fps: int = 20  # the control rate: the client's --fps, and the policy's (DeltaWAM presets run at 20 Hz)
+    inference_latency: float = 0.0  # LeRobot's floor on a reply's time in seconds (to emulate a slower policy)
+    obs_queue_timeout: float = 2.0  # seconds a request for actions waits for an observation
+    aggregate_fn_name: Literal["weighted_average", "latest_only", "average", "conservative"] = "weighted_average"
+    """The client's --aggregate_fn_name (LeRobot's default): the executed actions are inferred by merging the chunks
+    sent as the client merges them."""

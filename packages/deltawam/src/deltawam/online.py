@@ -9,7 +9,9 @@ action_dit's `ChunkExecutor` ensembles the overlapping chunks (age-decay 0.1: ne
 and thresholds the gripper, in normalised units; the action returned is in dataset units.
 
 Before the episode's first frame there is nothing: the buffers start full of copies of the first frame (edge padding,
-as the training samples pad with LeRobot's clamping), and the executed-action history starts empty (masked).
+as the training samples pad with LeRobot's clamping), and the executed-action history starts empty (masked). A control
+step that brought no frame (a remote client sends observations only now and then) is `hold`: the newest frame again,
+so the buffers go on counting strides in control steps; `sources` says which step's frame each slot holds.
 """
 
 import time
@@ -83,6 +85,7 @@ class OnlinePolicy:
     def _clear(self) -> None:
         self.features: deque[torch.Tensor] = deque(maxlen=self.span)  # (V, N, D) per frame, oldest first
         self.tokens: deque[torch.Tensor] = deque(maxlen=self.span)  # (V, D) per frame: g(frame - stride, frame)
+        self.sources: deque[int] = deque(maxlen=self.span)  # per slot: the step (0 = the first) whose frame it holds
         self.executed: deque[torch.Tensor] = deque(maxlen=self.model.config.history)  # normalised (A,)
         self.state: torch.Tensor | None = None
         self.steps = 0  # frames observed this episode
@@ -151,8 +154,34 @@ class OnlinePolicy:
         frames = self.frames_of(observation).to(m.device)
         with eval_mode(m), autocast(m.device, self.precision):
             self._observe(frames)
+        if not self.sources:
+            self.sources.extend([self.steps] * self.span)
+        self.sources.append(self.steps)
         self.state = torch.from_numpy(state)
         self.steps += 1
+
+    @torch.no_grad()
+    def hold(self, steps: int) -> None:
+        """`steps` control steps that brought no frame: each holds the newest frame in the buffers (as a camera that
+        repeats its last image), with its token g(frame - stride, held frame); one encoder pass for all of them. More
+        than `span` steps leave the same buffers as `span` do."""
+        self._check_started()
+        if not self.steps:
+            raise RuntimeError("no observation yet: observe(observation) first")
+        if steps < 0:
+            raise ValueError(f"steps must be >= 0, got {steps}")
+        n = min(steps, self.span)
+        if n:
+            c, m = self.model.config, self.model
+            last = self.features[-1]
+            frames = [*self.features, *[last] * n]
+            prev = torch.stack([frames[len(self.features) + j - c.stride] for j in range(n)])  # (n, V, N, D)
+            with eval_mode(m), autocast(m.device, self.precision):
+                tokens = m.tokenize(prev, last.expand_as(prev)).float()  # (n, V, D)
+            self.features.extend([last] * n)
+            self.tokens.extend(tokens)
+            self.sources.extend([self.sources[-1]] * n)
+        self.steps += steps
 
     def _observe(self, frames: torch.Tensor) -> None:
         c, m = self.model.config, self.model
@@ -172,12 +201,17 @@ class OnlinePolicy:
     def context(self) -> tuple[torch.Tensor, torch.Tensor]:
         """From the buffers: context tokens (1, C, V, D) (token 0 = g(black, first context frame), encoded now) and
         the current maps (1, V, N, D)."""
-        c, m = self.model.config, self.model
-        picks = [self.span - 1 - (c.context - 1 - i) * c.stride for i in range(c.context)]
+        m = self.model
+        picks = self.picks()
         tokens = torch.stack([self.tokens[p] for p in picks])  # (C, V, D)
         first = self.features[picks[0]]
         tokens[0] = m.tokenize(m.black().expand_as(first), first)
         return tokens[None], self.features[-1][None]
+
+    def picks(self) -> list[int]:
+        """The buffer slots of the context frames, oldest first: `stride` apart, the newest frame last."""
+        c = self.model.config
+        return [self.span - 1 - (c.context - 1 - i) * c.stride for i in range(c.context)]
 
     @torch.no_grad()
     def query(self) -> torch.Tensor:
@@ -216,6 +250,7 @@ class OnlinePolicy:
         latency["dit"] = time.perf_counter() - tick
         self.last_query = {
             "step": self.steps - 1,
+            "context_steps": [self.sources[p] for p in self.picks()],
             "context_tokens": context[0].cpu(),
             "latency_s": latency,
             "future_tokens": None if future is None else future[0].cpu(),  # the first of the K futures

@@ -1,0 +1,137 @@
+"""Async inference on localhost: the server `deltawam serve` starts (LeRobot's gRPC policy server with the plugin in)
+and LeRobot's own `RobotClient` driving the built-in task as a LeRobot robot (`--robot.type=deltawam_pickplace`), for
+a few seconds, with a tiny random-weight policy saved the way `lerobot-train` saves it.
+
+The client sends observations only while its action queue runs low (here: 3 actions or fewer of 16), so the steps the
+server hears of have gaps; the
+test checks that every chunk's context frames are the newest frames at or before their control steps (not the frames
+that happened to arrive last), and that the history of each query is the actions the robot executed before it."""
+
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+import torch
+from deltawam.configs import ServeConfig
+from deltawam.data.synthetic import write_synthetic_dataset
+from deltawam.lerobot import DeltaWAMConfig, DeltaWAMPickPlaceRobotConfig
+from deltawam.lerobot.timeline import StepTimeline
+from deltawam_envs.convention import ACTION_NAMES
+from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
+from lerobot.policies.factory import make_policy, make_pre_post_processors
+
+CHUNK = 16
+
+
+@pytest.fixture
+def checkpoint(tmp_path):
+    root = write_synthetic_dataset(tmp_path / "synthetic", episodes=2, length=30, resolution=32)
+    meta = LeRobotDatasetMetadata("local/synthetic", root=root)
+    config = DeltaWAMConfig(preset="tiny", device="cpu", push_to_hub=False)
+    pre, post = make_pre_post_processors(config, dataset_stats=meta.stats)
+    for part in (make_policy(config, ds_meta=meta), pre, post):
+        part.save_pretrained(tmp_path / "ckpt")
+    return tmp_path / "ckpt"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        return s.getsockname()[1]
+
+
+def test_policy_server_and_robot_client_on_localhost(checkpoint, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # LeRobot's async modules open log files under ./logs when imported
+    from deltawam.lerobot.policy_server import start
+    from lerobot.async_inference.configs import RobotClientConfig
+    from lerobot.async_inference.robot_client import RobotClient
+
+    arrived, predictions = [], []  # every observation's step as it arrived; per query: its step, context, history
+    arrive, predict = StepTimeline.arrive, StepTimeline.predict
+
+    def logged_arrive(self, step, observation):
+        arrived.append(step)
+        arrive(self, step, observation)
+
+    def logged_predict(self, step):
+        before = len(arrived)
+        chunk = predict(self, step)
+        predictions.append({**self.last, "history": dict(self.history), "chunk": chunk, "arrived": before})
+        return chunk
+
+    monkeypatch.setattr(StepTimeline, "arrive", logged_arrive)
+    monkeypatch.setattr(StepTimeline, "predict", logged_predict)
+
+    port = free_port()
+    server, servicer = start(ServeConfig(port=port, fps=20))
+    robot = DeltaWAMPickPlaceRobotConfig(resolution=32, calibration_dir=tmp_path / "calibration")
+    client = RobotClient(RobotClientConfig(policy_type="deltawam", pretrained_name_or_path=str(checkpoint),
+                                           robot=robot, actions_per_chunk=CHUNK, server_address=f"localhost:{port}",
+                                           fps=20, chunk_size_threshold=0.2,
+                                           task="put the yellow block on the red pad"))  # fmt: skip
+    executed = {}  # step -> the action the robot executed at it
+    act = client.control_loop_action
+
+    def logged_act(verbose=False):
+        action = act(verbose)
+        executed[client.latest_action] = np.array([action[n] for n in ACTION_NAMES])
+        return action
+
+    monkeypatch.setattr(client, "control_loop_action", logged_act)
+
+    def stop_when_done():
+        deadline = time.monotonic() + 120
+        while (len(predictions) < 5 or len(executed) < 50) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        client.shutdown_event.set()
+
+    try:
+        assert client.start()
+        receiver = threading.Thread(target=client.receive_actions, daemon=True)
+        receiver.start()
+        threading.Thread(target=stop_when_done, daemon=True).start()
+        client.control_loop(client.config.task)  # in this thread, as LeRobot's async_client runs it: the one that
+        # connected the robot (its renderer's GL context belongs to that thread)
+    finally:
+        client.stop()
+        server.stop(grace=None)
+    receiver.join(10)
+
+    # chunks came back and the robot executed their actions: finite, (7,)
+    assert len(predictions) >= 5 and len(executed) >= 50, (len(predictions), len(executed))
+    assert all(p["chunk"].shape == (CHUNK, 7) and np.isfinite(p["chunk"]).all() for p in predictions)
+    assert all(a.shape == (7,) and np.isfinite(a).all() for a in executed.values())
+    assert sorted(executed) == list(range(len(executed)))  # one action per control step, from step 0
+
+    # the server heard of the steps irregularly ...
+    heard = sorted(set(arrived))
+    assert max(b - a for a, b in zip(heard, heard[1:], strict=False)) > 1, heard
+    # ... and each query's context frame k strides back is the newest frame at or before its step
+    wam = servicer.policy.model.config
+    offsets = [(wam.context - 1 - i) * wam.stride for i in range(wam.context)]
+    by_arrival = 0
+    for p in predictions:
+        t = p["step"]
+        expected = [max((s for s in heard if s <= t - k), default=heard[0]) for k in offsets]
+        assert p["context_steps"] == expected, (p["step"], p["context_steps"], expected, heard)
+        received = arrived[: p["arrived"]]  # one buffer slot per observation received: the spacing LeRobot's gives
+        by_arrival += [received[max(0, len(received) - 1 - k)] for k in offsets] != expected
+    assert by_arrival >= len(predictions) // 2, "spacing by arrival would have given the same frames"
+
+    # the history of the query at step t: the executed actions at t - K .. t - 1, as the robot executed them
+    recorded = {}
+    for p in predictions:
+        t = p["step"]
+        assert p["history_steps"] == list(range(max(0, t - wam.history), t)), (t, p["history_steps"])
+        recorded |= {s: a.numpy() for s, a in p["history"].items()}
+    assert len(recorded) >= 3 * wam.history
+    wrong = [s for s, a in recorded.items() if not np.allclose(a, executed[s], atol=1e-6)]
+    assert len(wrong) <= len(predictions), wrong  # at most the step a chunk may overtake on its way (timeline.py)
+    policy = servicer.timeline.policy
+    last = predictions[-1]
+    torch.testing.assert_close(
+        policy.model.unnormalize_actions(torch.stack(list(policy.executed))),
+        torch.stack([last["history"][s] for s in last["history_steps"]]),
+    )
