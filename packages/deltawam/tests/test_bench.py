@@ -144,3 +144,16 @@ def test_peers_are_timed_beside_deltawam_and_one_that_cannot_be_built_says_why(t
     table = (tmp_path / "peers.md").read_text()
     assert "| ACT | " in table and "| SmolVLA | not built here:" in table and "| DeltaWAM | " in table
     assert table.strip() in capsys.readouterr().out
+
+
+def test_batch_bench_times_batched_against_one_at_a_time(tmp_path):
+    from deltawam.bench.batch import bench
+    from deltawam.configs import BatchBenchConfig
+
+    result = bench(BatchBenchConfig(batches=[1, 3], warmup=1, repeats=1, out=str(tmp_path)))
+    assert [r["batch"] for r in result["rows"]] == [1, 3]
+    assert all(r[mode]["median_ms"] > 0 for r in result["rows"] for mode in ("batched", "one_at_a_time"))
+    table = (tmp_path / "batch.md").read_text()
+    assert "| 3 |" in table and "speed-up" in table and (tmp_path / "batch.json").is_file()
+    with pytest.raises(ValueError, match="--batches"):
+        BatchBenchConfig(batches=[0])

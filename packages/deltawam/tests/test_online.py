@@ -5,9 +5,10 @@ import pickle
 import numpy as np
 import pytest
 import torch
+from deltawam import online
 from deltawam.configuration_deltawam import WAMConfig
 from deltawam.modeling_deltawam import DeltaWAM
-from deltawam.online import OnlinePolicy
+from deltawam.online import OnlinePolicy, observe_all, select_actions
 
 
 @pytest.fixture(scope="module")
@@ -72,15 +73,15 @@ def test_one_backbone_and_one_encoder_pass_per_frame(model, monkeypatch):
     )
     policy.observe(observation(c, 9))
     assert calls["backbone"] == [(c.num_views, 3, c.resolution, c.resolution)]  # all views, one pass
-    assert calls["encode"] == [(c.num_views, c.num_patches, c.backbone.hidden_size)]
+    assert calls["encode"] == [(1, c.num_views, c.num_patches, c.backbone.hidden_size)]
 
 
 def test_queries_happen_every_execute_steps_and_actions_are_valid(model, monkeypatch):
     c = model.config
     policy = OnlinePolicy(model)
     queried = []
-    real = policy.query
-    monkeypatch.setattr(policy, "query", lambda: queried.append(policy.steps - 1) or real())
+    real = online.query_all  # every query goes through it, batched or alone
+    monkeypatch.setattr(online, "query_all", lambda ps: queried.append(policy.steps - 1) or real(ps))
     policy.reset("open the drawer")
     actions = np.stack([policy.select_action(observation(c, t)) for t in range(20)])
     assert queried == [0, 8, 16]
@@ -295,8 +296,8 @@ def test_several_futures_answer_one_chunk_their_mean(model, monkeypatch):
     seen = {}
     rollout, sample = model.rollout, model.sample
 
-    def spy_rollout(*args):
-        seen["futures"] = out = rollout(*args)
+    def spy_rollout(*args, **kw):
+        seen["futures"] = out = rollout(*args, **kw)
         return out
 
     def spy_sample(cache, **kw):
@@ -319,3 +320,44 @@ def test_several_futures_answer_one_chunk_their_mean(model, monkeypatch):
         model.configure(futures=1)
     with pytest.raises(ValueError, match="futures must be >= 1"):
         WAMConfig.tiny().replace(futures=0)
+
+
+def test_environments_batched_act_as_each_alone_in_one_pass_per_model_call(model, monkeypatch):
+    """`select_actions` over B environments (their own instructions, seeds, and an episode that starts later): the
+    actions of B policies run one by one, with one backbone and one encoder pass per step and one DeltaWorld and one
+    DiT pass per query step for all environments."""
+    c = model.config
+    instructions = ["open the drawer", "put the red block on the blue pad and then wait", "close it"]
+
+    def run(batched: bool, steps: int = 12) -> list[list[np.ndarray]]:
+        policies = [OnlinePolicy(model) for _ in instructions]
+        for i, (p, text) in enumerate(zip(policies, instructions, strict=True)):
+            p.reset(text, seed=10 + i)
+        out = []
+        for t in range(steps):
+            if t == 5:  # the third environment starts a new episode: its own buffers and query times from here
+                policies[2].reset("close it", seed=99)
+            obs = [observation(c, t, seed=i) for i in range(len(policies))]
+            out.append(select_actions(policies, obs) if batched else [p.select_action(o) for p, o in
+                                                                     zip(policies, obs, strict=True)])  # fmt: skip
+        return out
+
+    model.configure(futures=2)
+    try:
+        alone = run(batched=False)
+        calls = {"backbone": 0, "world": 0, "dit": 0}
+        for name, obj, attr in (("backbone", model.backbone, "forward"), ("world", model, "rollout"),
+                                ("dit", model, "sample")):  # fmt: skip
+            real = getattr(obj, attr)
+            monkeypatch.setattr(obj, attr, lambda *a, _r=real, _n=name, **kw: calls.__setitem__(_n, calls[_n] + 1)
+                                or _r(*a, **kw))  # fmt: skip
+        together = run(batched=True)
+    finally:
+        model.configure(futures=1)
+    for step_alone, step_together in zip(alone, together, strict=True):
+        for a, b in zip(step_alone, step_together, strict=True):
+            np.testing.assert_allclose(a, b, atol=1e-4)
+    # queries at steps 0, 8 for envs 0-1 and 0, 5, 13.. for env 2 (reset at 5): query steps 0, 5, 8 -> 3 calls
+    assert calls == {"backbone": 12, "world": 3, "dit": 3}
+    with pytest.raises(ValueError, match="2 policies, 1 observations"):
+        observe_all([OnlinePolicy(model), OnlinePolicy(model)], [observation(c, 0)])

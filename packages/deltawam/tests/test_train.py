@@ -7,6 +7,7 @@ import shutil
 import numpy as np
 import pytest
 import torch
+from deltawam import online
 from deltawam.data.record import RecordConfig, record
 from deltawam.modeling_deltawam import DeltaWAM
 from deltawam.online import OnlinePolicy
@@ -106,8 +107,8 @@ def test_both_stages_then_the_policy_acts_in_the_built_in_task(dataset, tmp_path
 
     policy = OnlinePolicy(model)
     queried = []
-    real = policy.query
-    monkeypatch.setattr(policy, "query", lambda: queried.append(policy.steps - 1) or real())
+    real = online.query_all  # every query goes through it, batched or alone
+    monkeypatch.setattr(online, "query_all", lambda ps: queried.append(policy.steps - 1) or real(ps))
     env = gym.make("deltawam_envs/PickPlace-v0", resolution=model.config.resolution, max_steps=17)
     obs, _ = env.reset(seed=0)
     policy.reset(obs["instruction"])

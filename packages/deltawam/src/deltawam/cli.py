@@ -1,4 +1,4 @@
-"""`deltawam demo | train {world,policy} | eval [merge] | deploy | serve | bench [peers] | gpu-check |
+"""`deltawam demo | train {world,policy} | eval [merge] | deploy | serve | bench [peers|batch] | gpu-check |
 pretrain-backbone | probe | info | data {record,convert-libero,bench}`.
 
 Every option is a field of the command's config dataclass; `--preset NAME` starts from a preset in code (`paper`,
@@ -21,6 +21,7 @@ COMMANDS = {  # command words -> (config module, config class, "module:function"
     "serve": ("deltawam.configs", "ServeConfig", "deltawam.lerobot.serve:serve"),
     "bench": ("deltawam.configs", "BenchConfig", "deltawam.bench:bench"),
     "bench peers": ("deltawam.configs", "PeersConfig", "deltawam.bench.peers:peers"),
+    "bench batch": ("deltawam.configs", "BatchBenchConfig", "deltawam.bench.batch:bench"),
     "gpu-check": ("deltawam.gpu_check", "GpuCheckConfig", "deltawam.gpu_check:gpu_check"),
     "pretrain-backbone": ("deltawam.configs", "BackboneStageConfig", "deltawam.backbone:pretrain_backbone"),
     "probe": ("deltawam.configs", "ProbeConfig", "deltawam.probe:probe"),

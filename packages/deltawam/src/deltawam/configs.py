@@ -242,6 +242,27 @@ Peer = Literal["act", "diffusion", "smolvla", "pi0"]
 
 
 @dataclass
+class BatchBenchConfig:
+    """`deltawam bench batch` (protocol: `deltawam.bench.batch`): B environments through one model, batched against
+    one at a time."""
+
+    model: WAMConfig = field(default_factory=WAMConfig.tiny)
+    batches: list[int] = field(default_factory=lambda: [1, 2, 4, 8])
+    device: str = "cpu"
+    warmup: int = 2
+    repeats: int = 5
+    threads: int | None = None
+    """torch CPU threads (default: torch's)."""
+    seed: int = 0
+    out: str = "runs/bench-batch"
+    """batch.json (every record, the machine) and batch.md (the table)."""
+
+    def __post_init__(self) -> None:
+        if not self.batches or min(self.batches) < 1:
+            raise ValueError(f"--batches must be one or more sizes >= 1, got {self.batches}")
+
+
+@dataclass
 class PeersConfig:
     """`deltawam bench peers` (protocol: `deltawam.bench.peers`): one chunk query of the policies a user would pick
     instead, from LeRobot with random weights at their default sizes, beside DeltaWAM's, in one process."""

@@ -173,8 +173,10 @@ class DeltaWAM(nn.Module, TrainingObjective, Checkpoints):
         text: tuple[torch.Tensor, torch.Tensor] | list[str] | None = None,
         num_samples: int = 1,
         generator: torch.Generator | None = None,
+        noise: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """Sampled futures (B, K, L, V, D) after context tokens (B, C, V, D) at times (B, C) (seconds)."""
+        """Sampled futures (B, K, L, V, D) after context tokens (B, C, V, D) at times (B, C) (seconds); the queries'
+        noise (B, L, K, H) drawn from `generator`, or given."""
         b, _, v, d = context_tokens.shape
         length = future_times.shape[1]
         if length == 0:
@@ -183,7 +185,9 @@ class DeltaWAM(nn.Module, TrainingObjective, Checkpoints):
             text = self.encode_text(text)
         if self.world.language is None:
             text = None
-        noise = self.world.sample_noise(b, length, num_samples, generator=generator).to(self.device)
+        if noise is None:
+            noise = self.world.sample_noise(b, length, num_samples, generator=generator)
+        noise = noise.to(self.device)
         return world_rollout(
             self.world,
             context_tokens,
@@ -249,9 +253,10 @@ class DeltaWAM(nn.Module, TrainingObjective, Checkpoints):
         return self.dit.precompute(memory)
 
     @torch.no_grad()
-    def sample(self, cache: MemoryCache, steps: int | None = None, generator=None) -> torch.Tensor:
-        """A normalised chunk (B, H, A): `steps` Euler steps (default config.flow_steps)."""
-        return self.dit.sample(cache=cache, steps=steps or self.config.flow_steps, generator=generator)
+    def sample(self, cache: MemoryCache, steps: int | None = None, generator=None, noise=None) -> torch.Tensor:
+        """A normalised chunk (B, H, A): `steps` Euler steps (default config.flow_steps) from `noise` (B, H, A), or
+        noise drawn from `generator`."""
+        return self.dit.sample(cache=cache, steps=steps or self.config.flow_steps, generator=generator, noise=noise)
 
     # -- offline use ---------------------------------------------------------------------------------------------------
     @torch.no_grad()

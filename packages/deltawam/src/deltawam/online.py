@@ -143,22 +143,35 @@ class OnlinePolicy:
             images.append(fit_resolution(torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1), c.resolution))
         return torch.stack(images)
 
-    @torch.no_grad()
     def observe(self, observation: dict) -> None:
         """One new frame per view: one backbone pass and one encoder pass (all views batched)."""
+        observe_all([self], [observation])
+
+    def checked_state(self, observation: dict) -> np.ndarray:
         self._check_started()
-        c, m = self.model.config, self.model
+        c = self.model.config
         state = np.asarray(observation["state"], dtype=np.float32).reshape(-1)
         if state.shape != (c.state_dim,) or not np.isfinite(state).all():
             raise ValueError(f"state must be {c.state_dim} finite floats, got shape {state.shape}")
-        frames = self.frames_of(observation).to(m.device)
-        with eval_mode(m), autocast(m.device, self.precision):
-            self._observe(frames)
-        if not self.sources:
+        return state
+
+    def push_frame(self, features: torch.Tensor, state: np.ndarray) -> torch.Tensor:
+        """Append a frame's maps (V, N, D) and its state; returns the maps `stride` frames back, the first frame of
+        its token (`push_token`)."""
+        if not self.features:
+            self.features.extend([features] * self.span)  # edge padding before the first frame
             self.sources.extend([self.steps] * self.span)
+        self.features.append(features)
         self.sources.append(self.steps)
         self.state = torch.from_numpy(state)
         self.steps += 1
+        return self.features[-1 - self.model.config.stride]
+
+    def push_token(self, token: torch.Tensor) -> None:
+        """Append the newest frame's token g(frame - stride, frame) (V, D); the first one pads the slots before it."""
+        if not self.tokens:
+            self.tokens.extend([token] * self.span)
+        self.tokens.append(token)
 
     @torch.no_grad()
     def hold(self, steps: int) -> None:
@@ -183,21 +196,6 @@ class OnlinePolicy:
             self.sources.extend([self.sources[-1]] * n)
         self.steps += steps
 
-    def _observe(self, frames: torch.Tensor) -> None:
-        c, m = self.model.config, self.model
-        tick = time.perf_counter()
-        features = m.features(frames).float()  # (V, N, D), fp32 in the buffers whatever the precision
-        tock = time.perf_counter()
-        if not self.features:
-            self.features.extend([features] * self.span)  # edge padding before the first frame
-        self.features.append(features)
-        prev = self.features[-1 - c.stride]
-        token = m.tokenize(prev, features).float()  # (V, D)
-        if not self.tokens:
-            self.tokens.extend([token] * self.span)
-        self.tokens.append(token)
-        self.observe_latency = {"backbone": tock - tick, "encoder": time.perf_counter() - tock}
-
     def context(self) -> tuple[torch.Tensor, torch.Tensor]:
         """From the buffers: context tokens (1, C, V, D) (token 0 = g(black, first context frame), encoded now) and
         the current maps (1, V, N, D)."""
@@ -213,52 +211,18 @@ class OnlinePolicy:
         c = self.model.config
         return [self.span - 1 - (c.context - 1 - i) * c.stride for i in range(c.context)]
 
-    @torch.no_grad()
     def query(self) -> torch.Tensor:
         """A normalised chunk (H, A) for the current step: `config.futures` sampled futures, the memory cache, Euler
         steps, the mean chunk."""
-        self._check_started()
-        if not self.steps:
-            raise RuntimeError("no observation yet: observe(observation) first")
-        with eval_mode(self.model), autocast(self.model.device, self.precision):
-            return self._query().float()
+        return query_all([self])[0]
 
-    def _query(self) -> torch.Tensor:
+    def draw_noise(self, k: int, length: int) -> tuple[torch.Tensor | None, torch.Tensor]:
+        """This episode's next noise, in the order a query draws it: DeltaWorld's (1, L, K, H) queries (None without
+        a future), then the DiT's (K, H, A) starting noise."""
         c, m = self.model.config, self.model
-        latency: dict[str, float] = dict(self.observe_latency)
-        tick = time.perf_counter()
-        context, anchor = self.context()
-        latency["context"] = time.perf_counter() - tick
-        future, k = None, 1
-        if m.uses_future:  # K futures: the DiT answers each, the chunk is their mean (DeltaWorld's uncertainty)
-            tick = time.perf_counter()
-            k = c.futures
-            times = torch.tensor([c.context_times()], device=m.device)
-            future_times = torch.tensor([c.future_times(c.future_steps)], device=m.device)
-            future = m.rollout(context, times, future_times, self._text, k, self._generator)[0]  # (K, L, V, D)
-            latency["world"] = time.perf_counter() - tick
-        tick = time.perf_counter()
-        history, mask = self.history()
-        text = None if self._text is None else tuple(t.expand(k, *t.shape[1:]) for t in self._text)
-        memory = m.memory(anchor.expand(k, *anchor.shape[1:]), future,
-                          m.normalize_state(self.state[None]).expand(k, -1), history[None].expand(k, -1, -1), text,
-                          history_mask=mask[None].expand(k, -1))  # fmt: skip
-        cache = m.precompute(memory)
-        latency["memory"] = time.perf_counter() - tick
-        tick = time.perf_counter()
-        chunk = m.sample(cache, generator=self._generator).mean(0)  # (H, A) normalised
-        latency["dit"] = time.perf_counter() - tick
-        self.last_query = {
-            "step": self.steps - 1,
-            "context_steps": [self.sources[p] for p in self.picks()],
-            "context_tokens": context[0].cpu(),
-            "latency_s": latency,
-            "future_tokens": None if future is None else future[0].cpu(),  # the first of the K futures
-            "chunk": chunk.cpu(),
-        }
-        if self.decode_future and future is not None:
-            self.last_query["future_features"] = m.decode_future(future[:1], anchor)[0].cpu()  # (L, V, N, D)
-        return chunk
+        world = m.world.sample_noise(1, length, k, generator=self._generator) if m.uses_future else None
+        dit = torch.randn((k, c.horizon, c.action_dim), generator=self._generator)
+        return world, dit
 
     def history(self) -> tuple[torch.Tensor, torch.Tensor]:
         """The executed actions (K, A), normalised, oldest first, left-padded, and their mask (K,)."""
@@ -289,11 +253,117 @@ class OnlinePolicy:
     def select_action(self, observation: dict) -> np.ndarray:
         """Observe, query every `execute` steps, ensemble, post-process; records the action in the history and
         returns it (A,) in dataset units."""
-        self.observe(observation)
-        if self.executor.needs_query:
-            self.executor.add_chunk(self.query().cpu())
-        action = self.executor.step()  # normalised, clipped / thresholded
-        self.executed.append(action.clone())
-        return self.model.unnormalize_actions(action).cpu().numpy().astype(np.float32)
+        return select_actions([self], [observation])[0]
 
     act = select_action  # the deltawam_envs policy protocol
+
+
+# -- B environments, one model: each policy keeps its own buffers, history, executor, instruction and noise ----------
+def _same_model(policies: list[OnlinePolicy]) -> DeltaWAM:
+    models = {id(p.model) for p in policies}
+    if len(models) != 1:
+        raise ValueError(f"the policies answer through {len(models)} models; batched calls need one")
+    return policies[0].model
+
+
+@torch.no_grad()
+def observe_all(policies: list[OnlinePolicy], observations: list[dict]) -> None:
+    """One frame per environment: one backbone pass and one encoder pass for all environments and views."""
+    if len(policies) != len(observations):
+        raise ValueError(f"{len(policies)} policies, {len(observations)} observations")
+    m = _same_model(policies)
+    states = [p.checked_state(o) for p, o in zip(policies, observations, strict=True)]
+    frames = torch.cat([p.frames_of(o) for p, o in zip(policies, observations, strict=True)]).to(m.device)
+    v = m.config.num_views
+    first = policies[0]
+    with eval_mode(m), autocast(m.device, first.precision):
+        tick = time.perf_counter()
+        features = m.features(frames).float().unflatten(0, (len(policies), v))  # (B, V, N, D) fp32 in the buffers
+        tock = time.perf_counter()
+        prevs = [p.push_frame(f, state) for p, f, state in zip(policies, features, states, strict=True)]
+        tokens = m.tokenize(torch.stack(prevs), features).float()  # (B, V, D)
+    latency = {"backbone": tock - tick, "encoder": time.perf_counter() - tock}
+    for p, token in zip(policies, tokens, strict=True):
+        p.push_token(token)
+        p.observe_latency = latency
+
+
+@torch.no_grad()
+def query_all(policies: list[OnlinePolicy]) -> list[torch.Tensor]:
+    """A normalised chunk (H, A) per policy, in one pass of DeltaWorld and one of the DiT for all of them; each from
+    its own buffers, history, instruction and noise, so each is the chunk that policy alone would answer."""
+    m = _same_model(policies)
+    c = m.config
+    for p in policies:
+        p._check_started()
+        if not p.steps:
+            raise RuntimeError("no observation yet: observe(observation) first")
+    b, k = len(policies), (c.futures if m.uses_future else 1)
+    with eval_mode(m), autocast(m.device, policies[0].precision):
+        latency: dict[str, float] = dict(policies[0].observe_latency)
+        tick = time.perf_counter()
+        contexts, anchors = zip(*(p.context() for p in policies), strict=True)
+        context, anchor = torch.cat(contexts), torch.cat(anchors)  # (B, C, V, D), (B, V, N, D)
+        noise = [p.draw_noise(k, c.future_steps) for p in policies]
+        text = _padded([p._text for p in policies])
+        latency["context"] = time.perf_counter() - tick
+        future = None
+        if m.uses_future:  # K futures each: the DiT answers each, the chunk is their mean (DeltaWorld's uncertainty)
+            tick = time.perf_counter()
+            times = torch.tensor([c.context_times()], device=m.device).expand(b, -1)
+            future_times = torch.tensor([c.future_times(c.future_steps)], device=m.device).expand(b, -1)
+            world_noise = torch.cat([n[0] for n in noise])
+            future = m.rollout(context, times, future_times, text, k, noise=world_noise).flatten(0, 1)  # (BK, L, V, D)
+            latency["world"] = time.perf_counter() - tick
+        tick = time.perf_counter()
+        history, mask = (torch.stack(x) for x in zip(*(p.history() for p in policies), strict=True))
+        state = m.normalize_state(torch.stack([p.state for p in policies]).to(m.device))
+        each = lambda x: None if x is None else x.repeat_interleave(k, dim=0)  # noqa: E731
+        memory = m.memory(each(anchor), future, each(state), each(history),
+                          None if text is None else tuple(each(t) for t in text), history_mask=each(mask))  # fmt: skip
+        cache = m.precompute(memory)
+        latency["memory"] = time.perf_counter() - tick
+        tick = time.perf_counter()
+        chunks = m.sample(cache, noise=torch.cat([n[1] for n in noise])).unflatten(0, (b, k)).mean(1).float()
+        latency["dit"] = time.perf_counter() - tick
+    for i, p in enumerate(policies):
+        mine = None if future is None else future[i * k : (i + 1) * k]
+        p.last_query = {
+            "step": p.steps - 1,
+            "context_steps": [p.sources[j] for j in p.picks()],
+            "context_tokens": context[i].cpu(),
+            "latency_s": latency,
+            "batch": b,
+            "future_tokens": None if mine is None else mine[0].cpu(),  # the first of its K futures
+            "chunk": chunks[i].cpu(),
+        }
+        if p.decode_future and mine is not None:
+            p.last_query["future_features"] = m.decode_future(mine[:1], anchor[i : i + 1])[0].cpu()  # (L, V, N, D)
+    return list(chunks)
+
+
+def _padded(texts: list) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """The policies' encoded instructions (1, S_i, E) + masks, right-padded to one (B, S, E) batch."""
+    if texts[0] is None:
+        return None
+    if len(texts) == 1:
+        return texts[0]
+    length = max(t[0].shape[1] for t in texts)
+    tokens = torch.cat([torch.nn.functional.pad(t[0], (0, 0, 0, length - t[0].shape[1])) for t in texts])
+    masks = torch.cat([torch.nn.functional.pad(t[1], (0, length - t[1].shape[1])) for t in texts])
+    return tokens, masks
+
+
+def select_actions(policies: list[OnlinePolicy], observations: list[dict]) -> list[np.ndarray]:
+    """`select_action` for B environments: one batched observe, one batched query for those whose chunk is due."""
+    observe_all(policies, observations)
+    due = [p for p in policies if p.executor.needs_query]
+    if due:
+        for p, chunk in zip(due, query_all(due), strict=True):
+            p.executor.add_chunk(chunk.cpu())
+    out = []
+    for p in policies:
+        action = p.executor.step()  # normalised, clipped / thresholded
+        p.executed.append(action.clone())
+        out.append(p.model.unnormalize_actions(action).cpu().numpy().astype(np.float32))
+    return out

@@ -32,7 +32,9 @@ def demo_model(resolution: int = 96, backbone: BackboneConfig | None = None) -> 
     2000 steps). A query every 4 steps, not 8: the grasp needs the closer loop (15/30 successes at 8, 20/30 at 4, on
     held-out layouts with the same checkpoint). Each query's chunk alone, not ensembled with the older ones: those were
     predicted before the gripper reached the block or the pad, and averaged in they delay the close and the release
-    (the vision-only DeltaWAM on 20 held-out layouts: 5/20 successes ensembled, 9/20 not; 2026-12-17)."""
+    (the vision-only DeltaWAM on 20 held-out layouts: 5/20 successes ensembled, 9/20 not; 2026-12-17). Eight sampled
+    futures per query, the chunk their mean: DeltaWorld's uncertainty averaged over rather than one sample trusted
+    (run v4's checkpoints, 100 held-out episodes, seeds 7 and 8: 67 successes with one future, 72 with 4, 74 with 8)."""
     return WAMConfig(
         backbone=backbone or shipped_backbone(),
         tokenizer="",  # the demo sets its trained tokenizer here
@@ -43,6 +45,7 @@ def demo_model(resolution: int = 96, backbone: BackboneConfig | None = None) -> 
         resolution=resolution,
         history=0,
         execute=4,
+        futures=8,
         ensemble=False,
         dit_width=128,
         dit_depth=3,

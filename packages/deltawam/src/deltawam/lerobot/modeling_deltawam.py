@@ -5,11 +5,14 @@
   (stage 2: DeltaWorld frozen, the oracle/random branch of `num_rollouts`, flow matching on the chunk).
 - `select_action(batch)`: one frame per call, as `lerobot-eval` feeds it. Each environment of the batch has its own
   `deltawam.online.OnlinePolicy` (ring buffers of DINO maps and delta tokens, the executed-action history, a query
-  every `n_action_steps`, ensembled chunks); `reset()` drops them all. Actions come out in dataset units.
+  every `n_action_steps`, ensembled chunks); `reset()` drops them all. All environments go through each model call
+  together (`deltawam.online.select_actions`: one backbone pass per step, one DeltaWorld and one DiT pass per query
+  step). Actions come out in dataset units.
 - `predict_action_chunk(batch)`: observes the batch's frame into the same buffers and returns the whole chunk.
-- Saving keeps the trained parts only (DeltaWorld, the DiT, the history gate, the normalisation statistics), from the
-  state dict LeRobot hands over where it gives one; the frozen backbone, tokenizer and text encoder are rebuilt from
-  their sources in the config.
+- Saving keeps the trained parts (DeltaWorld, the DiT, the history gate, the normalisation statistics), from the
+  state dict LeRobot hands over where it gives one, with the resolved `WAMConfig` (`deltawam.json`) and a copy of a
+  tokenizer without a hub id: a policy loaded from its folder needs no training folder. The frozen backbone and text
+  encoder load from their sources.
 """
 
 from pathlib import Path
@@ -23,7 +26,7 @@ from safetensors.torch import save_file
 from deltawam.data.layout import IMAGE_PREFIX, SampleLayout, from_lerobot, to_uint8
 from deltawam.lerobot.configuration_deltawam import DeltaWAMConfig
 from deltawam.modeling_deltawam import DeltaWAM
-from deltawam.online import OnlinePolicy
+from deltawam.online import OnlinePolicy, observe_all, query_all, select_actions
 from deltawam.processing import fit_resolution
 
 WEIGHTS = "model.safetensors"
@@ -128,15 +131,17 @@ class DeltaWAMPolicy(PreTrainedPolicy):
     def select_action(self, batch: dict, **kwargs) -> torch.Tensor:
         """(B, A) in dataset units: observe this frame, query every `n_action_steps` steps, ensemble."""
         observations = self.observations(batch)
-        actions = [p.select_action(o) for p, o in zip(self._policies(observations), observations, strict=True)]
+        actions = select_actions(self._policies(observations), observations)  # one batched pass per model call
         return torch.from_numpy(np.stack(actions)).to(batch["observation.state"].device)
 
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict, **kwargs) -> torch.Tensor:
         """(B, H, A) in dataset units, after observing this frame (one sampled future per query)."""
         observations = self.observations(batch)
-        chunks = [p.predict_chunk(o) for p, o in zip(self._policies(observations), observations, strict=True)]
-        return torch.from_numpy(np.stack(chunks)).to(batch["observation.state"].device)
+        policies = self._policies(observations)
+        observe_all(policies, observations)
+        chunks = self.model.unnormalize_actions(torch.stack(query_all(policies)))
+        return chunks.to(batch["observation.state"].device)
 
     # -- persistence ---------------------------------------------------------------------------------------------
     def _save_pretrained(self, save_directory, state_dict=None) -> None:
