@@ -70,7 +70,7 @@ def test_policy_resume_is_exact(dataset, tmp_path):
 def test_wrong_data_says_what_to_change(dataset, tmp_path):
     run = policy_run(dataset, tmp_path / "x", 1)
     with pytest.raises(ValueError, match="cameras"):
-        policy_stage.train(dataclasses.replace(run, model=dataclasses.replace(run.model, cameras=("front", "wrist"))))
+        policy_stage.train(dataclasses.replace(run, model=dataclasses.replace(run.model, cameras=("front",))))
     with pytest.raises(ValueError, match="--sources"):
         policy_stage.train(dataclasses.replace(run, sources=[]))
 

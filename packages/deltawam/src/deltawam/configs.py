@@ -5,7 +5,7 @@ answers without importing torch. Each is a dataclass whose fields are the comman
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Literal, Self, get_args
+from typing import TYPE_CHECKING, ClassVar, Literal, Self, get_args
 
 from deltatok.configs import PairConfig, PretrainConfig, demo_backbone
 from deltawam_common.loop import LoopConfig
@@ -244,8 +244,10 @@ Peer = Literal["act", "diffusion", "smolvla", "pi0"]
 @dataclass
 class BatchBenchConfig:
     """`deltawam bench batch` (protocol: `deltawam.bench.batch`): B environments through one model, batched against
-    one at a time."""
+    one at a time. Presets: `tiny` (the default; the CPU figures) and `paper` (the paper's architecture with random
+    weights, on CUDA: what the GPU check measures)."""
 
+    PRESETS: ClassVar[tuple[str, ...]] = ("tiny", "paper")
     model: WAMConfig = field(default_factory=WAMConfig.tiny)
     batches: list[int] = field(default_factory=lambda: [1, 2, 4, 8])
     device: str = "cpu"
@@ -260,6 +262,14 @@ class BatchBenchConfig:
     def __post_init__(self) -> None:
         if not self.batches or min(self.batches) < 1:
             raise ValueError(f"--batches must be one or more sizes >= 1, got {self.batches}")
+
+    @classmethod
+    def tiny(cls) -> "BatchBenchConfig":
+        return cls()
+
+    @classmethod
+    def paper(cls) -> "BatchBenchConfig":
+        return cls(model=WAMConfig.paper_offline(), device="cuda", warmup=2, repeats=3)
 
 
 @dataclass

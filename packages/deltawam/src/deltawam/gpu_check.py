@@ -26,8 +26,8 @@ class Step:
 
 def plan(work: Path) -> list[Step]:
     """What a GPU window measures, most wanted first: the CUDA tests, then the chunk query at paper size in every
-    precision and mode, DeltaWorld's Best-of-Many cost, the Action DiT cache, and the tokenizer's parts. The limits
-    add up to 7 minutes, so that with a fresh machine's install the whole check fits a window of about 8."""
+    precision and mode, batched queries over B environments, DeltaWorld's Best-of-Many cost, the Action DiT cache, and
+    the tokenizer's parts. The limits add up to 8 minutes (a fresh machine's install not included)."""
     py = sys.executable
     return [
         Step("CUDA tests", (py, "-m", "pytest", "-m", "gpu", "-p", "no:cacheprovider", "action-dit/tests",
@@ -35,6 +35,8 @@ def plan(work: Path) -> list[Step]:
         Step("deltawam bench: paper chunk query", ("deltawam", "bench", "--preset", "paper", "--device", "cuda",
              "--precisions", "fp32", "bf16", "bf16-weights", "--modes", "eager", "compile",
              "--out", str(work / "deltawam-bench")), 180),  # fmt: skip
+        Step("deltawam bench batch: B = 1, 2, 4, 8 environments at paper size", ("deltawam", "bench", "batch",
+             "--preset", "paper", "--out", str(work / "deltawam-batch")), 60),  # fmt: skip
         Step("deltaworld bench: Best-of-Many K = 1 vs 256", ("deltaworld", "bench", "--device", "cuda", "--bf16"), 60),
         Step("action-dit bench: the cache", ("action-dit", "bench", "--device", "cuda"), 45),
         Step("deltatok bench: backbone, tokenizer, RGB head", ("deltatok", "bench", "--device", "cuda", "--parts",

@@ -25,11 +25,10 @@ import multiprocessing as mp
 from pathlib import Path
 
 import torch
-from deltawam_common.files import atomic_write
 from deltawam_common.measure import machine_info
 
 from deltawam.bench.case import run_case
-from deltawam.bench.report import markdown, summary
+from deltawam.bench.report import markdown, summary, write_report
 from deltawam.configs import BenchConfig
 
 
@@ -69,10 +68,7 @@ def bench(config: BenchConfig) -> dict:
         "cases": records,
         "summary": summary(records),
     }
-    text = markdown(result)
-    atomic_write(out / "bench.json", lambda tmp: Path(tmp).write_text(json.dumps(result, indent=2) + "\n"))
-    atomic_write(out / "bench.md", lambda tmp: Path(tmp).write_text(text + "\n"))
-    print(text)
+    write_report(out, "bench", result, markdown(result))
     failed = [f"{r['precision']} {r['mode']}: {r['error']}" for r in records if "error" in r]
     if failed:
         raise SystemExit("deltawam bench: cases failed (details in bench.json):\n  " + "\n  ".join(failed))

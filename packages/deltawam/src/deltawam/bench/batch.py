@@ -10,15 +10,13 @@ the speed-up of batching.
 
 import dataclasses
 import datetime
-import json
 import os
-from pathlib import Path
 
 import numpy as np
 import torch
-from deltawam_common.files import atomic_write
 from deltawam_common.measure import machine_info, time_calls
 
+from deltawam.bench.report import write_report
 from deltawam.configs import BatchBenchConfig
 from deltawam.modeling_deltawam import DeltaWAM
 from deltawam.online import OnlinePolicy, select_actions
@@ -74,13 +72,7 @@ def bench(config: BatchBenchConfig) -> dict:
         rows.append(row)
     result = {"date": datetime.date.today().isoformat(), "machine": machine_info(device),
               "load_average": list(os.getloadavg()), "config": dataclasses.asdict(config), "rows": rows}  # fmt: skip
-    out = Path(config.out)
-    out.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(result, indent=2, default=str) + "\n"
-    atomic_write(out / "batch.json", lambda tmp: Path(tmp).write_text(text))
-    table = markdown(result)
-    atomic_write(out / "batch.md", lambda tmp: Path(tmp).write_text(table + "\n"))
-    print(table)
+    write_report(config.out, "batch", result, markdown(result))
     return result
 
 

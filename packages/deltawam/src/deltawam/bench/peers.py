@@ -15,17 +15,15 @@ is a row with the reason.
 
 import dataclasses
 import datetime
-import json
 import os
-from pathlib import Path
 
 import torch
 from deltawam_common.cli import one_line
-from deltawam_common.files import atomic_write
 from deltawam_common.measure import count_flops, fix_malloc_threshold, machine_info, peak_memory, time_calls
 
 from deltawam.bench.case import build_model, make_inputs, with_autocast
 from deltawam.bench.query import run_chain, stage_functions
+from deltawam.bench.report import write_report
 from deltawam.configs import PeersConfig
 
 CAMERAS = ("observation.images.agentview", "observation.images.eye_in_hand")
@@ -115,13 +113,7 @@ def peers(config: PeersConfig) -> dict:
         "frame_px": frame_px(config),
         "rows": rows,
     }
-    out = Path(config.out)
-    out.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(result, indent=2, default=str) + "\n"
-    atomic_write(out / "peers.json", lambda tmp: Path(tmp).write_text(text))
-    table = markdown(result)
-    atomic_write(out / "peers.md", lambda tmp: Path(tmp).write_text(table + "\n"))
-    print(table)
+    write_report(config.out, "peers", result, markdown(result))
     return result
 
 

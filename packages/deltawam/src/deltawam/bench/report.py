@@ -1,9 +1,25 @@
 """The tables of `deltawam bench` (markdown, for the README) and the verdict on the goals."""
 
+import json
+from pathlib import Path
+
+from deltawam_common.files import atomic_write
+
 from deltawam.bench.query import STAGES
 
 CPU_FLOOR_FACTOR = 2.0  # CPU goal: bf16 within 2x of the floor of the counted FLOPs at the measured matmul rate
 H100_MS, H100_GB = 20.0, 2.0  # CUDA goal on one H100: per chunk, peak allocated memory (GB = 1e9 bytes)
+
+
+def write_report(out: str | Path, name: str, result: dict, table: str) -> None:
+    """`<out>/<name>.json` (every record) and `<out>/<name>.md` (the table), each written whole, and the table
+    printed: the one way every `deltawam bench` command reports."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(result, indent=2, default=str) + "\n"
+    atomic_write(out / f"{name}.json", lambda tmp: Path(tmp).write_text(text))
+    atomic_write(out / f"{name}.md", lambda tmp: Path(tmp).write_text(table + "\n"))
+    print(table)
 
 
 def ok(records: list[dict]) -> list[dict]:

@@ -166,6 +166,7 @@ class EpisodeWriter:
         shutil.rmtree(copies, ignore_errors=True)  # left by a commit killed before its journal: never named
         provenance = {"fps": self.fps, "settings": _jsonable(self.settings), "episodes": len(self.done),
                       "notes": self.notes}  # fmt: skip
+        (self.root / PROVENANCE).parent.mkdir(parents=True, exist_ok=True)  # none yet when no episode was written
         (self.root / PROVENANCE).write_text(json.dumps(provenance, indent=1) + "\n")
         for rel in REWRITTEN:  # copies into a folder of their own first, the journal that names it last
             if (self.root / rel).is_file():

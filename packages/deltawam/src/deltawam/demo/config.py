@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Self
 
+from deltawam_envs.perturb import FAMILIES
 from deltawam_envs.pickplace import PickPlaceEnv
 from deltaworld.configuration_deltaworld import DeltaWorldConfig, TextEncoderConfig
 
@@ -120,9 +121,9 @@ class DemoConfig:
     seeds: int = 1
     """training seeds per policy (seed, seed + 1, ...), each trained and evaluated on the same episodes; the report
     gives each seed's success, their mean and the pooled interval"""
-    robustness: tuple[str, ...] = ("camera", "lighting", "robot_init")
-    """perturbation families of `deltawam_envs` (`deltawam eval --perturbation`) DeltaWAM and current-DINO-only are
-    also evaluated under, at `severity`; () for none"""
+    robustness: tuple[str, ...] = FAMILIES
+    """perturbation families of `deltawam_envs` (`deltawam eval --perturbation`; by default all seven, LIBERO-Plus's
+    dimensions) DeltaWAM and current-DINO-only are also evaluated under, at `severity`; () for none"""
     robustness_trials: int = 20
     severity: float = 0.5
     eval_seed: int = 7
