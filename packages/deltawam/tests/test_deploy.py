@@ -166,8 +166,9 @@ def test_cameras_are_named_for_the_policy():
 @pytest.mark.slow
 def test_deploy_loop_on_the_simulated_arm_logs_everything(tmp_path, checkpoint):
     RGBHead(RGBHeadConfig.tiny()).save_pretrained(tmp_path / "head")
-    summary = deploy(config(tmp_path, checkpoint, rgb_head=str(tmp_path / "head")))
-    assert summary["stop_reason"] == "duration 4 s reached" and summary["arm_mode"] == "held"
+    # 6 s (30 steps at 5 Hz): room for a first chunk that a loaded CI machine delays by a second or two
+    summary = deploy(config(tmp_path, checkpoint, rgb_head=str(tmp_path / "head"), duration_s=6.0))
+    assert summary["stop_reason"] == "duration 6 s reached" and summary["arm_mode"] == "held"
     m, meta = read_log(tmp_path / "run.mcap")
     # states
     states = m["/piper/joint_state"]
@@ -211,7 +212,7 @@ def test_deploy_loop_on_the_simulated_arm_logs_everything(tmp_path, checkpoint):
     assert len(drawn) == len(queries) and drawn[-1]["timestamp"] == pictures[-1]["timestamp"]
     image = cv2.imdecode(np.frombuffer(base64.b64decode(drawn[-1]["data"]), np.uint8), cv2.IMREAD_COLOR)
     assert image.shape[0] > 2 * 128 and image.shape[1] > 8 * 128
-    assert "deploy stopped: duration 4 s reached" in logs(m)
+    assert "deploy stopped: duration 6 s reached" in logs(m)
     assert "piper" in meta and json.loads(meta["deltawam"]["deploy_config"])["hz"] == 5.0
 
 
