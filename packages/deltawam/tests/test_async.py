@@ -118,7 +118,9 @@ def test_policy_server_and_robot_client_on_localhost(checkpoint, tmp_path, monke
         assert p["context_steps"] == expected, (p["step"], p["context_steps"], expected, heard)
         received = arrived[: p["arrived"]]  # one buffer slot per observation received: the spacing LeRobot's gives
         by_arrival += [received[max(0, len(received) - 1 - k)] for k in offsets] != expected
-    assert by_arrival >= len(predictions) // 2, "spacing by arrival would have given the same frames"
+    # at least one query whose frames spacing by arrival would have got wrong, so the check above can fail (how many
+    # depends on when the client's queue ran low: 1 of 5 on a loaded CI machine, most of them idle)
+    assert by_arrival >= 1, "spacing by arrival would have given the same frames"
 
     # the history of the query at step t: the executed actions at t - K .. t - 1, as the robot executed them
     recorded = {}
