@@ -40,6 +40,7 @@ def test_registered_under_lerobot_naming():
     assert config.action_delta_indices == list(range(-8, 16))
     assert config.wam_config().horizon == 16 and config.wam_config().resolution == 64
     assert tiny_config(chunk_size=8, n_action_steps=4).action_delta_indices == list(range(-8, 8))
+    assert tiny_config(futures=8).wam_config().futures == 8 and tiny_config().wam_config().futures == 1
     with pytest.raises(ValueError, match="preset"):
         DeltaWAMConfig(preset="huge")
 

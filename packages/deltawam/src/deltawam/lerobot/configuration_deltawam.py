@@ -47,6 +47,7 @@ class DeltaWAMConfig(PreTrainedConfig):
     chunk_size: int | None = None  # the action horizon H
     history: int | None = None  # executed actions in the memory
     n_action_steps: int | None = None  # actions executed per query (WAMConfig.execute)
+    futures: int | None = None  # futures sampled per query, the chunk their mean (WAMConfig.futures)
     flow_steps: int | None = None
     init_seed: int | None = None  # of the randomly initialised parts; None: drawn from torch's generator, then saved
     # select_action / predict_action_chunk: "fp32", or "bf16" (autocast over the fp32 weights training updates)
@@ -94,7 +95,8 @@ class DeltaWAMConfig(PreTrainedConfig):
         simple = {"resolution": "resolution", "tokenizer": "tokenizer", "world": "world", "context": "context",
                   "stride": "stride", "max_future_steps": "max_future_steps", "future_steps": "future_steps",
                   "conditioning": "conditioning", "chunk_size": "horizon", "history": "history",
-                  "n_action_steps": "execute", "flow_steps": "flow_steps", "init_seed": "init_seed"}  # fmt: skip
+                  "n_action_steps": "execute", "flow_steps": "flow_steps", "init_seed": "init_seed",
+                  "futures": "futures"}  # fmt: skip
         for ours, theirs in simple.items():
             if getattr(self, ours) is not None:
                 changes[theirs] = getattr(self, ours)
@@ -118,7 +120,7 @@ class DeltaWAMConfig(PreTrainedConfig):
     def runtime_overrides(self) -> dict:
         """The test-time settings this config gives (`WAMConfig` names), which a saved policy takes over its own."""
         names = {"conditioning": "conditioning", "future_steps": "future_steps", "n_action_steps": "execute",
-                 "flow_steps": "flow_steps"}  # fmt: skip
+                 "flow_steps": "flow_steps", "futures": "futures"}  # fmt: skip
         return {theirs: getattr(self, ours) for ours, theirs in names.items() if getattr(self, ours) is not None}
 
     @property
