@@ -3,9 +3,9 @@ and LeRobot's own `RobotClient` driving the built-in task as a LeRobot robot (`-
 a few seconds, with a tiny random-weight policy saved the way `lerobot-train` saves it.
 
 The client sends observations only while its action queue runs low (here: 3 actions or fewer of 16), so the steps the
-server hears of have gaps; the
-test checks that every chunk's context frames are the newest frames at or before their control steps (not the frames
-that happened to arrive last), and that the history of each query is the actions the robot executed before it."""
+server hears of have gaps; the test checks that every chunk's context frames are the newest frames at or before their
+control steps (not the frames that happened to arrive last; the first test shows, on gaps of its own, that the two
+differ), and that the history of each query is the actions the robot executed before it."""
 
 import socket
 import threading
@@ -15,9 +15,12 @@ import numpy as np
 import pytest
 import torch
 from deltawam.configs import ServeConfig
+from deltawam.configuration_deltawam import WAMConfig
 from deltawam.data.synthetic import write_synthetic_dataset
 from deltawam.lerobot import DeltaWAMConfig, DeltaWAMPickPlaceRobotConfig
 from deltawam.lerobot.timeline import StepTimeline
+from deltawam.modeling_deltawam import DeltaWAM
+from deltawam.online import OnlinePolicy
 from deltawam_envs.convention import ACTION_NAMES
 from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
 from lerobot.policies.factory import make_policy, make_pre_post_processors
@@ -34,6 +37,38 @@ def checkpoint(tmp_path):
     for part in (make_policy(config, ds_meta=meta), pre, post):
         part.save_pretrained(tmp_path / "ckpt")
     return tmp_path / "ckpt"
+
+
+def test_the_timeline_places_frames_that_arrive_with_gaps_at_their_steps():
+    """Frames at irregular steps, as a client that sends only while its queue runs low: each query's context frame k
+    strides back is the newest frame at or before its step, not the k-th frame back in arrival order; the executed
+    actions of the client's mirrored queue are its history. Deterministic: what the localhost test below meets when
+    the client's timing produces such gaps."""
+    torch.manual_seed(0)
+    model = DeltaWAM(WAMConfig.tiny()).eval()
+    c = model.config
+    model.set_stats({"observation.state": {"mean": [0.0] * c.state_dim, "std": [1.0] * c.state_dim},
+                     "action": {"min": [-1.0] * c.action_dim, "max": [1.0] * c.action_dim}})  # fmt: skip
+    timeline = StepTimeline(OnlinePolicy(model), aggregate=lambda old, new: new)
+    rng = np.random.default_rng(0)
+
+    def observation():
+        frames = {cam: rng.integers(0, 256, (c.resolution, c.resolution, 3), dtype=np.uint8) for cam in c.cameras}
+        return frames | {"state": rng.normal(size=c.state_dim).astype(np.float32), "instruction": "open the drawer"}
+
+    offsets = [(c.context - 1 - i) * c.stride for i in range(c.context)]
+    heard, by_arrival = [], 0
+    for query in (0, 1, 5, 13, 14, 27):  # a frame and a query at each, as LeRobot's server predicts
+        timeline.arrive(query, observation())
+        heard.append(query)
+        chunk = timeline.predict(query)
+        assert chunk.shape == (c.horizon, c.action_dim) and np.isfinite(chunk).all()
+        expected = [max((s for s in heard if s <= query - k), default=heard[0]) for k in offsets]
+        assert timeline.last["context_steps"] == expected, (query, timeline.last["context_steps"], expected)
+        by_arrival += [heard[max(0, len(heard) - 1 - k)] for k in offsets] != expected
+        timeline.sent(query, torch.from_numpy(chunk))  # the client executes this chunk's actions up to the next
+        assert timeline.last["history_steps"] == list(range(max(0, query - c.history), query)), query
+    assert by_arrival >= 3  # the spacing by arrival would have picked other frames: the check above can fail
 
 
 def free_port() -> int:
@@ -111,16 +146,10 @@ def test_policy_server_and_robot_client_on_localhost(checkpoint, tmp_path, monke
     # ... and each query's context frame k strides back is the newest frame at or before its step
     wam = servicer.policy.model.config
     offsets = [(wam.context - 1 - i) * wam.stride for i in range(wam.context)]
-    by_arrival = 0
     for p in predictions:
         t = p["step"]
         expected = [max((s for s in heard if s <= t - k), default=heard[0]) for k in offsets]
         assert p["context_steps"] == expected, (p["step"], p["context_steps"], expected, heard)
-        received = arrived[: p["arrived"]]  # one buffer slot per observation received: the spacing LeRobot's gives
-        by_arrival += [received[max(0, len(received) - 1 - k)] for k in offsets] != expected
-    # at least one query whose frames spacing by arrival would have got wrong, so the check above can fail (how many
-    # depends on when the client's queue ran low: 1 of 5 on a loaded CI machine, most of them idle)
-    assert by_arrival >= 1, "spacing by arrival would have given the same frames"
 
     # the history of the query at step t: the executed actions at t - K .. t - 1, as the robot executed them
     recorded = {}

@@ -1,8 +1,9 @@
 """`deltawam deploy` against robot-piper's simulated arm (its CAN protocol on a private python-can virtual bus) with
 camera frames rendered from the arm's measured state: the whole loop for a few seconds, then the MCAP log is read
 back. A tiny random-weight PiPER checkpoint (front/wrist cameras, 7-d state and action) at 5 Hz with 24-step chunks
-and a query every 2 steps, so that a query on this shared CPU (tens of ms; seconds when other jobs starve the process)
-has 4.4 s before its chunk is late: the tests check what the loop does and logs, not the speed of a loaded CPU."""
+and a query every 2 steps. The loop runs in lockstep (each step ends once the policy has answered), so what it does
+and logs is the same on an idle machine and on a CI machine that starves the process for seconds; only the late-chunk
+test runs on the wall clock, with a query that never returns."""
 
 import _thread
 import base64
@@ -22,7 +23,7 @@ from deltatok.modeling_rgb_head import RGBHead
 from deltawam import cli
 from deltawam.configuration_deltawam import WAMConfig
 from deltawam.deploy import DeployConfig, cameras_of, deploy
-from deltawam.deploy.log import DeployRecorder
+from deltawam.deploy.loop import Stop
 from deltawam.deploy.timeline import ChunkTimeline, LateChunk
 from deltawam.modeling_deltawam import DeltaWAM
 from deltawam.online import OnlinePolicy
@@ -45,7 +46,8 @@ def checkpoint(tmp_path_factory):
 
 
 def config(tmp_path, checkpoint, **changes) -> DeployConfig:
-    # feedback_timeout_s: the simulated arm shares a loaded 2-core CPU with everything else, so its feedback lags
+    # feedback timeouts: the simulated arm is a thread of this process, whose feedback a starved CPU delays (a real
+    # arm's is not); the watchdog itself is robot_piper's to test
     base = dict(
         checkpoint=checkpoint,
         robot="piper-sim",
@@ -56,7 +58,9 @@ def config(tmp_path, checkpoint, **changes) -> DeployConfig:
         camera_height=120,
         log=str(tmp_path / "run.mcap"),
         max_speed_rad_s=2.0,
-        feedback_timeout_s=0.3,
+        feedback_timeout_s=1.0,
+        stop_after_s=5.0,
+        lockstep=True,
     )
     return DeployConfig(**{**base, **changes})
 
@@ -88,33 +92,29 @@ def logs(messages) -> str:
 
 
 class FaultyPolicy(OnlinePolicy):
-    """Calls `fault()` at its `at`-th query of the run (the warm-up query is query 0); once `acting` is set, if given,
-    so that the fault comes after the arm has been sent an action whatever the load on the CPU."""
+    """Calls `fault()` at its `at`-th query of the run (the warm-up query is query 0)."""
 
-    def __init__(self, model, fault, at: int, acting: threading.Event | None = None):
+    def __init__(self, model, fault, at: int):
         super().__init__(model, decode_future=True)
-        self.fault, self.at, self.calls, self.acting = fault, at, 0, acting
+        self.fault, self.at, self.calls = fault, at, 0
 
     def query(self):
         self.calls += 1
         if self.calls == self.at + 1:
-            if self.acting is not None:
-                assert self.acting.wait(timeout=10.0), "no action was logged within 10 s"
             self.fault()
         return super().query()
 
 
 @pytest.fixture
-def acting(monkeypatch) -> threading.Event:
-    """Set when the deployment logs its first action (the control thread sent the arm a step)."""
-    event, message = threading.Event(), DeployRecorder.message
+def stopped(monkeypatch) -> threading.Event:
+    """Set once the deployment has a reason to stop."""
+    event, stop_set = threading.Event(), Stop.set
 
-    def watched(self, topic, *args, **kwargs):
-        message(self, topic, *args, **kwargs)
-        if topic == "/deltawam/action":
-            event.set()
+    def watched(self, *args, **kwargs):
+        stop_set(self, *args, **kwargs)
+        event.set()
 
-    monkeypatch.setattr(DeployRecorder, "message", watched)
+    monkeypatch.setattr(Stop, "set", watched)
     return event
 
 
@@ -166,9 +166,10 @@ def test_cameras_are_named_for_the_policy():
 @pytest.mark.slow
 def test_deploy_loop_on_the_simulated_arm_logs_everything(tmp_path, checkpoint):
     RGBHead(RGBHeadConfig.tiny()).save_pretrained(tmp_path / "head")
-    # 6 s (30 steps at 5 Hz): room for a first chunk that a loaded CI machine delays by a second or two
     summary = deploy(config(tmp_path, checkpoint, rgb_head=str(tmp_path / "head"), duration_s=6.0))
     assert summary["stop_reason"] == "duration 6 s reached" and summary["arm_mode"] == "held"
+    # lockstep: 30 steps of 0.2 s; the query of step 0 answered before step 1, one every 2 steps
+    assert (summary["steps"], summary["waiting_steps"], summary["actions"], summary["queries"]) == (30, 1, 29, 15)
     m, meta = read_log(tmp_path / "run.mcap")
     # states
     states = m["/piper/joint_state"]
@@ -180,7 +181,7 @@ def test_deploy_loop_on_the_simulated_arm_logs_everything(tmp_path, checkpoint):
     assert len(commands) >= 10 and all(len(c["raw"]) == len(c["safe"]) == 6 for c in commands)
     actions = m["/deltawam/action"]
     steps = [a["step"] for a in actions]
-    assert steps == list(range(steps[0], steps[0] + len(steps))) and len(steps) >= 15  # every step, no stop-and-go
+    assert steps == list(range(1, 30))  # every step, no stop-and-go
     assert all(a["sent"] for a in actions)
     lo, hi = Q0 - 0.25 - 1e-4, Q0 + 0.25 + 1e-4  # the executor clips to the demonstrations' range (min-max units)
     assert all(np.all(np.asarray(a["joints_raw"]) >= lo) and np.all(np.asarray(a["joints_raw"]) <= hi) for a in actions)
@@ -198,9 +199,9 @@ def test_deploy_loop_on_the_simulated_arm_logs_everything(tmp_path, checkpoint):
                    for o in m[f"/deltawam/observation/{cam}/compressed"])  # fmt: skip
     # per-query latency
     queries = m["/deltawam/query"]
-    assert len(queries) >= 3 and [q["query"] for q in queries] == list(range(len(queries)))
+    assert [q["query"] for q in queries] == list(range(15)) and [q["step"] for q in queries] == list(range(0, 30, 2))
     for q in queries:  # latency runs from the capture of the observation the chunk was predicted from
-        assert q["latency_s"] >= q["query_s"] > 0 and q["observe_s"] > 0 and q["ready_step"] >= q["step"]
+        assert q["latency_s"] >= q["query_s"] > 0 and q["observe_s"] > 0 and q["ready_step"] == q["step"]
     assert {"backbone", "encoder", "world", "memory", "dit"} <= set(queries[0]["stages_s"])
     assert np.asarray([step["action"] for step in queries[0]["chunk"]]).shape == (24, 7)
     # predicted futures as pictures: 2 camera rows; camera, now and 6 future steps
@@ -234,16 +235,15 @@ def _raise():
 @pytest.mark.parametrize(
     "fault, at, reason, raises",
     [
-        (lambda: __import__("time").sleep(6.0), 2, "late chunk: no chunk covers step", False),
         (_raise, 2, "inference failed: RuntimeError: simulated inference fault", True),
         (_raise, 0, "deploy failed: RuntimeError: simulated inference fault", True),  # in the warm-up query
         (lambda: os.kill(os.getpid(), signal.SIGTERM), 2, "interrupted (SIGTERM)", False),  # timeout, systemd
     ],
-    ids=["late-chunk", "exception", "exception-at-start", "sigterm"],
+    ids=["exception", "exception-at-start", "sigterm"],
 )
-def test_a_late_chunk_or_an_exception_holds_the_arm_with_the_reason_logged(tmp_path, checkpoint, acting, fault, at,
-                                                                          reason, raises):  # fmt: skip
-    policy = FaultyPolicy(DeltaWAM.from_pretrained(checkpoint), fault, at=at, acting=acting if at else None)
+def test_an_exception_or_sigterm_holds_the_arm_with_the_reason_logged(tmp_path, checkpoint, fault, at, reason,
+                                                                      raises):  # fmt: skip
+    policy = FaultyPolicy(DeltaWAM.from_pretrained(checkpoint), fault, at=at)
     cfg = config(tmp_path, checkpoint, duration_s=20.0)
     if raises:  # after the arm is held and the reason logged
         with pytest.raises(RuntimeError, match="simulated inference fault"):
@@ -251,13 +251,27 @@ def test_a_late_chunk_or_an_exception_holds_the_arm_with_the_reason_logged(tmp_p
     else:
         summary = deploy(cfg, policy)
         assert summary["stop_reason"].startswith(reason) and summary["arm_mode"] == "held"
-        assert summary["wall_s"] < 15.0  # stopped at the late chunk, not at the end of the duration
     m, _ = read_log(tmp_path / "run.mcap")
     text = logs(m)
     assert f"held: deploy stopped: {reason}" in text and f"deploy stopped: {reason}" in text
-    if at:
+    if at:  # the fault came at step 2 (queries at steps 0 and 2), after the arm was sent step 1's action
+        assert m["/deltawam/action"][0]["step"] == 1
         last_action = m["/deltawam/action"][-1]["step"]
         assert all(q["step"] <= last_action for q in m["/deltawam/query"])  # no query after the stop
+
+
+def test_a_query_slower_than_its_chunk_holds_the_arm_at_the_first_step_no_chunk_covers(tmp_path, checkpoint,
+                                                                                       stopped):  # fmt: skip
+    """On the wall clock: the second query of the run never returns (until the loop has stopped), so the chunk of
+    step 0 runs out at step 24 and the loop stops there rather than run on (or invent actions)."""
+    policy = FaultyPolicy(DeltaWAM.from_pretrained(checkpoint), lambda: stopped.wait(60.0), at=2)
+    summary = deploy(config(tmp_path, checkpoint, duration_s=60.0, lockstep=False, pictures_every=0), policy)
+    assert summary["stop_reason"] == "late chunk: no chunk covers step 24: the newest was predicted from step 0 and " \
+                                     "covers 24 steps"  # fmt: skip
+    assert summary["arm_mode"] == "held" and summary["steps"] == 24
+    m, _ = read_log(tmp_path / "run.mcap")
+    assert "held: deploy stopped: late chunk: no chunk covers step 24" in logs(m)
+    assert [a["step"] for a in m["/deltawam/action"]][-1] == 23  # the chunk's last action was the last sent
 
 
 @pytest.fixture
@@ -288,8 +302,16 @@ def test_dry_run_sends_no_motion_frames_and_ctrl_c_stops_it(tmp_path, checkpoint
 
 
 @pytest.mark.parametrize("field, value", [("hz", 0.0), ("state_hz", 0.0), ("duration_s", -1.0),
-                                          ("max_speed_rad_s", -1.0), ("first_chunk_timeout_s", float("nan")),
+                                          ("max_speed_rad_s", -1.0), ("stop_after_s", 0.0),
+                                          ("first_chunk_timeout_s", float("nan")),
                                           ("camera_width", 0), ("pictures_every", -1)])  # fmt: skip
 def test_a_zero_rate_or_negative_setting_is_refused_where_the_config_is_built(field, value):
     with pytest.raises(ValueError, match=field.replace("_", "-")):
         dataclasses.replace(DeployConfig.tiny(), **{field: value})
+
+
+def test_lockstep_is_refused_on_a_real_arm_and_feedback_must_go_stale_before_it_goes_silent():
+    with pytest.raises(ValueError, match="piper-sim only"):
+        DeployConfig(robot="piper", lockstep=True)
+    with pytest.raises(ValueError, match="stop_after_s .* must exceed feedback_timeout_s"):
+        DeployConfig(feedback_timeout_s=1.0, stop_after_s=0.5)

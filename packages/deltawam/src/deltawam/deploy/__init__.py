@@ -4,6 +4,7 @@
         --camera front=0 --camera wrist=2 --hz 30 --instruction "put the bottle on the plate"
     deltawam deploy --robot piper-sim --checkpoint CKPT --duration-s 10          # rendered cameras, virtual CAN
     deltawam deploy ... --dry-run                                                # compute and log, send nothing
+    deltawam deploy --robot piper-sim --checkpoint CKPT --lockstep               # a policy slower than --hz
 
 An inference thread produces chunks while a control thread sends one action per step at `hz` (see loop.py); actions
 are six absolute joint targets + the gripper opening, through robot_piper's `SafeArm` (see arm.py). Ctrl-C, an
@@ -18,6 +19,7 @@ from typing import Annotated, Literal
 
 import tyro
 from deltawam_common.checks import require_non_negative, require_positive
+from robot_piper.safety import SafetyConfig
 
 from deltawam.choices import Conditioning, Precision
 
@@ -47,7 +49,13 @@ class DeployConfig:
     speed_pct: int = 50  # firmware speed once enabled
     max_speed_rad_s: float = 1.0  # per joint, enforced by the safety layer on the stream of targets
     gripper_effort_nm: float = 1.0
-    feedback_timeout_s: float = 0.05  # joint feedback older than this: the safety layer holds and refuses commands
+    feedback_timeout_s: float = SafetyConfig.feedback_timeout_s
+    """joint feedback older than this: the safety layer holds and refuses commands"""
+    stop_after_s: float = SafetyConfig.stop_after_s  # joint feedback silent this long: the safety layer quick-stops
+    lockstep: bool = False
+    """piper-sim only: each control step ends once the policy has taken in its observation and answered the query
+    due at it, so a policy slower than --hz still drives the simulated arm and no chunk is late; --duration-s then
+    counts steps of 1/hz (a real arm would stand still at every query: refused)"""
     first_chunk_timeout_s: float = 30.0
     pictures_every: int = 1  # log the predicted future as a picture every N queries; 0: never
     rgb_head: str = ""
@@ -58,7 +66,12 @@ class DeployConfig:
     def __post_init__(self) -> None:
         # Refused where the config is built, before a camera opens or the arm is enabled: a zero rate would kill a
         # thread (1 / hz), a negative count or size would run and mean nothing.
-        require_positive(self, "hz", "state_hz", "first_chunk_timeout_s", "max_speed_rad_s", "feedback_timeout_s")
+        require_positive(self, "hz", "state_hz", "first_chunk_timeout_s", "max_speed_rad_s", "feedback_timeout_s",
+                         "stop_after_s")  # fmt: skip
+        self.safety()  # what the safety layer itself refuses (feedback timeouts out of order, speed out of range)
+        if self.lockstep and self.robot != "piper-sim":
+            raise ValueError("--lockstep waits for the policy at every step: a real arm would stand still at each "
+                             "query; it runs on --robot piper-sim only")  # fmt: skip
         require_non_negative(self, "duration_s", "until Ctrl-C")
         for name in ("camera_width", "camera_height"):
             if getattr(self, name) < 16:
@@ -67,6 +80,11 @@ class DeployConfig:
             raise ValueError(f"--pictures-every must be >= 0 (0: never), got {self.pictures_every}")
         if self.rgb_head and not self.pictures_every:
             raise ValueError("--rgb-head draws the logged pictures: it needs --pictures-every >= 1")
+
+    def safety(self) -> SafetyConfig:
+        """The safety layer's settings (checked when built: a bad limit fails before a camera opens)."""
+        return SafetyConfig(speed_pct=self.speed_pct, max_speed_rad_s=self.max_speed_rad_s,
+                            feedback_timeout_s=self.feedback_timeout_s, stop_after_s=self.stop_after_s)  # fmt: skip
 
     @classmethod
     def paper(cls) -> DeployConfig:

@@ -13,6 +13,11 @@ is due, it observes them first and queries on the newest. Each chunk carries the
 timeline places it there. The policy must keep up with the rate: a query whose chunk no longer covers the current
 step is a late chunk.
 
+Lockstep (`--lockstep`, the simulated arm only): a step lasts at least one period and ends once the inference thread
+has taken in its observation and answered the query due at it, so steps rather than seconds pace the loop: a policy
+slower than the rate still drives the simulated arm, every chunk arrives one step after its observation, and the
+duration counts steps of 1/hz. A real arm would stand still at every query, so it is refused there.
+
 Stopping: the end of `duration_s`, Ctrl-C, an exception in either thread (the policy, the safety layer refusing a
 command, the cameras), or a late chunk (a step no chunk covers) ends the loop; the arm is then held at its last safe
 target (`SafeArm.hold`, never disabled) and the reason is logged on /log.
@@ -30,6 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from . import DeployConfig
 from .arm import PiperIO
 from .log import DeployRecorder, FuturePictures
 from .timeline import ChunkTimeline, LateChunk
@@ -89,6 +95,19 @@ class InferenceWorker(threading.Thread):
         self.queries = 0
         self.observe_s = 0.0  # observing (backbone + encoder per frame) since the last query
         self.latencies: list[float] = []
+        self.taken = -1  # the newest step observed, with the query due at it answered
+        self._progress = threading.Condition()
+
+    def wait_for(self, step: int) -> None:
+        """Blocks until the thread has taken in `step` or the run stops (lockstep)."""
+        with self._progress:
+            while self.taken < step and not self.stop.event.is_set():
+                self._progress.wait(0.05)
+
+    def _took(self, step: int) -> None:
+        with self._progress:
+            self.taken = step
+            self._progress.notify_all()
 
     def run(self) -> None:
         try:
@@ -114,6 +133,7 @@ class InferenceWorker(threading.Thread):
             if next_query is None:
                 next_query = rec.step
             if rec.step < next_query:
+                self._took(rec.step)
                 continue
             tick = time.perf_counter()
             for _ in range(self.inbox.qsize()):  # due: catch up to the newest observation waiting now, then query
@@ -129,6 +149,7 @@ class InferenceWorker(threading.Thread):
             self._log(rec, chunk, query_s, ready_ns)
             self.observe_s = 0.0
             self.queries += 1
+            self._took(rec.step)
 
     def _log(self, rec: StepRecord, chunk: np.ndarray, query_s: float, ready_ns: int) -> None:
         q = self.policy.last_query
@@ -168,10 +189,9 @@ class InferenceWorker(threading.Thread):
 
 
 def control_loop(io: PiperIO, timeline: ChunkTimeline, worker: InferenceWorker, recorder: DeployRecorder,
-                 instruction: str, hz: float, duration_s: float, first_chunk_timeout_s: float, stop: Stop,
-                 step_counter: list[int]) -> dict:  # fmt: skip
+                 config: DeployConfig, stop: Stop, step_counter: list[int]) -> dict:  # fmt: skip
     """Runs until `stop` is set (it sets it itself at the end of `duration_s`, on a late chunk or an error)."""
-    period = 1.0 / hz
+    period = 1.0 / config.hz
     start = time.monotonic()
     executed: np.ndarray | None = None
     counts = {"steps": 0, "actions": 0, "overruns": 0, "waiting_steps": 0}
@@ -179,12 +199,13 @@ def control_loop(io: PiperIO, timeline: ChunkTimeline, worker: InferenceWorker, 
     step = 0
     try:
         while not stop.event.is_set():
-            now = time.monotonic()
-            if duration_s > 0 and now - start >= duration_s:
-                stop.set(f"duration {duration_s:g} s reached")
+            step_start = time.monotonic()
+            elapsed = step / config.hz if config.lockstep else step_start - start
+            if config.duration_s > 0 and elapsed >= config.duration_s:
+                stop.set(f"duration {config.duration_s:g} s reached")
                 break
             step_counter[0] = step
-            observation = io.observation(instruction)
+            observation = io.observation(config.instruction)
             worker.inbox.put(StepRecord(step, time.time_ns(), observation, executed, io.captured_ns))
             while True:
                 try:
@@ -201,8 +222,8 @@ def control_loop(io: PiperIO, timeline: ChunkTimeline, worker: InferenceWorker, 
                     recorder.log("info", "waiting for the first chunk: the arm holds its measured position",
                                  "deltawam.deploy")  # fmt: skip
                     first_wait_logged = True
-                if now - start > first_chunk_timeout_s:
-                    stop.set(f"no chunk within {first_chunk_timeout_s:g} s of the start", "error")
+                if elapsed > config.first_chunk_timeout_s:
+                    stop.set(f"no chunk within {config.first_chunk_timeout_s:g} s of the start", "error")
                     break
             else:
                 try:
@@ -231,11 +252,14 @@ def control_loop(io: PiperIO, timeline: ChunkTimeline, worker: InferenceWorker, 
                     },
                 )
             counts["steps"] = step = step + 1
-            delay = start + step * period - time.monotonic()
+            # the absolute schedule; in lockstep at least one period (the simulated arm moves in real time)
+            delay = (step_start + period if config.lockstep else start + step * period) - time.monotonic()
             if delay > 0:
                 stop.event.wait(delay)
             else:
                 counts["overruns"] += 1
+            if config.lockstep:
+                worker.wait_for(step - 1)
     except BaseException as e:
         stop.set(f"control failed: {type(e).__name__}: {e}\n{traceback.format_exc(limit=6)}", "error", e)
     counts["wall_s"] = time.monotonic() - start

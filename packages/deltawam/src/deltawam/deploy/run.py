@@ -15,7 +15,7 @@ from robot_piper.cameras import CameraConfig, CameraRig, OpenCVCamera
 from robot_piper.driver import BusConfig
 from robot_piper.kinematics import PiperKinematics
 from robot_piper.recording import SessionRecording
-from robot_piper.safety import ArmMode, SafetyConfig
+from robot_piper.safety import ArmMode
 from robot_piper.session import ArmConfig, ArmSession
 from robot_piper.signals import describe, sigterm_as_interrupt
 
@@ -111,11 +111,7 @@ def run(config: DeployConfig, policy=None) -> dict:
     arm_config = ArmConfig(
         robot=config.robot,
         bus=BusConfig(config.interface, config.channel),
-        safety=SafetyConfig(
-            speed_pct=config.speed_pct,
-            max_speed_rad_s=config.max_speed_rad_s,
-            feedback_timeout_s=config.feedback_timeout_s,
-        ),
+        safety=config.safety(),
     )
     stop = Stop()
     summary: dict = {"log": str(log_path), "dry_run": config.dry_run}
@@ -173,8 +169,7 @@ def _run_threads(config: DeployConfig, policy, session: ArmSession, rig: CameraR
     timeline = ChunkTimeline(policy.executor.config)
 
     def control() -> None:
-        counts.update(control_loop(io, timeline, worker, rec, config.instruction, config.hz,
-                                   config.duration_s, config.first_chunk_timeout_s, stop, step))  # fmt: skip
+        counts.update(control_loop(io, timeline, worker, rec, config, stop, step))
 
     worker.start()
     thread = threading.Thread(target=control, name="deltawam-control", daemon=True)

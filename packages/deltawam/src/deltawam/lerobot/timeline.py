@@ -14,8 +14,9 @@ policy's buffers count strides in control steps, so the timeline places every fr
 - Executed actions: the stock client reports none (it only runs its robot), so the timeline infers them. It mirrors the
   client's action queue: each chunk sent is merged as the client merges it (`_aggregate_action_queues`: actions at
   or before the last executed step are dropped, overlapping steps combined by the client's aggregate function), and
-  an observation at step t says that the actions up to t were executed. The history of a query at step t holds the
-  executed actions before t (training's history offsets -K..-1), in dataset units. The mirror assumes the client
+  an observation at step t > 0 says that the actions up to t were executed (the client stamps max(last executed,
+  0), so a 0 says nothing). The history of a query at step t holds the executed actions before t (training's
+  history offsets -K..-1), in dataset units. The mirror assumes the client
   merged a chunk before executing any step the server had not yet heard of: only a step executed between the chunk's
   leaving and its arrival (a round trip, usually well under a control step) can be recorded as the blend the client
   would have executed one step later.
@@ -58,7 +59,8 @@ class StepTimeline:
     def arrive(self, step: int, observation: dict) -> None:
         """An observation (envs convention) the client stamped with `step`."""
         with self._lock:
-            self._executed = max(self._executed, step)
+            if step > 0:  # the client stamps max(last executed, 0): a 0 is also "nothing executed yet"
+                self._executed = max(self._executed, step)
             newest = self.newest
             if step not in self._pending and (newest is None or step > newest):
                 self._pending[step] = observation
