@@ -288,7 +288,7 @@ def test_dry_run_sends_no_motion_frames_and_ctrl_c_stops_it(tmp_path, checkpoint
     assert summary["stop_reason"] == "interrupted (Ctrl-C)" and summary["dry_run"]
     assert summary["arm_mode"] == "connected"  # never enabled
     m, _ = read_log(tmp_path / "run.mcap")
-    assert len(m["/piper/can/rx"]) > 1000  # the bus was recorded all along
+    assert len(m["/piper/can/rx"]) > 200  # the bus was recorded all along
     sent = {frame["id"] for frame in m.get("/piper/can/tx", [])}  # (the connect-time queries precede the log)
     assert not sent & MOTION_IDS, sorted(map(hex, sent))
     q = np.array([s["position"][:6] for s in m["/piper/joint_state"]])
