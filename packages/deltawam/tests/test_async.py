@@ -156,13 +156,12 @@ def test_policy_server_and_robot_client_on_localhost(checkpoint, tmp_path, monke
     for p in predictions:
         t = p["step"]
         assert p["history_steps"] == list(range(max(0, t - wam.history), t)), (t, p["history_steps"])
-        recorded |= {s: a.numpy() for s, a in p["history"].items()}
+        recorded |= p["history"]  # in the policy's units: the saved postprocessor gives the robot's
     assert len(recorded) >= 3 * wam.history
-    wrong = [s for s, a in recorded.items() if not np.allclose(a, executed[s], atol=1e-6)]
+    units = dict(zip(recorded, servicer.postprocessor(torch.stack(list(recorded.values()))).numpy(), strict=True))
+    wrong = [s for s, a in units.items() if not np.allclose(a, executed[s], atol=1e-5)]
     assert len(wrong) <= len(predictions), wrong  # at most the step a chunk may overtake on its way (timeline.py)
     policy = servicer.timeline.policy
     last = predictions[-1]
-    torch.testing.assert_close(
-        policy.model.unnormalize_actions(torch.stack(list(policy.executed))),
-        torch.stack([last["history"][s] for s in last["history_steps"]]),
-    )
+    torch.testing.assert_close(torch.stack(list(policy.executed)),
+                               torch.stack([last["history"][s] for s in last["history_steps"]]))  # fmt: skip

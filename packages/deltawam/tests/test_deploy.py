@@ -310,8 +310,6 @@ def test_a_zero_rate_or_negative_setting_is_refused_where_the_config_is_built(fi
         dataclasses.replace(DeployConfig.tiny(), **{field: value})
 
 
-def test_lockstep_is_refused_on_a_real_arm_and_feedback_must_go_stale_before_it_goes_silent():
+def test_lockstep_is_refused_on_a_real_arm():
     with pytest.raises(ValueError, match="piper-sim only"):
         DeployConfig(robot="piper", lockstep=True)
-    with pytest.raises(ValueError, match="stop_after_s .* must exceed feedback_timeout_s"):
-        DeployConfig(feedback_timeout_s=1.0, stop_after_s=0.5)

@@ -12,7 +12,10 @@ import numpy as np
 import pytest
 import torch
 from deltawam.data.synthetic import write_synthetic_dataset
+from deltawam.evaluate import checkpoint_identity
 from deltawam.lerobot import DeltaWAMConfig, DeltaWAMPolicy
+from deltawam.modeling_deltawam import DeltaWAM
+from deltawam.online import OnlinePolicy
 from lerobot.configs import PreTrainedConfig
 from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
 from lerobot.datasets.factory import resolve_delta_timestamps
@@ -51,9 +54,14 @@ def test_train_step_and_select_action_through_lerobot_factory(dataset, tmp_path)
     policy = make_policy(config, ds_meta=meta)
     assert isinstance(policy, DeltaWAMPolicy)
     assert policy.model.config.cameras == ("agentview", "eye_in_hand") and policy.model.config.state_dim == 9
-    # the statistics come from the dataset and live in the model
-    torch.testing.assert_close(policy.model.normalizer.action_max, torch.as_tensor(meta.stats["action"]["max"]).float())
+    # the statistics come from the dataset and live in LeRobot's processors only: the model inside sees normalised
+    # values (its own normaliser is the identity)
+    assert not policy.model.normalizer.has_stats
     pre, post = make_pre_post_processors(config, dataset_stats=meta.stats)
+    lo, hi = (torch.as_tensor(meta.stats["action"][k]).float() for k in ("min", "max"))
+    varies = hi > lo
+    scaled = pre({"observation.state": torch.zeros(1, 9), "action": hi[None]})["action"][0]
+    assert varies.sum() >= 3 and torch.allclose(scaled[varies], torch.ones(int(varies.sum())))  # max -> 1
 
     # LeRobot's own delta timestamps: every observation.* key at the frame offsets (pitfall 5), actions -8..15
     data = LeRobotDataset("local/synthetic", root=root, delta_timestamps=resolve_delta_timestamps(config, meta))
@@ -141,9 +149,24 @@ def test_train_step_and_select_action_through_lerobot_factory(dataset, tmp_path)
     obs = pre_obs(frames)
     torch.testing.assert_close(loaded.select_action(pre2(obs)), policy.select_action(pre(obs)))
 
+    # deltawam eval / deploy take the folder as lerobot-train left it: the statistics of its saved processors, the
+    # same function as LeRobot's pre -> policy -> post
+    core = DeltaWAM.from_pretrained(tmp_path / "ckpt")
+    assert checkpoint_identity(str(tmp_path / "ckpt"))["config"]["cameras"] == ["agentview", "eye_in_hand"]
+    assert np.allclose(core.normalizer.stats()["action"]["max"], meta.stats["action"]["max"])
+    online = OnlinePolicy(core, seed=0)
+    policy.reset()
+    for i in range(10):
+        item = pre_obs(frames, i)
+        expected = post(policy.select_action(pre(item)))[0]
+        observation = policy.observations(item)[0]
+        if i == 0:
+            online.reset(observation["instruction"])
+        torch.testing.assert_close(torch.from_numpy(online.select_action(observation)), expected, atol=1e-5, rtol=0)
 
-def pre_obs(frames) -> dict:
-    item = frames[5]
+
+def pre_obs(frames, i: int = 5) -> dict:
+    item = frames[i]
     obs = {k: item[k][None] for k in ("observation.images.agentview", "observation.images.eye_in_hand",
                                       "observation.state")}  # fmt: skip
     obs["task"] = [item["task"]]
@@ -267,7 +290,8 @@ def test_a_saved_policy_stands_alone_and_pushes_everything_it_needs(dataset, tmp
     assert uploaded["repo"] == "user/deltawam-test"
     files = {p.relative_to(tmp_path / "uploaded").as_posix() for p in (tmp_path / "uploaded").rglob("*.*")}
     assert {"config.json", "model.safetensors", "deltawam.json", "tokenizer/model.safetensors",
-            "tokenizer/config.json", "stats.json", "train_config.json"} <= files  # fmt: skip
+            "tokenizer/config.json", "train_config.json"} <= files  # fmt: skip
+    assert "stats.json" not in files  # the statistics are the processors' (lerobot-train pushes those itself)
     pushed = DeltaWAMPolicy.from_pretrained(tmp_path / "uploaded")
     pushed.reset()
     policy.reset()

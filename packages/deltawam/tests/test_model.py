@@ -7,6 +7,7 @@ import pytest
 import torch
 from deltawam.configuration_deltawam import WAMConfig
 from deltawam.modeling_deltawam import DeltaWAM
+from safetensors.torch import load_file, save_file
 
 
 def randomise(model: DeltaWAM, seed: int = 0) -> DeltaWAM:
@@ -282,8 +283,15 @@ def test_save_load_round_trip_gives_identical_chunks(tmp_path):
     )
     before = query(model, b=2, seed=5)
     folder = model.save_pretrained(tmp_path / "policy")
-    names = {"config.json", "model.safetensors", "stats.json", "versions.json", "tokenizer"}  # random tokenizer: kept
-    assert {p.name for p in folder.iterdir()} == names
+    processors = {
+        "policy_preprocessor.json",
+        "policy_preprocessor_step_0_normalizer_processor.safetensors",
+        "policy_postprocessor.json",
+        "policy_postprocessor_step_0_unnormalizer_processor.safetensors",
+    }
+    names = {"config.json", "model.safetensors", "versions.json", "tokenizer"}  # random tokenizer: kept
+    assert {p.name for p in folder.iterdir()} == names | processors  # the statistics once, as LeRobot saves them
+    assert not any(k.startswith("normalizer") for k in load_file(folder / "model.safetensors"))
     again = DeltaWAM.from_pretrained(folder)
     assert torch.equal(query(again, b=2, seed=5), before)
     assert again.normalizer.stats() == model.normalizer.stats()
@@ -295,10 +303,29 @@ def test_save_load_round_trip_gives_identical_chunks(tmp_path):
         DeltaWAM.from_pretrained(folder, dit_width=32, dit_heads=2)
 
 
+def test_a_checkpoint_with_its_statistics_among_its_weights_still_loads(tmp_path):
+    """Saved before the statistics moved to the processor files: they are read from the weights."""
+    model = tiny()
+    model.set_stats({"observation.state": {"mean": [0.1] * 9, "std": [3.0] * 9},
+                     "action": {"min": [-0.5] * 7, "max": [0.5] * 7}})  # fmt: skip
+    folder = model.save_pretrained(tmp_path / "policy")
+    for f in folder.glob("policy_*processor*"):
+        f.unlink()
+    old = {"normalizer.state_mean": [0.1] * 9, "normalizer.state_std": [3.0] * 9, "normalizer.action_min": [-0.5] * 7,
+           "normalizer.action_max": [0.5] * 7}  # fmt: skip
+    weights = load_file(folder / "model.safetensors") | {k: torch.tensor(v) for k, v in old.items()}
+    save_file(weights, folder / "model.safetensors")
+    again = DeltaWAM.from_pretrained(folder)
+    assert again.normalizer.stats() == model.normalizer.stats()
+    assert torch.equal(query(again, b=2, seed=5), query(model, b=2, seed=5))
+
+
 def test_a_hub_checkpoint_loads_with_its_own_tokenizer_at_its_revision(tmp_path, monkeypatch):
     import huggingface_hub
 
     model = tiny()
+    model.set_stats({"observation.state": {"mean": [0.1] * 9, "std": [3.0] * 9},
+                     "action": {"min": [-0.5] * 7, "max": [0.5] * 7}})  # fmt: skip
     folder = model.save_pretrained(tmp_path / "policy")  # a random tokenizer: the checkpoint holds its own copy
     fetched = []
 
@@ -310,8 +337,11 @@ def test_a_hub_checkpoint_loads_with_its_own_tokenizer_at_its_revision(tmp_path,
         return str(target)
 
     monkeypatch.setattr(huggingface_hub, "hf_hub_download", hf_hub_download)
+    monkeypatch.setattr("lerobot.processor.pipeline.hf_hub_download", hf_hub_download)
     again = DeltaWAM.from_pretrained("someone/deltawam-tiny", revision="v1")
     assert {name for name, _ in fetched} == {"config.json", "model.safetensors", "tokenizer/config.json",
-                                            "tokenizer/model.safetensors"}  # fmt: skip
+                                            "tokenizer/model.safetensors", "policy_preprocessor.json",
+                                            "policy_preprocessor_step_0_normalizer_processor.safetensors"}  # fmt: skip
     assert {revision for _, revision in fetched} == {"v1"}
+    assert again.normalizer.stats() == model.normalizer.stats()
     assert torch.equal(query(again, b=2, seed=5), query(model, b=2, seed=5))

@@ -58,8 +58,8 @@ def test_policy_resume_is_exact(dataset, tmp_path):
     # the checkpoint holds the trained parts only (DiT, DeltaWorld, gate, statistics), never the frozen backbone
     ckpt = load_file(tmp_path / "a" / "checkpoints" / "step-0000004" / "model.safetensors")
     assert ckpt.keys() == a.keys() and not any(k.startswith(("backbone.", "tokenizer.")) for k in ckpt)
-    # the statistics are the dataset's
-    stats = json.loads((straight / "stats.json").read_text())
+    # the statistics are the dataset's, in LeRobot's processor files
+    stats = DeltaWAM.from_pretrained(straight).normalizer.stats()
     from deltawam.data.samples import policy_stats
 
     expected = policy_stats(dataset)

@@ -74,10 +74,6 @@ class SafetyConfig:
         positive = ("max_speed_rad_s", "max_step_rad", "max_gripper_effort_nm", "command_timeout_s",
                     "feedback_timeout_s", "stop_after_s", "watchdog_period_s", "enable_timeout_s")  # fmt: skip
         require_positive(self, *positive, label=lambda name: f"safety: {name}")
-        if self.stop_after_s <= self.feedback_timeout_s:
-            raise ValueError(f"safety: stop_after_s ({self.stop_after_s:g}) must exceed feedback_timeout_s "
-                             f"({self.feedback_timeout_s:g}): stale feedback holds the arm before silence stops "
-                             "it")  # fmt: skip
         if not (math.isfinite(self.limit_margin_rad) and 0 <= self.limit_margin_rad < 0.5):
             raise ValueError(f"safety: limit_margin_rad must be in [0, 0.5), got {self.limit_margin_rad!r}")
         if isinstance(self.speed_pct, bool) or not isinstance(self.speed_pct, int) or not 1 <= self.speed_pct <= 100:

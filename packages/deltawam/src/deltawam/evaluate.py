@@ -30,7 +30,7 @@ from typing import Annotated, Literal
 
 import numpy as np
 import tyro
-from deltawam_common.files import CONFIG_NAME, WEIGHTS_NAME, resolve_file
+from deltawam_common.files import WEIGHTS_NAME, resolve_file
 from deltawam_envs.perturb import Family
 
 from deltawam.choices import Conditioning, Precision
@@ -161,7 +161,9 @@ def check_widths(model_config: dict, object_state: bool) -> int:
 
 def checkpoint_identity(checkpoint: str) -> dict:
     """What identifies the weights a run used: the resolved config and the SHA-256 of model.safetensors."""
-    config_path = resolve_file(checkpoint, CONFIG_NAME)
+    from .checkpoint import wam_config_name
+
+    config_path = resolve_file(checkpoint, wam_config_name(checkpoint))
     digest = hashlib.sha256()
     with resolve_file(checkpoint, WEIGHTS_NAME).open("rb") as f:
         for block in iter(lambda: f.read(1 << 22), b""):

@@ -11,7 +11,6 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from deltawam_common.files import CONFIG_NAME
 from deltaworld.configuration_deltaworld import T5_BASE
 from torch import nn
 
@@ -167,7 +166,9 @@ def info(config: InfoConfig) -> dict[str, Any]:
     if config.checkpoint:
         from deltawam_common.files import resolve_file
 
-        wam = WAMConfig.load(resolve_file(config.checkpoint, CONFIG_NAME))
+        from .checkpoint import wam_config_name
+
+        wam = WAMConfig.load(resolve_file(config.checkpoint, wam_config_name(config.checkpoint)))
     counts = count(wam)
     text = report(wam, counts)
     paper = WAMConfig.paper()

@@ -16,7 +16,7 @@ clip, token 0 = g(black, first context frame), token i = g(frame i-1, frame i). 
 with frame 0 = now. Padded frames (before an episode's start, after its end) repeat the edge frame.
 
 Normalisation: the state by its mean and std, actions min-max to [-1, 1] (DESIGN.md section 2), from the dataset's
-statistics; they are buffers, saved with the weights (and as stats.json).
+statistics, by LeRobot's normaliser steps, saved as LeRobot's processor files (`processing.Normalizer`).
 """
 
 import dataclasses

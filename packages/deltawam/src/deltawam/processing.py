@@ -1,11 +1,21 @@
 """What the policy does to its inputs and outputs: frames to its square resolution, the state standardised and the
-actions min-max scaled to [-1, 1] by the dataset's statistics (DESIGN.md section 2), buffers saved with the weights."""
+actions min-max scaled to [-1, 1] by the dataset's statistics (DESIGN.md section 2), by LeRobot's normaliser steps
+and saved as LeRobot's processor files."""
 
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+from lerobot.configs.types import FeatureType, NormalizationMode, PolicyFeature
+from lerobot.processor import (
+    NormalizerProcessorStep,
+    PolicyProcessorPipeline,
+    TransitionKey,
+    UnnormalizerProcessorStep,
+    create_transition,
+)
 from torch import nn
 
 
@@ -23,49 +33,74 @@ def fit_resolution(frames: torch.Tensor, resolution: int) -> torch.Tensor:
     return x.round().clamp(0, 255).to(torch.uint8).reshape(*lead, 3, resolution, resolution)
 
 
-class Normalizer(nn.Module):
-    """State: (x - mean) / std. Actions: min-max to [-1, 1]. Identity until `set_stats`."""
+NORM_MAP = {FeatureType.STATE: NormalizationMode.MEAN_STD, FeatureType.ACTION: NormalizationMode.MIN_MAX}
+STATE, ACTION = "observation.state", "action"
+PREPROCESSOR, POSTPROCESSOR = "policy_preprocessor", "policy_postprocessor"  # LeRobot's pipeline names
+USED_STATS = {STATE: ("mean", "std"), ACTION: ("min", "max")}
 
-    def __init__(self, state_dim: int, action_dim: int, eps: float = 1e-6):
+
+class Normalizer(nn.Module):
+    """The policy's normalisation as LeRobot's own processor steps (`NormalizerProcessorStep` for the state and the
+    executed actions, `UnnormalizerProcessorStep` for predicted actions, `NORM_MAP`): the statistics and the
+    arithmetic are LeRobot's, saved as the processor files LeRobot writes beside a policy and read back from them.
+    Identity until `set_stats`; the LeRobot plugin leaves it so, as its processors normalise outside the policy."""
+
+    def __init__(self, state_dim: int, action_dim: int):
         super().__init__()
-        self.eps = eps
-        self.register_buffer("state_mean", torch.zeros(state_dim))
-        self.register_buffer("state_std", torch.ones(state_dim))
-        self.register_buffer("action_min", -torch.ones(action_dim))
-        self.register_buffer("action_max", torch.ones(action_dim))
+        self.features = {STATE: PolicyFeature(FeatureType.STATE, (state_dim,)),
+                         ACTION: PolicyFeature(FeatureType.ACTION, (action_dim,))}  # fmt: skip
+        self._build({})
+
+    def _build(self, stats: dict) -> None:
+        self.normalize = NormalizerProcessorStep(features=self.features, norm_map=NORM_MAP, stats=stats)
+        self.unnormalize = UnnormalizerProcessorStep(features={ACTION: self.features[ACTION]}, norm_map=NORM_MAP,
+                                                     stats={k: v for k, v in stats.items() if k == ACTION})  # fmt: skip
 
     def set_stats(self, stats: Mapping[str, Mapping[str, Any]]) -> None:
         """From LeRobot's `meta.stats` layout: {"observation.state": {"mean", "std"}, "action": {"min", "max"}}."""
-
-        def get(key: str, stat: str, like: torch.Tensor) -> torch.Tensor:
-            if key not in stats or stat not in stats[key]:
-                raise KeyError(f"normalisation statistics lack {key}.{stat} (have {sorted(stats)})")
-            value = torch.as_tensor(np.asarray(stats[key][stat], dtype=np.float32)).reshape(-1)
-            if value.shape != like.shape:
-                raise ValueError(f"{key}.{stat} has {value.numel()} values, the model expects {like.numel()}")
-            if not torch.isfinite(value).all():
-                raise ValueError(f"{key}.{stat} contains NaN or Inf")
-            return value.to(like.device)
-
-        self.state_mean.copy_(get("observation.state", "mean", self.state_mean))
-        self.state_std.copy_(get("observation.state", "std", self.state_std))
-        self.action_min.copy_(get("action", "min", self.action_min))
-        self.action_max.copy_(get("action", "max", self.action_max))
+        kept: dict[str, dict[str, np.ndarray]] = {}
+        for key, names in USED_STATS.items():
+            width = self.features[key].shape[0]
+            for name in names:
+                if key not in stats or name not in stats[key]:
+                    raise KeyError(f"normalisation statistics lack {key}.{name} (have {sorted(stats)})")
+                value = np.asarray(torch.as_tensor(stats[key][name]).cpu(), dtype=np.float32).reshape(-1)
+                if value.shape != (width,):
+                    raise ValueError(f"{key}.{name} has {value.size} values, the model expects {width}")
+                if not np.isfinite(value).all():
+                    raise ValueError(f"{key}.{name} contains NaN or Inf")
+                kept.setdefault(key, {})[name] = value
+        self._build(kept)
 
     def stats(self) -> dict[str, dict[str, list[float]]]:
-        return {
-            "observation.state": {"mean": self.state_mean.tolist(), "std": self.state_std.tolist()},
-            "action": {"min": self.action_min.tolist(), "max": self.action_max.tolist()},
-        }
+        return {k: {n: np.asarray(v).tolist() for n, v in s.items()} for k, s in self.normalize.stats.items()}
 
-    def action_range(self) -> torch.Tensor:
-        return (self.action_max - self.action_min).clamp_min(self.eps)  # a constant dimension maps to -1
+    @property
+    def has_stats(self) -> bool:
+        return bool(self.normalize.stats)
+
+    def save(self, folder: Path) -> None:
+        """The two pipelines as LeRobot saves a policy's processors (a JSON and a safetensors per pipeline)."""
+        PolicyProcessorPipeline(steps=[self.normalize], name=PREPROCESSOR).save_pretrained(folder)
+        PolicyProcessorPipeline(steps=[self.unnormalize], name=POSTPROCESSOR).save_pretrained(folder)
+
+    def load(self, model_id: str, **hub: Any) -> None:
+        """The statistics of the normaliser step of a saved preprocessor: ours, or one `lerobot-train` saved."""
+        pipeline = PolicyProcessorPipeline.from_pretrained(model_id, config_filename=f"{PREPROCESSOR}.json", **hub)
+        steps = [s for s in pipeline.steps if isinstance(s, NormalizerProcessorStep)]
+        if len(steps) != 1:
+            raise ValueError(f"{model_id}: {PREPROCESSOR}.json holds {len(steps)} normaliser steps, not one")
+        modes = {t: steps[0].norm_map.get(t, NormalizationMode.IDENTITY) for t in NORM_MAP}
+        if modes != NORM_MAP:
+            raise ValueError(f"{model_id}: its preprocessor normalises {modes}; the policy was built for {NORM_MAP}")
+        if steps[0].stats:  # a policy never given statistics saved the identity
+            self.set_stats(steps[0].stats)
 
     def normalize_state(self, state: torch.Tensor) -> torch.Tensor:
-        return (state - self.state_mean) / self.state_std.clamp_min(self.eps)
+        return self.normalize(create_transition(observation={STATE: state}))[TransitionKey.OBSERVATION][STATE]
 
     def normalize_actions(self, actions: torch.Tensor) -> torch.Tensor:
-        return (actions - self.action_min) / self.action_range() * 2 - 1
+        return self.normalize(create_transition(action=actions))[TransitionKey.ACTION]
 
     def unnormalize_actions(self, actions: torch.Tensor) -> torch.Tensor:
-        return (actions + 1) / 2 * self.action_range() + self.action_min
+        return self.unnormalize(create_transition(action=actions))[TransitionKey.ACTION]

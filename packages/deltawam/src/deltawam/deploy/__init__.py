@@ -68,7 +68,7 @@ class DeployConfig:
         # thread (1 / hz), a negative count or size would run and mean nothing.
         require_positive(self, "hz", "state_hz", "first_chunk_timeout_s", "max_speed_rad_s", "feedback_timeout_s",
                          "stop_after_s")  # fmt: skip
-        self.safety()  # what the safety layer itself refuses (feedback timeouts out of order, speed out of range)
+        self.safety()  # what the safety layer itself refuses (a speed out of the firmware's range)
         if self.lockstep and self.robot != "piper-sim":
             raise ValueError("--lockstep waits for the policy at every step: a real arm would stand still at each "
                              "query; it runs on --robot piper-sim only")  # fmt: skip

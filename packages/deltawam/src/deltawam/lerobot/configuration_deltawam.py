@@ -7,9 +7,9 @@ then keeps the context spacing in seconds: `--policy.fps=10` gives stride 1). A 
 `WAMConfig` it saved, not from these fields, so it loads wherever its training folders are not.
 
 The delta indices follow the training sample layout of `deltawam.data` (frames -6..+12 at stride 2, actions -8..15),
-so `lerobot-train` loads exactly what `DeltaWAM.loss` needs. Normalisation is IDENTITY in LeRobot's processors: the
-policy normalises inside (state mean/std, actions min-max from the dataset statistics it is built with, saved with its
-weights), the same way in and outside LeRobot, so nothing is ever normalised twice.
+so `lerobot-train` loads exactly what `DeltaWAM.loss` needs. Normalisation is LeRobot's processors' (state mean/std,
+actions min-max: `deltawam.processing.NORM_MAP`, the steps `DeltaWAM` itself runs outside LeRobot); the policy inside
+sees normalised values only, and the statistics live once, in the processors' files.
 """
 
 import dataclasses
@@ -23,6 +23,7 @@ from lerobot.optim.schedulers import ConstantWithWarmupSchedulerConfig
 from deltawam.configuration_deltawam import WAMConfig
 from deltawam.data.layout import IMAGE_PREFIX, SampleLayout
 from deltawam.parts import config_from_world
+from deltawam.processing import NORM_MAP
 
 PRESETS = ("paper", "paper_offline", "tiny")
 
@@ -62,8 +63,7 @@ class DeltaWAMConfig(PreTrainedConfig):
     normalization_mapping: dict[str, NormalizationMode] = field(
         default_factory=lambda: {
             "VISUAL": NormalizationMode.IDENTITY,
-            "STATE": NormalizationMode.IDENTITY,
-            "ACTION": NormalizationMode.IDENTITY,
+            **{feature.name: mode for feature, mode in NORM_MAP.items()},
         }
     )
 

@@ -7,9 +7,10 @@
   `deltawam.online.OnlinePolicy` (ring buffers of DINO maps and delta tokens, the executed-action history, a query
   every `n_action_steps`, ensembled chunks); `reset()` drops them all. All environments go through each model call
   together (`deltawam.online.select_actions`: one backbone pass per step, one DeltaWorld and one DiT pass per query
-  step). Actions come out in dataset units.
+  step). The batch comes normalised by LeRobot's preprocessor and the actions go out normalised, for the
+  postprocessor: the model's own normaliser stays the identity.
 - `predict_action_chunk(batch)`: observes the batch's frame into the same buffers and returns the whole chunk.
-- Saving keeps the trained parts (DeltaWorld, the DiT, the history gate, the normalisation statistics), from the
+- Saving keeps the trained parts (DeltaWorld, the DiT, the history gate), from the
   state dict LeRobot hands over where it gives one, with the resolved `WAMConfig` (`deltawam.json`) and a copy of a
   tokenizer without a hub id: a policy loaded from its folder needs no training folder. The frozen backbone and text
   encoder load from their sources.
@@ -23,6 +24,7 @@ from deltawam_common.files import load_safetensors
 from lerobot.policies.pretrained import PreTrainedPolicy
 from safetensors.torch import save_file
 
+from deltawam.checkpoint import LEROBOT_CONFIG, LEROBOT_PREFIX
 from deltawam.data.layout import IMAGE_PREFIX, SampleLayout, from_lerobot, to_uint8
 from deltawam.lerobot.configuration_deltawam import DeltaWAMConfig
 from deltawam.modeling_deltawam import DeltaWAM
@@ -30,8 +32,6 @@ from deltawam.online import OnlinePolicy, observe_all, query_all, select_actions
 from deltawam.processing import fit_resolution
 
 WEIGHTS = "model.safetensors"
-PREFIX = "model."
-WAM_CONFIG = "deltawam.json"  # the resolved WAMConfig beside LeRobot's config.json
 
 
 class DeltaWAMPolicy(PreTrainedPolicy):
@@ -43,7 +43,8 @@ class DeltaWAMPolicy(PreTrainedPolicy):
         config.validate_features()
         config.cameras = config.feature_cameras()  # saved resolved: the view order is part of the trained policy
         if config.pretrained_path:  # a saved policy: what it is comes from its own folder, not the training folders
-            wam = DeltaWAM.saved_config(str(config.pretrained_path), WAM_CONFIG, revision=config.pretrained_revision)
+            path, revision = str(config.pretrained_path), config.pretrained_revision
+            wam = DeltaWAM.saved_config(path, LEROBOT_CONFIG, revision=revision)
         else:
             if config.init_seed is None:  # as every LeRobot policy: fresh ones differ, lerobot-train's --seed fixes it
                 config.init_seed = int(torch.randint(2**31 - 1, ()))
@@ -56,8 +57,6 @@ class DeltaWAMPolicy(PreTrainedPolicy):
         self.model.set_stage("policy")
         if config.pretrained_path and (runtime := config.runtime_overrides()):
             self.model.configure(**runtime)
-        if dataset_stats is not None:
-            self.model.set_stats(dataset_stats)
         self.layout = SampleLayout.of(self.model.config)
         self._online: list[OnlinePolicy] = []
 
@@ -129,19 +128,18 @@ class DeltaWAMPolicy(PreTrainedPolicy):
 
     @torch.no_grad()
     def select_action(self, batch: dict, **kwargs) -> torch.Tensor:
-        """(B, A) in dataset units: observe this frame, query every `n_action_steps` steps, ensemble."""
+        """(B, A) normalised: observe this frame, query every `n_action_steps` steps, ensemble."""
         observations = self.observations(batch)
         actions = select_actions(self._policies(observations), observations)  # one batched pass per model call
         return torch.from_numpy(np.stack(actions)).to(batch["observation.state"].device)
 
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict, **kwargs) -> torch.Tensor:
-        """(B, H, A) in dataset units, after observing this frame (one sampled future per query)."""
+        """(B, H, A) normalised, after observing this frame (one sampled future per query)."""
         observations = self.observations(batch)
         policies = self._policies(observations)
         observe_all(policies, observations)
-        chunks = self.model.unnormalize_actions(torch.stack(query_all(policies)))
-        return chunks.to(batch["observation.state"].device)
+        return torch.stack(query_all(policies)).to(batch["observation.state"].device)
 
     # -- persistence ---------------------------------------------------------------------------------------------
     def _save_pretrained(self, save_directory, state_dict=None) -> None:
@@ -150,21 +148,21 @@ class DeltaWAMPolicy(PreTrainedPolicy):
         sources) and the companions `DeltaWAM` checkpoints keep (the tokenizer when it has no hub id)."""
         save_directory = Path(save_directory)
         self.config._save_pretrained(save_directory)
-        trained = {PREFIX + k: v for k, v in self.model.trained_state().items()}
+        trained = {LEROBOT_PREFIX + k: v for k, v in self.model.trained_state().items()}
         if state_dict is not None:
             if missing := [k for k in trained if k not in state_dict]:
                 raise ValueError(f"the state dict to save lacks {len(missing)} trained tensors ({missing[:3]} ...)")
             trained = {k: state_dict[k] for k in trained}
         trained = {k: v.detach().contiguous().cpu() for k, v in trained.items()}
         save_file(trained, str(save_directory / WEIGHTS), metadata={"format": "pt"})
-        self.model.config.save(save_directory / WAM_CONFIG)
+        self.model.config.save(save_directory / LEROBOT_CONFIG)
         self.model.save_companions(save_directory)
 
     @classmethod
     def _load_as_safetensor(cls, model: "DeltaWAMPolicy", model_file: str, map_location: str, strict: bool):
         state = load_safetensors(model_file)
-        foreign = sorted(k for k in state if not k.startswith(PREFIX))
+        foreign = sorted(k for k in state if not k.startswith(LEROBOT_PREFIX))
         if foreign:
             raise ValueError(f"{model_file} is not a DeltaWAMPolicy checkpoint (keys {foreign[:4]} ...)")
-        model.model.load_trained_state({k.removeprefix(PREFIX): v for k, v in state.items()}, model_file)
+        model.model.load_trained_state({k.removeprefix(LEROBOT_PREFIX): v for k, v in state.items()}, model_file)
         return model

@@ -69,8 +69,8 @@ class DeltaWAMPolicyServer(PolicyServer):
         step = observation_t.get_timestep()
         chunk = torch.from_numpy(self.timeline.predict(step)[: self.actions_per_chunk])
         self.last_processed_obs = observation_t
-        actions = self.postprocessor(chunk).detach().cpu()  # identities and the move to cpu (the saved pipeline)
-        self.timeline.sent(step, actions)
+        actions = self.postprocessor(chunk).detach().cpu()  # to dataset units and the cpu (the saved pipeline)
+        self.timeline.sent(step, chunk)  # the history is kept in the policy's units, as the client blends them
         return self._time_action_chunk(observation_t.get_timestamp(), list(actions), step)
 
 

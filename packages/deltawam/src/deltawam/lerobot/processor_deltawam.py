@@ -1,6 +1,6 @@
 """`make_deltawam_pre_post_processors`: LeRobot's default pipeline (rename -> batch -> device -> normalise, and
-unnormalise -> cpu). The normalisation steps are identities under `DeltaWAMConfig.normalization_mapping`: the policy
-normalises inside with the statistics it was built with. Rename and device stay, as `lerobot-eval` overrides them."""
+unnormalise -> cpu), normalising as `DeltaWAMConfig.normalization_mapping` says (the state mean/std, actions and the
+executed-action history min-max). Their files hold the policy's only copy of the statistics."""
 
 from typing import Any
 

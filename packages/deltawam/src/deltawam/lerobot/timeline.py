@@ -16,7 +16,8 @@ policy's buffers count strides in control steps, so the timeline places every fr
   or before the last executed step are dropped, overlapping steps combined by the client's aggregate function), and
   an observation at step t > 0 says that the actions up to t were executed (the client stamps max(last executed,
   0), so a 0 says nothing). The history of a query at step t holds the executed actions before t (training's
-  history offsets -K..-1), in dataset units. The mirror assumes the client
+  history offsets -K..-1), in the policy's units (normalised by the server's preprocessor; the client's blend of two
+  chunks is affine, its weights summing to one, so it commutes with the normalisation). The mirror assumes the client
   merged a chunk before executing any step the server had not yet heard of: only a step executed between the chunk's
   leaving and its arrival (a round trip, usually well under a control step) can be recorded as the blend the client
   would have executed one step later.
@@ -66,7 +67,8 @@ class StepTimeline:
                 self._pending[step] = observation
 
     def predict(self, step: int) -> np.ndarray:
-        """The chunk (H, A) in dataset units for the client's observation at `step`, its first action for `step`."""
+        """The chunk (H, A) in the policy's units for the client's observation at `step`, its first action for
+        `step`."""
         with self._lock:
             due = sorted(s for s in self._pending if s <= step)
             frames = [(s, self._pending.pop(s)) for s in due]
