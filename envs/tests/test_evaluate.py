@@ -6,6 +6,7 @@ import sys
 import time
 
 import av
+import numpy as np
 import pytest
 from deltawam_envs.episode import EpisodeSpec, reset_args
 from deltawam_envs.evaluate import evaluate
@@ -171,3 +172,42 @@ def test_two_shards_merge_into_the_unsharded_run(tmp_path, capsys):
     assert "every shard 1/N .. N/N" in capsys.readouterr().err
     assert main([*common, "--shard", "3/2", "--out-dir", str(tmp_path / "bad")]) == 2
     assert "1 <= K <= N" in capsys.readouterr().err and not (tmp_path / "bad").exists()
+
+
+class SteeringLanes:
+    """A `LanePolicy`: actions a fixed function of the state, and a log of every state each episode was asked about
+    and of every batch size (the policy stays in this process, so the log is readable after the run)."""
+
+    def __init__(self):
+        self.lanes, self.episodes, self.batches = {}, [], []
+        self.weights = np.random.default_rng(0).normal(size=(7, 9)) * 0.5
+
+    def reset_lane(self, lane: int, instruction: str) -> None:
+        self.lanes[lane] = []
+        self.episodes.append(self.lanes[lane])
+
+    def act_lanes(self, lanes, observations):
+        self.batches.append(len(lanes))
+        states = [np.asarray(o["state"], dtype=np.float64) for o in observations]
+        for lane, state in zip(lanes, states, strict=True):
+            self.lanes[lane].append(np.round(state, 5).tolist())
+        return [np.tanh(self.weights @ s) for s in states]
+
+    def reset(self, instruction: str) -> None:
+        self.reset_lane(0, instruction)
+
+    def act(self, observation):
+        return self.act_lanes([0], [observation])[0]
+
+
+def test_lanes_serve_every_worker_from_this_process_in_batches(tmp_path):
+    """Two workers, one policy here: the episodes see the same observations as in one process, and the workers'
+    observations are answered together."""
+    common = dict(trials=2, seeds=(0,), resolution=32, max_steps=15, videos_per_task=0)
+    alone, served = SteeringLanes(), SteeringLanes()
+    evaluate(alone, "builtin", workers=0, out_dir=str(tmp_path / "alone"), **common)
+    evaluate(served, "builtin", workers=2, out_dir=str(tmp_path / "served"), **common)
+    assert len(served.episodes) == 2 and sorted(served.episodes) == sorted(alone.episodes)
+    assert all(len(e) == 15 for e in served.episodes)  # one query per step, every step
+    assert max(served.batches) == 2 and sum(served.batches) == 30  # both workers' observations in one call
+    assert all(r["status"] == "ok" for r in _lines(tmp_path / "served" / "episodes.jsonl"))

@@ -1,7 +1,10 @@
 """``evaluate(policy, tasks, trials, seeds, workers)``: parallel, resumable, with a time limit per episode.
 
 Episodes run in worker processes (spawned, so each owns its GL context); a worker that crashes, or an episode that runs
-past ``timeout_s``, is recorded as an error for that episode, the worker is replaced and the run goes on. Every finished
+past ``timeout_s``, is recorded as an error for that episode, the worker is replaced and the run goes on. A policy
+that serves lanes (``LanePolicy``: one model, one lane per worker) stays in this process: the workers step their
+simulators and send each observation here, and the observations of all the workers that wait are answered in one
+call (so N workers hold no model, and a GPU sees batches of N). Every finished
 episode is appended to ``<out_dir>/episodes.jsonl`` at once; running the same command again skips the episodes already
 there (and, with ``retry_errors``, re-runs the failed ones). ``config.json`` (the resolved config and the package
 versions), ``summary.json``, ``summary.md`` and ``videos/`` (the first ``videos_per_task`` trials of the first seed of
@@ -26,6 +29,7 @@ from tqdm import tqdm
 from .base import EnvConfig
 from .episode import EpisodeRunner, EpisodeSpec
 from .perturb import Family, Perturbation
+from .policies import LanePolicy
 from .registry import resolve_tasks
 from .results import append_record, format_table, latest_by_key, read_records, summarize
 from .versions import versions
@@ -152,6 +156,8 @@ def run_evaluation(policy, cfg: EvalConfig) -> dict:
         for spec in todo:
             record(runner.run(policy, spec))
         runner.close()
+    elif serves_lanes(policy):
+        _run_pool(None, cfg, todo, record, lanes=policy)
     else:
         _run_pool(policy, cfg, todo, record)
     bar.close()
@@ -179,13 +185,35 @@ def _check_resumable(path: Path, cfg: EvalConfig) -> None:
         raise ValueError(f"{path.parent} holds episodes run with other settings ({diff}); use another out_dir")
 
 
+def serves_lanes(policy) -> bool:
+    return callable(getattr(policy, "reset_lane", None)) and callable(getattr(policy, "act_lanes", None))
+
+
+class _Remote:
+    """A worker's view of a `LanePolicy` held by the main process: each call is a message on the worker's pipe."""
+
+    def __init__(self, conn):
+        self.conn = conn
+
+    def reset(self, instruction: str) -> None:
+        self.conn.send(("reset", instruction))
+
+    def act(self, observation: dict):
+        self.conn.send(("act", observation))
+        answer = self.conn.recv()
+        if isinstance(answer, BaseException):  # the batch it was in failed: this episode is an error
+            raise answer
+        return answer
+
+
 def _worker(conn, policy, env_config: EnvConfig, fps: int) -> None:
     runner = EpisodeRunner(env_config, fps)
+    policy = _Remote(conn) if policy is None else policy
     while True:
         spec = conn.recv()
         if spec is None:
             break
-        conn.send(runner.run(policy, spec))
+        conn.send(("done", runner.run(policy, spec)))
     runner.close()
 
 
@@ -196,9 +224,11 @@ class _Slot:
         self.proc.start()
         child.close()
         self.spec, self.started = None, 0.0
+        self.asking: dict | None = None  # serving lanes: the observation this worker waits on an action for
+        self.asked_at = 0.0
 
     def send(self, spec: EpisodeSpec) -> None:
-        self.spec, self.started = spec, time.monotonic()
+        self.spec, self.started, self.asking = spec, time.monotonic(), None
         self.conn.send(spec)
 
     def kill(self) -> None:
@@ -219,7 +249,29 @@ def _error(spec: EpisodeSpec, message: str, started: float) -> dict:
     }
 
 
-def _run_pool(policy, cfg: EvalConfig, todo: list[EpisodeSpec], record) -> None:
+PATIENCE_S = 0.05  # serving lanes: how long an observation waits for the other workers' before it is answered alone
+
+
+def _answer(lanes: LanePolicy, slots: list[_Slot]) -> None:
+    """One `act_lanes` call for the workers that wait on an action, once all busy workers do (a batch of all), or
+    once the first of them has waited `PATIENCE_S` (a worker writing a video or making an env holds no one up)."""
+    asking = [i for i, s in enumerate(slots) if s.asking is not None]
+    if not asking:
+        return
+    everyone = all(s.asking is not None for s in slots if s.spec is not None)
+    if not everyone and time.monotonic() - min(slots[i].asked_at for i in asking) < PATIENCE_S:
+        return
+    try:
+        answers = lanes.act_lanes(asking, [slots[i].asking for i in asking])
+    except Exception as e:
+        answers = [RuntimeError(f"the batch of lanes {asking} failed: {type(e).__name__}: {e}")] * len(asking)
+    for i, answer in zip(asking, answers, strict=True):
+        slots[i].asking = None
+        slots[i].conn.send(answer)
+
+
+def _run_pool(policy, cfg: EvalConfig, todo: list[EpisodeSpec], record, lanes: LanePolicy | None = None) -> None:
+    """Workers with a copy of `policy` each, or (given `lanes`) workers that ask `lanes` here for every action."""
     ctx = mp.get_context("spawn")
     queue = deque(todo)
     slots = [_Slot(ctx, policy, cfg) for _ in range(min(cfg.workers, len(todo)))]
@@ -229,18 +281,26 @@ def _run_pool(policy, cfg: EvalConfig, todo: list[EpisodeSpec], record) -> None:
                 if s.spec is None and queue:
                     s.send(queue.popleft())
             busy = [s for s in slots if s.spec is not None]
-            ready = wait([s.conn for s in busy], timeout=0.5)
+            waiting = any(s.asking is not None for s in busy)
+            ready = wait([s.conn for s in busy], timeout=PATIENCE_S / 5 if waiting else 0.5)
             for i, s in enumerate(slots):
                 if s.spec is None:
                     continue
                 failure = None
-                if s.conn in ready:
-                    try:
-                        record(s.conn.recv())
-                        s.spec = None
-                        continue
-                    except (EOFError, OSError):
-                        failure = "worker died"
+                try:
+                    while s.spec is not None and s.conn in ready and s.conn.poll():
+                        kind, payload = s.conn.recv()
+                        if kind == "reset":
+                            lanes.reset_lane(i, payload)
+                        elif kind == "act":
+                            s.asking, s.asked_at = payload, time.monotonic()
+                        else:  # done
+                            record(payload)
+                            s.spec = None
+                except (EOFError, OSError):
+                    failure = "worker died"
+                if s.spec is None:
+                    continue
                 if failure is None and not s.proc.is_alive():
                     failure = "worker died"
                 if failure is None and time.monotonic() - s.started > cfg.timeout_s:
@@ -252,6 +312,8 @@ def _run_pool(policy, cfg: EvalConfig, todo: list[EpisodeSpec], record) -> None:
                     s.kill()
                     record(_error(s.spec, failure + (f" (exit code {code})" if code else ""), s.started))
                     slots[i] = _Slot(ctx, policy, cfg)
+            if lanes is not None:
+                _answer(lanes, slots)
     finally:
         for s in slots:
             if s.proc.is_alive():

@@ -1,6 +1,9 @@
 """Policies for evaluation: anything with ``reset(instruction)`` and ``act(observation) -> (7,) action or (H, 7)
 chunk`` (a chunk is executed open-loop before the next query). ``bind(env)``, if present, is called once per episode
-with the environment, in the process that runs it."""
+with the environment, in the process that runs it.
+
+A `LanePolicy` answers several environments at once from one model: `evaluate` with workers then keeps the policy in
+its own process and the workers send it their observations (a lane per worker), instead of each holding a copy."""
 
 from typing import Protocol
 
@@ -9,13 +12,21 @@ import numpy as np
 from .convention import ACTION_DIM, GRIPPER_OPEN
 from .expert import PickPlaceExpert
 
-__all__ = ["ExploringExpert", "Policy", "RandomPolicy", "ReplayPolicy", "PickPlaceExpert"]
+__all__ = ["ExploringExpert", "LanePolicy", "Policy", "RandomPolicy", "ReplayPolicy", "PickPlaceExpert"]
 
 
 class Policy(Protocol):
     def reset(self, instruction: str) -> None: ...
 
     def act(self, observation: dict) -> np.ndarray: ...
+
+
+class LanePolicy(Protocol):
+    """One episode per lane, each with its own state; `act_lanes` answers the lanes that ask, in one call."""
+
+    def reset_lane(self, lane: int, instruction: str) -> None: ...
+
+    def act_lanes(self, lanes: list[int], observations: list[dict]) -> list[np.ndarray]: ...
 
 
 class RandomPolicy:

@@ -10,6 +10,7 @@ import base64
 import dataclasses
 import json
 import os
+import re
 import signal
 import threading
 
@@ -262,16 +263,19 @@ def test_an_exception_or_sigterm_holds_the_arm_with_the_reason_logged(tmp_path, 
 
 def test_a_query_slower_than_its_chunk_holds_the_arm_at_the_first_step_no_chunk_covers(tmp_path, checkpoint,
                                                                                        stopped):  # fmt: skip
-    """On the wall clock: the second query of the run never returns (until the loop has stopped), so the chunk of
-    step 0 runs out at step 24 and the loop stops there rather than run on (or invent actions)."""
+    """On the wall clock: the second query of the run never returns (until the loop has stopped), so the first chunk
+    runs out 24 steps after its observation and the loop stops there rather than run on (or invent actions)."""
     policy = FaultyPolicy(DeltaWAM.from_pretrained(checkpoint), lambda: stopped.wait(60.0), at=2)
     summary = deploy(config(tmp_path, checkpoint, duration_s=60.0, lockstep=False, pictures_every=0), policy)
-    assert summary["stop_reason"] == "late chunk: no chunk covers step 24: the newest was predicted from step 0 and " \
-                                     "covers 24 steps"  # fmt: skip
-    assert summary["arm_mode"] == "held" and summary["steps"] == 24
+    # the first chunk's step is the step the loaded CPU let the first query start at (0 on an idle machine)
+    late = re.fullmatch(r"late chunk: no chunk covers step (\d+): the newest was predicted from step (\d+) and covers "
+                        r"24 steps", summary["stop_reason"])  # fmt: skip
+    assert late, summary["stop_reason"]
+    step, first = map(int, late.groups())
+    assert step == first + 24 and summary["steps"] == step and summary["arm_mode"] == "held"
     m, _ = read_log(tmp_path / "run.mcap")
-    assert "held: deploy stopped: late chunk: no chunk covers step 24" in logs(m)
-    assert [a["step"] for a in m["/deltawam/action"]][-1] == 23  # the chunk's last action was the last sent
+    assert f"held: deploy stopped: late chunk: no chunk covers step {step}" in logs(m)
+    assert [a["step"] for a in m["/deltawam/action"]][-1] == step - 1  # the chunk's last action was the last sent
 
 
 @pytest.fixture

@@ -11,7 +11,7 @@ import pytest
 import torch
 from deltawam import cli
 from deltawam.configuration_deltawam import WAMConfig
-from deltawam.evaluate import CheckpointPolicy, EvalConfig, evaluate, task_names
+from deltawam.evaluate import CheckpointPolicy, EvalConfig, _default_out_dir, evaluate, task_names
 from deltawam.modeling_deltawam import DeltaWAM
 
 
@@ -38,6 +38,14 @@ def test_protocol_options_choose_the_tasks():
         task_names(EvalConfig(pro="task", plus="light"))
     with pytest.raises(ValueError, match="--perturbation with --env builtin"):
         task_names(EvalConfig(env="builtin", pro="object"))
+
+
+def test_the_default_run_folder_names_the_futures_sampled_per_query():
+    """Runs with other futures per query go to their own folders (a resumed folder refuses other settings)."""
+    one, eight = {"futures": 1, "conditioning": "delta_tokens", "future_steps": 6}, {"futures": 8}
+    assert _default_out_dir(EvalConfig(env="builtin"), ["builtin"], one) == "runs/eval/builtin-builtin-delta_tokens-f6"
+    assert _default_out_dir(EvalConfig(env="builtin"), ["builtin"], {**one, **eight}).endswith("-f6-k8")
+    assert _default_out_dir(EvalConfig(env="builtin", futures=4), ["builtin"], one).endswith("-f6-k4")
 
 
 def test_ablation_flags_reach_the_model_and_bad_ones_fail_early(checkpoint, tmp_path):
@@ -77,11 +85,34 @@ def test_sampling_noise_is_fixed_by_the_episode_not_the_worker(checkpoint):
     assert first.shape == (7,) and np.all(np.abs(first[:6]) <= 1.0) and abs(first[6]) == 1.0
 
 
+def test_lanes_asked_together_act_as_one_policy_per_episode(checkpoint):
+    """`deltawam eval --workers N` holds one model: each worker's episode is a lane, the lanes that ask are answered in
+    one batched call, and each acts as its own policy asked alone would (the noise fixed by its episode)."""
+    rng = np.random.default_rng(1)
+
+    def observation(instruction):
+        obs = {v: rng.integers(0, 255, (64, 64, 3), dtype=np.uint8) for v in ("agentview", "eye_in_hand")}
+        return obs | {"state": rng.normal(size=9).astype(np.float32), "instruction": instruction}
+
+    instructions = ("put the yellow block on the red pad", "put the blue block on the green pad")
+    steps = [[observation(i) for i in instructions] for _ in range(12)]  # past one query (execute 8)
+    lanes = CheckpointPolicy(checkpoint, device="cpu")
+    for lane, instruction in enumerate(instructions):
+        lanes.reset_lane(lane, instruction)
+    together = [lanes.act_lanes([0, 1], step) for step in steps]
+    for lane, instruction in enumerate(instructions):
+        alone = CheckpointPolicy(checkpoint, device="cpu")
+        alone.reset(instruction)
+        for t, step in enumerate(steps):
+            np.testing.assert_allclose(alone.act(step[lane]), together[t][lane], atol=1e-4, rtol=0)
+    assert lanes._lanes[0][0].model is lanes._lanes[1][0].model  # one model for every lane
+
+
 def test_what_travels_to_a_worker_is_the_settings_not_the_model(checkpoint):
     policy = CheckpointPolicy(checkpoint, conditioning="current_dino", future_steps=3, device="cpu", seed=5)
     assert policy.policy is not None  # loaded here
     copy = pickle.loads(pickle.dumps(policy))  # what a spawned evaluation worker receives
-    assert copy._policy is None and (copy.checkpoint, copy.runtime, copy.seed) == (
+    assert copy._lanes == {} and (copy.checkpoint, copy.runtime, copy.seed) == (
         checkpoint, {"conditioning": "current_dino", "future_steps": 3}, 5)  # fmt: skip
     assert copy.policy.model.config.future_steps == 3  # and loads itself there
 

@@ -130,6 +130,9 @@ def test_train_step_and_select_action_through_lerobot_factory(dataset, tmp_path)
     pre.save_pretrained(tmp_path / "ckpt")
     post.save_pretrained(tmp_path / "ckpt")
     loaded = DeltaWAMPolicy.from_pretrained(tmp_path / "ckpt")
+    given = DeltaWAMConfig.from_pretrained(tmp_path / "ckpt")
+    DeltaWAMPolicy.from_pretrained(tmp_path / "ckpt", config=given)
+    assert given.pretrained_path is None  # the caller's config is left as it was
     for k, v in policy.model.trained_state().items():
         torch.testing.assert_close(loaded.model.trained_state()[k], v, msg=k)
     # a state dict handed over (LeRobot's FSDP path) is what is written, not the module's own

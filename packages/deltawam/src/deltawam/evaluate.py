@@ -60,10 +60,10 @@ class EvalConfig:
     futures: int | None = None  # futures sampled per query, the chunk their mean; None: the checkpoint's (1)
     trials: int | None = None  # per task and seed; None: the protocol's (50; LIBERO-Plus 1)
     seeds: tuple[int, ...] = (7,)
-    workers: int = 1  # spawned evaluation processes, each with its own model; 0: in this process
-    threads: int = 0  # torch threads of each evaluation process; 0: torch's default (one per core, for every process)
+    workers: int = 1  # spawned simulator processes, served by the one model here; 0: all in this process
+    threads: int = 0  # torch threads of the model; 0: torch's default (one per core)
     max_steps: int | None = None  # None: each suite's standard limit
-    device: str = "auto"  # where each worker runs the model: auto (cuda if available), cpu, cuda, cuda:1
+    device: str = "auto"  # where the model runs: auto (cuda if available), cpu, cuda, cuda:1
     precision: Precision = "fp32"  # bf16: autocast; bf16-weights: bf16-resident weights too (CUDA)
     compile: bool = False  # torch.compile every transformer block (each worker's first query pays for it)
     seed: int = 0  # mixed into every episode's sampling seed
@@ -189,8 +189,10 @@ def load_online_policy(checkpoint: str, device: str = "auto", seed: int = 0, dec
 
 
 class CheckpointPolicy:
-    """The envs' policy protocol (`reset(instruction)`, `act(observation) -> (A,)`) over a checkpoint, loaded lazily
-    in the process that runs the episodes; pickles as its settings only."""
+    """The envs' policy protocols over a checkpoint, loaded lazily in the process that runs the episodes; pickles as
+    its settings only. `reset` / `act` run one episode; `reset_lane` / `act_lanes` run one per lane, each lane its
+    own `OnlinePolicy` over the one model, the lanes that ask answered in one batched call (`select_actions`), so
+    `deltawam eval --workers N` holds one model whatever N. `act` is lane 0."""
 
     def __init__(self, checkpoint: str, device: str = "auto", seed: int = 0, threads: int = 0, precision: str = "fp32",
                  compile: bool = False, views: dict[str, str] | None = None, state_dim: int | None = None,
@@ -199,33 +201,49 @@ class CheckpointPolicy:
         self.views, self.state_dim = views, state_dim  # checkpoint camera -> simulator view; state[:state_dim]
         self.device, self.seed, self.threads = device, seed, threads
         self.precision, self.compile = precision, compile
-        self._policy = None
-        self._seeded = False
+        self._lanes: dict = {}  # lane -> [OnlinePolicy, instruction, seeded]
 
     def __getstate__(self) -> dict:
-        return {**self.__dict__, "_policy": None}
+        return {**self.__dict__, "_lanes": {}}
 
     @property
     def policy(self):
-        if self._policy is None:
+        """Lane 0's `OnlinePolicy` (the first load sets the threads and compiles the model's blocks)."""
+        if 0 not in self._lanes:
             if self.threads:  # set where the episodes run: spawned workers start with torch's default
                 import torch
 
                 torch.set_num_threads(self.threads)
-            self._policy = load_online_policy(self.checkpoint, self.device, precision=self.precision,
-                                              compile=self.compile, **self.runtime)  # fmt: skip
-        return self._policy
+            policy = load_online_policy(self.checkpoint, self.device, precision=self.precision,
+                                        compile=self.compile, **self.runtime)  # fmt: skip
+            self._lanes[0] = [policy, "", True]
+        return self._lanes[0][0]
+
+    def reset_lane(self, lane: int, instruction: str) -> None:
+        if lane not in self._lanes:
+            from .online import OnlinePolicy
+
+            self._lanes[lane] = [OnlinePolicy(self.policy.model, precision=self.precision), "", True]
+        self._lanes[lane][0].reset(instruction)
+        self._lanes[lane][1:] = [instruction, False]
+
+    def act_lanes(self, lanes: list[int], observations: list[dict]) -> list[np.ndarray]:
+        from .online import select_actions
+
+        for lane, observation in zip(lanes, observations, strict=True):
+            policy, instruction, seeded = self._lanes[lane]
+            if not seeded:  # the episode's first observation fixes its noise, whichever worker or lane runs it
+                state = np.asarray(observation["state"], dtype=np.float32).tobytes()
+                policy.reset(instruction, seed=zlib.crc32(state + instruction.encode(), self.seed))
+                self._lanes[lane][2] = True
+        policies = [self._lanes[lane][0] for lane in lanes]
+        return select_actions(policies, [self.adapt(o) for o in observations])
 
     def reset(self, instruction: str) -> None:
-        self.policy.reset(instruction)
-        self._instruction, self._seeded = instruction, False
+        self.reset_lane(0, instruction)
 
     def act(self, observation: dict) -> np.ndarray:
-        if not self._seeded:  # the episode's first observation fixes its noise, whichever worker runs it
-            state = np.asarray(observation["state"], dtype=np.float32).tobytes()
-            self.policy.reset(self._instruction, seed=zlib.crc32(state + self._instruction.encode(), self.seed))
-            self._seeded = True
-        return self.policy.act(self.adapt(observation))
+        return self.act_lanes([0], [observation])[0]
 
     def adapt(self, observation: dict) -> dict:
         """The simulator's observation under the checkpoint's camera names and state width."""
@@ -244,8 +262,10 @@ def _default_out_dir(cfg: EvalConfig, tasks: list[str], model_config: dict) -> s
     future = cfg.future_steps if cfg.future_steps is not None else model_config.get("future_steps", "d")
     name = "+".join(t.replace(":", "_") for t in tasks)[:80]
     extra = f"-{cfg.perturbation}{cfg.severity:g}" if cfg.perturbation else ""
+    futures = cfg.futures or model_config.get("futures", 1)
+    sampled = f"-k{futures}" if futures != 1 else ""  # one future per query keeps the names of earlier runs
     shard = "-shard-{}-of-{}".format(*cfg.shard.split("/")) if cfg.shard else ""
-    return str(Path("runs/eval") / f"{cfg.env}-{name}{extra}-{conditioning}-f{future}{shard}")
+    return str(Path("runs/eval") / f"{cfg.env}-{name}{extra}-{conditioning}-f{future}{sampled}{shard}")
 
 
 def _check_same_policy(path: Path, run: dict) -> None:

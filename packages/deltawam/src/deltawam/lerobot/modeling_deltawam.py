@@ -16,6 +16,7 @@
   encoder load from their sources.
 """
 
+import copy
 from pathlib import Path
 
 import numpy as np
@@ -66,7 +67,7 @@ class DeltaWAMPolicy(PreTrainedPolicy):
         own commands set it; a direct call does not)."""
         hub = {k: kwargs[k] for k in ("force_download", "token", "cache_dir", "local_files_only", "revision")
                if k in kwargs}  # fmt: skip
-        config = config or DeltaWAMConfig.from_pretrained(pretrained_name_or_path, **hub)
+        config = copy.copy(config) if config else DeltaWAMConfig.from_pretrained(pretrained_name_or_path, **hub)
         config.pretrained_path = config.pretrained_path or pretrained_name_or_path
         config.pretrained_revision = config.pretrained_revision or hub.get("revision")
         return super().from_pretrained(pretrained_name_or_path, config=config, **kwargs)
