@@ -24,6 +24,7 @@ from deltatok.modeling_rgb_head import RGBHead
 from deltawam import cli
 from deltawam.configuration_deltawam import WAMConfig
 from deltawam.deploy import DeployConfig, cameras_of, deploy
+from deltawam.deploy.log import DeployRecorder
 from deltawam.deploy.loop import Stop
 from deltawam.deploy.timeline import ChunkTimeline, LateChunk
 from deltawam.modeling_deltawam import DeltaWAM
@@ -261,13 +262,34 @@ def test_an_exception_or_sigterm_holds_the_arm_with_the_reason_logged(tmp_path, 
         assert all(q["step"] <= last_action for q in m["/deltawam/query"])  # no query after the stop
 
 
-def test_a_query_slower_than_its_chunk_holds_the_arm_at_the_first_step_no_chunk_covers(tmp_path, checkpoint,
-                                                                                       stopped):  # fmt: skip
-    """On the wall clock: the second query of the run never returns (until the loop has stopped), so the first chunk
-    runs out 24 steps after its observation and the loop stops there rather than run on (or invent actions)."""
-    policy = FaultyPolicy(DeltaWAM.from_pretrained(checkpoint), lambda: stopped.wait(60.0), at=2)
+class HangsOnceActing(OnlinePolicy):
+    """The first query that starts after the arm was sent an action never returns (until the run has stopped)."""
+
+    def __init__(self, model, acting: threading.Event, stopped: threading.Event):
+        super().__init__(model)
+        self.acting, self.stopped, self.hung = acting, stopped, False
+
+    def query(self):
+        if self.acting.is_set() and not self.hung:
+            self.hung = True
+            self.stopped.wait(60.0)
+        return super().query()
+
+
+def test_a_query_slower_than_its_chunk_holds_the_arm_where_no_chunk_covers(tmp_path, checkpoint, stopped, monkeypatch):
+    """On the wall clock: once the arm moves, a query never returns (until the loop has stopped), so the newest chunk
+    runs out 24 steps after its observation and the loop stops there rather than run on (or invent actions). Which
+    step that is depends on the machine's load, not what happens there."""
+    acting, message = threading.Event(), DeployRecorder.message
+
+    def watched(self, topic, *args, **kwargs):
+        message(self, topic, *args, **kwargs)
+        if topic == "/deltawam/action":
+            acting.set()
+
+    monkeypatch.setattr(DeployRecorder, "message", watched)
+    policy = HangsOnceActing(DeltaWAM.from_pretrained(checkpoint), acting, stopped)
     summary = deploy(config(tmp_path, checkpoint, duration_s=60.0, lockstep=False, pictures_every=0), policy)
-    # the first chunk's step is the step the loaded CPU let the first query start at (0 on an idle machine)
     late = re.fullmatch(r"late chunk: no chunk covers step (\d+): the newest was predicted from step (\d+) and covers "
                         r"24 steps", summary["stop_reason"])  # fmt: skip
     assert late, summary["stop_reason"]
