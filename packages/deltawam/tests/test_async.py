@@ -18,9 +18,9 @@ from deltawam.configs import ServeConfig
 from deltawam.configuration_deltawam import WAMConfig
 from deltawam.data.synthetic import write_synthetic_dataset
 from deltawam.lerobot import DeltaWAMConfig, DeltaWAMPickPlaceRobotConfig
-from deltawam.lerobot.timeline import StepTimeline
 from deltawam.modeling_deltawam import DeltaWAM
 from deltawam.online import OnlinePolicy
+from deltawam.serving.timeline import StepTimeline
 from deltawam_envs.convention import ACTION_NAMES
 from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
 from lerobot.policies.factory import make_policy, make_pre_post_processors
@@ -79,7 +79,7 @@ def free_port() -> int:
 
 def test_policy_server_and_robot_client_on_localhost(checkpoint, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # LeRobot's async modules open log files under ./logs when imported
-    from deltawam.lerobot.policy_server import start
+    from deltawam.serving.policy_server import start
     from lerobot.async_inference.configs import RobotClientConfig
     from lerobot.async_inference.robot_client import RobotClient
 

@@ -176,6 +176,18 @@ def pre_obs(frames, i: int = 5) -> dict:
     return obs
 
 
+def test_plugin_discovery_leaves_the_async_server_alone(tmp_path):
+    """`--policy.discover_packages_path=deltawam.lerobot` imports every submodule of the package (LeRobot's
+    `load_plugin`): none may import LeRobot's async server, which writes ./logs as it is imported and needs grpc."""
+    import subprocess
+
+    code = ("import sys; from lerobot.configs.parser import load_plugin; load_plugin('deltawam.lerobot'); "
+            "print(sorted(m for m in sys.modules if 'async_inference' in m or 'deltawam.serving' in m))")  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout
+    assert not (tmp_path / "logs").exists()
+
+
 def test_lerobot_train_cli_drives_the_policy(dataset, tmp_path, monkeypatch):
     """`lerobot-train --policy.type=deltawam --policy.discover_packages_path=deltawam.lerobot` (LeRobot's own entry
     point, in this process), then its checkpoint loaded back the way lerobot-eval does (`--policy.path`)."""

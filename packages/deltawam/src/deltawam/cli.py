@@ -18,7 +18,7 @@ COMMANDS = {  # command words -> (config module, config class, "module:function"
     "eval": ("deltawam.evaluate", "EvalConfig", "deltawam.evaluate:evaluate"),
     "eval merge": ("deltawam.evaluate", "MergeConfig", "deltawam.evaluate:merge"),
     "deploy": ("deltawam.deploy", "DeployConfig", "deltawam.deploy:deploy"),
-    "serve": ("deltawam.configs", "ServeConfig", "deltawam.lerobot.serve:serve"),
+    "serve": ("deltawam.configs", "ServeConfig", "deltawam.serving.serve:serve"),
     "bench": ("deltawam.configs", "BenchConfig", "deltawam.bench:bench"),
     "bench peers": ("deltawam.configs", "PeersConfig", "deltawam.bench.peers:peers"),
     "bench batch": ("deltawam.configs", "BatchBenchConfig", "deltawam.bench.batch:bench"),

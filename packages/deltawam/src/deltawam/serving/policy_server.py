@@ -21,8 +21,8 @@ from lerobot.transport import services_pb2_grpc
 
 from deltawam.configs import ServeConfig
 from deltawam.lerobot.modeling_deltawam import DeltaWAMPolicy
-from deltawam.lerobot.timeline import Aggregate, StepTimeline
 from deltawam.online import OnlinePolicy
+from deltawam.serving.timeline import Aggregate, StepTimeline
 
 log = logging.getLogger(__name__)
 

@@ -7,7 +7,7 @@ def serve(config: ServeConfig) -> None:
     """Serve until interrupted."""
     # imported here: LeRobot's server module opens ./logs/policy_server_<time>.log as it is imported, so importing
     # this command's module (its tests do) must not
-    from deltawam.lerobot.policy_server import SUPPORTED_POLICIES, start
+    from deltawam.serving.policy_server import SUPPORTED_POLICIES, start
 
     server, _ = start(config)
     print(f"policy server on {config.host}:{config.port} (policy types {', '.join(SUPPORTED_POLICIES)}); Ctrl-C stops")
