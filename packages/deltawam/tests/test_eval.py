@@ -105,7 +105,7 @@ def test_lanes_asked_together_act_as_one_policy_per_episode(checkpoint):
         alone.reset(instruction)
         for t, step in enumerate(steps):
             np.testing.assert_allclose(alone.act(step[lane]), together[t][lane], atol=1e-4, rtol=0)
-    assert lanes._lanes[0][0].model is lanes._lanes[1][0].model  # one model for every lane
+    assert lanes._lanes[0].policy.model is lanes._lanes[1].policy.model  # one model for every lane
 
 
 def test_what_travels_to_a_worker_is_the_settings_not_the_model(checkpoint):

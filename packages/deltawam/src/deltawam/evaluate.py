@@ -26,7 +26,7 @@ import math
 import zlib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import tyro
@@ -188,6 +188,13 @@ def load_online_policy(checkpoint: str, device: str = "auto", seed: int = 0, dec
     return OnlinePolicy(model, seed=seed, decode_future=decode_future, precision=precision, compile=compile)
 
 
+@dataclass
+class _Lane:
+    policy: Any  # an OnlinePolicy over the one model
+    instruction: str = ""
+    seeded: bool = True  # False from a reset until the episode's first observation fixes its noise
+
+
 class CheckpointPolicy:
     """The envs' policy protocols over a checkpoint, loaded lazily in the process that runs the episodes; pickles as
     its settings only. `reset` / `act` run one episode; `reset_lane` / `act_lanes` run one per lane, each lane its
@@ -201,7 +208,7 @@ class CheckpointPolicy:
         self.views, self.state_dim = views, state_dim  # checkpoint camera -> simulator view; state[:state_dim]
         self.device, self.seed, self.threads = device, seed, threads
         self.precision, self.compile = precision, compile
-        self._lanes: dict = {}  # lane -> [OnlinePolicy, instruction, seeded]
+        self._lanes: dict[int, _Lane] = {}
 
     def __getstate__(self) -> dict:
         return {**self.__dict__, "_lanes": {}}
@@ -216,28 +223,28 @@ class CheckpointPolicy:
                 torch.set_num_threads(self.threads)
             policy = load_online_policy(self.checkpoint, self.device, precision=self.precision,
                                         compile=self.compile, **self.runtime)  # fmt: skip
-            self._lanes[0] = [policy, "", True]
-        return self._lanes[0][0]
+            self._lanes[0] = _Lane(policy)
+        return self._lanes[0].policy
 
     def reset_lane(self, lane: int, instruction: str) -> None:
         if lane not in self._lanes:
             from .online import OnlinePolicy
 
-            self._lanes[lane] = [OnlinePolicy(self.policy.model, precision=self.precision), "", True]
-        self._lanes[lane][0].reset(instruction)
-        self._lanes[lane][1:] = [instruction, False]
+            self._lanes[lane] = _Lane(OnlinePolicy(self.policy.model, precision=self.precision))
+        state = self._lanes[lane]
+        state.policy.reset(instruction)
+        state.instruction, state.seeded = instruction, False
 
     def act_lanes(self, lanes: list[int], observations: list[dict]) -> list[np.ndarray]:
         from .online import select_actions
 
-        for lane, observation in zip(lanes, observations, strict=True):
-            policy, instruction, seeded = self._lanes[lane]
-            if not seeded:  # the episode's first observation fixes its noise, whichever worker or lane runs it
+        chosen = [self._lanes[lane] for lane in lanes]
+        for lane, observation in zip(chosen, observations, strict=True):
+            if not lane.seeded:  # the episode's first observation fixes its noise, whichever worker or lane runs it
                 state = np.asarray(observation["state"], dtype=np.float32).tobytes()
-                policy.reset(instruction, seed=zlib.crc32(state + instruction.encode(), self.seed))
-                self._lanes[lane][2] = True
-        policies = [self._lanes[lane][0] for lane in lanes]
-        return select_actions(policies, [self.adapt(o) for o in observations])
+                lane.policy.reset(lane.instruction, seed=zlib.crc32(state + lane.instruction.encode(), self.seed))
+                lane.seeded = True
+        return select_actions([lane.policy for lane in chosen], [self.adapt(o) for o in observations])
 
     def reset(self, instruction: str) -> None:
         self.reset_lane(0, instruction)
