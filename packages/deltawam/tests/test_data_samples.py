@@ -117,6 +117,8 @@ def test_cache_refuses_another_model_or_stride_and_resumes(dataset, frozen, tmp_
         build_cache(dataset, folder, backbone, DeltaTok(DeltaTokConfig.tiny()), LAYOUT, R, "tiny", "tiny")
     with pytest.raises(ValueError, match="resolution"):
         build_cache(dataset, folder, backbone, tokenizer, LAYOUT, 48, "tiny", "tiny")
+    # the same tokenizer through another folder (a checkpoint's copy: `--init`) reads it; its weights, not its name
+    assert build_cache(dataset, folder, backbone, tokenizer, LAYOUT, R, "tiny", "runs/x/policy/model/tokenizer")
     # an interrupted build (no index, one episode missing) encodes only what is missing
     kept = {p.name: p.stat().st_mtime_ns for p in folder.glob("ep-*.safetensors")}
     (folder / "index.json").unlink()

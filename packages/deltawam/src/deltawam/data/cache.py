@@ -42,6 +42,13 @@ def weights_digest(module: torch.nn.Module) -> str:
     return h.hexdigest()[:20]
 
 
+def same(key: str, cached, wanted) -> bool:
+    """Whether a fingerprint entry matches; the tokenizer's ("name@digest") by its digest alone."""
+    if key == "tokenizer" and isinstance(cached, str) and isinstance(wanted, str):
+        return cached.rsplit("@", 1)[-1] == wanted.rsplit("@", 1)[-1]
+    return cached == wanted
+
+
 def expected_fingerprint(dataset_root: Path, layout: SampleLayout, resolution: int, backbone, tokenizer,
                          backbone_name: str, tokenizer_name: str) -> dict:  # fmt: skip
     config = ClipConfig(sources=[str(Path(dataset_root).resolve())], resolution=resolution)
@@ -95,8 +102,10 @@ class FrameCache:
         self.stride = int(self.fingerprint["stride"])
 
     def check(self, expected: dict) -> None:
-        """Fail, saying what differs, unless this cache holds what `expected` (a fingerprint) describes."""
-        diff = {k: (self.fingerprint.get(k), v) for k, v in expected.items() if self.fingerprint.get(k) != v}
+        """Fail, saying what differs, unless this cache holds what `expected` (a fingerprint) describes. The
+        tokenizer is known by its weights ("name@digest": the digest), so the same tokenizer found through another
+        folder (a checkpoint's copy of it, `--init`, a moved run) reads the cache it built."""
+        diff = {k: (self.fingerprint.get(k), v) for k, v in expected.items() if not same(k, self.fingerprint.get(k), v)}
         if diff:
             lines = ", ".join(f"{k}: cache has {a!r}, run needs {b!r}" for k, (a, b) in diff.items())
             raise ValueError(f"frame cache {self.folder} does not match this run ({lines}): build it into a new folder")
@@ -133,11 +142,13 @@ def build_cache(dataset: str | Path, folder: str | Path, backbone, tokenizer, la
     check_dataset(meta, layout)
     expected = expected_fingerprint(meta.root, layout, resolution, backbone, tokenizer, backbone_name, tokenizer_name)
     expected["features_dtype"] = features_dtype
-    if (folder / INDEX).is_file():
-        FrameCache(folder).check(expected)
-    elif (folder / "fingerprint.json").is_file():  # a build in progress: it must be the same one
+    if (folder / INDEX).is_file():  # built: it must be this one
+        cache = FrameCache(folder)
+        cache.check(expected)
+        return cache
+    if (folder / "fingerprint.json").is_file():  # a build in progress: it must be the same one
         started = json.loads((folder / "fingerprint.json").read_text())
-        if started != expected:
+        if started.keys() != expected.keys() or not all(same(k, started[k], v) for k, v in expected.items()):
             raise ValueError(f"{folder} holds a partial cache of another build ({started}): use another folder")
     rank, world = 0, 1
     if torch.distributed.is_available() and torch.distributed.is_initialized():
