@@ -180,7 +180,7 @@ class MemoryEncoder(nn.Module):
         missing = [p.name for p in self.config.memory if p.required and memory.get(p.name) is None]
         if missing:
             raise ValueError(f"required memory part(s) {missing} missing (given: {list(memory)})")
-        check = self.config.check_values
+        check = self.config.check_values and not torch.compiler.is_compiling()  # host syncs: eager only
         dtype = self.norm.weight.dtype
         pieces, masks, spans, batch, start = [], [], {}, None, 0
         for part in self.config.memory:

@@ -121,7 +121,7 @@ class Predictor(nn.Module):
         """A query of frame f sees the keys of frames < f (causal over frame index, not over position)."""
         assert queries_bqh.shape[:2] == times_bq.shape and frames_q.shape == queries_bqh.shape[1:2]
         mask_qk = frames_q[:, None] > history.frames[None, :]
-        if not bool(mask_qk.any(dim=1).all()):
+        if not torch.compiler.is_compiling() and not bool(mask_qk.any(dim=1).all()):  # a host sync: eager only
             raise ValueError("a query has no visible key: every query frame must come after a history frame")
         rope_q = self.rope(times_bq)
         q = queries_bqh

@@ -10,7 +10,10 @@ from deltaworld.predictor import History
 
 
 def check_times(times_bt: torch.Tensor, what: str = "timestamps") -> None:
-    """Timestamps are seconds and must increase strictly along each clip."""
+    """Timestamps are seconds and must increase strictly along each clip. Not checked while `torch.compile` traces
+    (a compiled query, whose times come from its config): the check reads the device, which breaks the graph."""
+    if torch.compiler.is_compiling():
+        return
     if times_bt.shape[-1] > 1 and not bool((times_bt.diff(dim=-1) > 0).all()):
         bad = times_bt[(times_bt.diff(dim=-1) <= 0).any(dim=-1)][0].tolist()
         raise ValueError(f"{what} must increase strictly (seconds, one per frame), got {bad}: sort the frames by time")

@@ -114,8 +114,9 @@ def test_cuda_asked_for_without_cuda_is_refused(tmp_path, monkeypatch):
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
 def test_tiny_bench_on_cuda(tmp_path):
     config = dataclasses.replace(BenchConfig.tiny(), device="cuda", precisions=["bf16-weights"], out=str(tmp_path),
-                                 modes=["eager", "compile"])  # fmt: skip
+                                 modes=["eager", "compile", "graph"])  # fmt: skip
     result = bench(config)
+    assert [r["mode"] for r in result["cases"]] == ["eager", "compile", "graph"]
     for r in result["cases"]:
         assert r["device"].startswith("cuda") and r["memory"]["memory_measure"] == "torch.cuda.max_memory_allocated"
         assert r["memory"]["peak_mb"] >= r["resident_weights_mb"] > 0

@@ -22,7 +22,8 @@ def test_without_cuda_it_says_so_and_prints_its_plan(monkeypatch, capsys, tmp_pa
 
 def test_dry_run_through_the_cli_runs_nothing(capsys, tmp_path):
     assert main(["gpu-check", "--dry-run", "--out", str(tmp_path)]) == 0
-    assert "--precisions fp32 bf16 bf16-weights --modes eager compile" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "--precisions fp32 bf16 bf16-weights --modes eager compile" in out and "--modes graph" in out
     assert not any(tmp_path.iterdir())
 
 
@@ -34,7 +35,9 @@ def test_every_step_parses_with_its_command_so_no_window_is_lost_to_a_renamed_op
 
     parsers = {"deltawam": deltawam_parse, "deltaworld": deltaworld_parse, "deltatok": deltatok_parse,
                "action-dit": action_dit_parse}  # fmt: skip
-    for step in plan(Path("runs/gpu-check")):
+    steps = plan(Path("runs/gpu-check"))
+    assert sum(step.timeout_s for step in steps) <= 8 * 60  # the window's share after the install
+    for step in steps:
         if step.argv[1:3] == ("-m", "pytest"):
             assert all((ROOT / p).is_dir() for p in step.argv if p.endswith("/tests")), step
         else:

@@ -290,6 +290,72 @@ def test_compile_compiles_every_block_once(model, monkeypatch):
     assert not OnlinePolicy(model).compiled
 
 
+def graph_inputs(model: DeltaWAM, b: int) -> dict:
+    policies = [OnlinePolicy(model, seed=i) for i in range(b)]
+    for i, p in enumerate(policies):
+        p.reset(["open the drawer", "put the red block on the blue pad"][i % 2])
+    observe_all(policies, [observation(model.config, 0, seed=i) for i in range(b)])
+    with torch.no_grad():
+        return online.query_inputs(policies)
+
+
+@pytest.mark.parametrize("conditioning", ["delta_tokens", "current_dino"])
+def test_the_whole_query_traces_as_one_graph_with_no_break(model, conditioning):
+    """What `graph` needs: the device side of a query (rollout of K futures, memory, K/V, Euler steps) is one graph
+    for torch.compile, so that CUDA replays it whole (a break would leave host work and syncs between graphs)."""
+    try:
+        model.configure(futures=2, conditioning=conditioning)
+        inputs = graph_inputs(model, b=2)
+        with torch.no_grad():
+            explained = torch._dynamo.explain(online.answer_query)(model, inputs)
+    finally:
+        model.configure(futures=1, conditioning="delta_tokens")
+    assert (explained.graph_count, explained.graph_break_count) == (1, 0), explained.break_reasons
+
+
+def test_graph_mode_answers_the_eager_chunks(model, monkeypatch):
+    """`OnlinePolicy(graph=True)`: every query of an episode through the one compiled graph equals eager's, each
+    with its own inputs (nothing of the first query is baked in). Inductor takes minutes to build the tiny model's
+    graph on this CPU, so the graph runs on torch's reference backend here (the same traced graph, fullgraph,
+    static shapes); `./run gpu-check` runs it as a CUDA graph."""
+    compile_ = torch.compile
+    calls = []
+
+    def reference(fn, **options):
+        calls.append(options)
+        return compile_(fn, backend="aot_eager", fullgraph=options["fullgraph"], dynamic=options["dynamic"])
+
+    monkeypatch.setattr(torch, "compile", reference)
+    torch._dynamo.reset()
+    eager, graph = OnlinePolicy(model, seed=1), OnlinePolicy(model, seed=1, graph=True)
+    assert calls == [{"fullgraph": True, "dynamic": False, "mode": "reduce-overhead"}]
+    for p in (eager, graph):
+        p.reset("open the drawer", seed=5)
+    for t in range(10):  # queries at steps 0, 4 and 8, each with new frames and noise
+        obs = observation(model.config, t)
+        np.testing.assert_allclose(graph.select_action(obs), eager.select_action(obs), atol=1e-5)
+        if t % model.config.execute == 0:
+            torch.testing.assert_close(graph.last_query["chunk"], eager.last_query["chunk"], atol=1e-5, rtol=1e-5)
+            assert "query" in graph.last_query["latency_s"] and "world" in eager.last_query["latency_s"]
+    with pytest.raises(ValueError, match="pick one"):
+        OnlinePolicy(model, compile=True, graph=True)
+
+
+@pytest.mark.gpu
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_graph_mode_on_cuda_replays_the_eager_chunks():
+    """The real thing: the whole query compiled (inductor) and captured as a CUDA graph, replayed with each query's
+    own inputs copied into its static buffers; its chunks equal eager's (fp32, TF32 off)."""
+    torch.backends.cuda.matmul.allow_tf32 = False
+    m = DeltaWAM(WAMConfig.tiny()).to("cuda").eval()
+    eager, graph = OnlinePolicy(m, seed=1), OnlinePolicy(m, seed=1, graph=True)
+    for p in (eager, graph):
+        p.reset("open the drawer", seed=5)
+    for t in range(13):
+        obs = observation(m.config, t)
+        np.testing.assert_allclose(graph.select_action(obs), eager.select_action(obs), atol=1e-4)
+
+
 def test_several_futures_answer_one_chunk_their_mean(model, monkeypatch):
     """`futures` K: one rollout of K futures, one DiT batch of K chunks, each conditioned on its own future, and the
     mean chunk; K = 1 is the single-future query."""

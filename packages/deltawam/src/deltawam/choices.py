@@ -5,4 +5,4 @@ from typing import Literal
 
 Conditioning = Literal["delta_tokens", "current_dino", "decoded_future_dino"]  # what the Action DiT sees
 Precision = Literal["fp32", "bf16", "bf16-weights"]  # of a query: see deltawam.precision
-Mode = Literal["eager", "compile"]  # how `deltawam bench` runs a case: see deltawam.bench.case
+Mode = Literal["eager", "compile", "graph"]  # how `deltawam bench` runs a case: see deltawam.bench.case

@@ -182,7 +182,7 @@ class BenchConfig:
     fp32 and bf16, and bf16-weights on CUDA"""
     modes: list[Mode] = field(default_factory=lambda: ["eager", "compile"])
     device: str = "auto"  # auto (cuda when there is one), cpu, cuda, cuda:1
-    warmup: int | None = None  # untimed calls per stage; default 5 on CUDA, on CPU 1 (eager) or 2 (compile)
+    warmup: int | None = None  # untimed calls per stage; default 5 on CUDA, on CPU 1 (eager) or 2 (compile, graph)
     repeats: int | None = None  # timed calls per stage; default 20 on CUDA, 3 on CPU
     text_tokens: int = 16  # length of the (cached) encoded instruction
     matmul_size: int = 2048  # n of the n^3 matrix product that gives the machine's rate

@@ -66,6 +66,7 @@ class EvalConfig:
     device: str = "auto"  # where the model runs: auto (cuda if available), cpu, cuda, cuda:1
     precision: Precision = "fp32"  # bf16: autocast; bf16-weights: bf16-resident weights too (CUDA)
     compile: bool = False  # torch.compile every transformer block (each worker's first query pays for it)
+    graph: bool = False  # the whole query compiled as one graph instead; on CUDA replayed as a CUDA graph
     seed: int = 0  # mixed into every episode's sampling seed
     videos_per_task: int = 1
     timeout_s: float = 900.0  # per episode, including a fresh worker's start-up and model load
@@ -86,6 +87,8 @@ class EvalConfig:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
         if not (self.timeout_s > 0 and 0 <= self.severity <= 1):
             raise ValueError(f"--timeout-s must be > 0 and --severity in [0, 1], got {self.timeout_s}, {self.severity}")
+        if self.compile and self.graph:
+            raise ValueError("--compile (every block) and --graph (the whole query) are two ways to compile: pick one")
         if self.shard:
             from deltawam_envs.evaluate import parse_shard
 
@@ -172,10 +175,11 @@ def checkpoint_identity(checkpoint: str) -> dict:
 
 
 def load_online_policy(checkpoint: str, device: str = "auto", seed: int = 0, decode_future: bool = False,
-                       precision: str = "fp32", compile: bool = False, **runtime):  # fmt: skip
+                       precision: str = "fp32", compile: bool = False, graph: bool = False,
+                       **runtime):  # fmt: skip
     """`OnlinePolicy(DeltaWAM.from_pretrained(checkpoint, **runtime))` on `device`, in `precision`, its blocks compiled
-    with `compile`; `runtime`: the test-time settings given (conditioning, future_steps, execute), None: the
-    checkpoint's."""
+    with `compile`, its whole query with `graph`; `runtime`: the test-time settings given (conditioning,
+    future_steps, execute), None: the checkpoint's."""
     import torch
 
     from .modeling_deltawam import DeltaWAM
@@ -185,7 +189,8 @@ def load_online_policy(checkpoint: str, device: str = "auto", seed: int = 0, dec
     if device == "auto":
         device = "cuda" if torch.cuda.is_available() else "cpu"
     model = DeltaWAM.from_pretrained(checkpoint, device=device, **overrides)
-    return OnlinePolicy(model, seed=seed, decode_future=decode_future, precision=precision, compile=compile)
+    return OnlinePolicy(model, seed=seed, decode_future=decode_future, precision=precision, compile=compile,
+                        graph=graph)  # fmt: skip
 
 
 @dataclass
@@ -202,12 +207,12 @@ class CheckpointPolicy:
     `deltawam eval --workers N` holds one model whatever N. `act` is lane 0."""
 
     def __init__(self, checkpoint: str, device: str = "auto", seed: int = 0, threads: int = 0, precision: str = "fp32",
-                 compile: bool = False, views: dict[str, str] | None = None, state_dim: int | None = None,
-                 **runtime):  # fmt: skip
+                 compile: bool = False, graph: bool = False, views: dict[str, str] | None = None,
+                 state_dim: int | None = None, **runtime):  # fmt: skip
         self.checkpoint, self.runtime = checkpoint, runtime
         self.views, self.state_dim = views, state_dim  # checkpoint camera -> simulator view; state[:state_dim]
         self.device, self.seed, self.threads = device, seed, threads
-        self.precision, self.compile = precision, compile
+        self.precision, self.compile, self.graph = precision, compile, graph
         self._lanes: dict[int, _Lane] = {}
 
     def __getstate__(self) -> dict:
@@ -222,7 +227,7 @@ class CheckpointPolicy:
 
                 torch.set_num_threads(self.threads)
             policy = load_online_policy(self.checkpoint, self.device, precision=self.precision,
-                                        compile=self.compile, **self.runtime)  # fmt: skip
+                                        compile=self.compile, graph=self.graph, **self.runtime)  # fmt: skip
             self._lanes[0] = _Lane(policy)
         return self._lanes[0].policy
 
@@ -230,7 +235,7 @@ class CheckpointPolicy:
         if lane not in self._lanes:
             from .online import OnlinePolicy
 
-            self._lanes[lane] = _Lane(OnlinePolicy(self.policy.model, precision=self.precision))
+            self._lanes[lane] = _Lane(OnlinePolicy(self.policy.model, precision=self.precision, graph=self.graph))
         state = self._lanes[lane]
         state.policy.reset(instruction)
         state.instruction, state.seeded = instruction, False
@@ -389,7 +394,7 @@ def evaluate(cfg: EvalConfig) -> dict:
     runtime = {"conditioning": cfg.conditioning, "future_steps": cfg.future_steps, "execute": cfg.execute,
                "futures": cfg.futures}  # fmt: skip
     policy = CheckpointPolicy(cfg.checkpoint, cfg.device, cfg.seed, cfg.threads, cfg.precision, cfg.compile,
-                              views=views, state_dim=state_dim, **runtime)  # fmt: skip
+                              cfg.graph, views=views, state_dim=state_dim, **runtime)  # fmt: skip
     if cfg.workers <= 0:
         policy.policy  # noqa: B018 (load here: a broken checkpoint fails now, not as one error per episode)
     summary = run_evaluation(policy, envs_cfg)

@@ -26,21 +26,25 @@ class Step:
 
 def plan(work: Path) -> list[Step]:
     """What a GPU window measures, most wanted first: the CUDA tests, then the chunk query at paper size in every
-    precision and mode, batched queries over B environments, DeltaWorld's Best-of-Many cost, the Action DiT cache, and
-    the tokenizer's parts. The limits add up to 8 minutes (a fresh machine's install not included)."""
+    precision and mode (the whole query as one CUDA graph in a step of its own), batched queries over B environments,
+    DeltaWorld's Best-of-Many cost, the Action DiT cache, and the tokenizer's parts. The limits add up to 8 minutes
+    (a fresh machine's install not included)."""
     py = sys.executable
+    paper = ("deltawam", "bench", "--preset", "paper", "--device", "cuda", "--precisions", "fp32", "bf16",
+             "bf16-weights")  # fmt: skip
     return [
         Step("CUDA tests", (py, "-m", "pytest", "-m", "gpu", "-p", "no:cacheprovider", "action-dit/tests",
                             "packages/deltawam/tests"), 90),  # fmt: skip
-        Step("deltawam bench: paper chunk query", ("deltawam", "bench", "--preset", "paper", "--device", "cuda",
-             "--precisions", "fp32", "bf16", "bf16-weights", "--modes", "eager", "compile",
-             "--out", str(work / "deltawam-bench")), 180),  # fmt: skip
+        Step("deltawam bench: paper chunk query", (*paper, "--modes", "eager", "compile",
+             "--out", str(work / "deltawam-bench")), 150),  # fmt: skip
+        Step("deltawam bench: paper chunk query as one CUDA graph", (*paper, "--modes", "graph",
+             "--out", str(work / "deltawam-bench-graph")), 90),  # fmt: skip
         Step("deltawam bench batch: B = 1, 2, 4, 8 environments at paper size", ("deltawam", "bench", "batch",
-             "--preset", "paper", "--out", str(work / "deltawam-batch")), 60),  # fmt: skip
-        Step("deltaworld bench: Best-of-Many K = 1 vs 256", ("deltaworld", "bench", "--device", "cuda", "--bf16"), 60),
-        Step("action-dit bench: the cache", ("action-dit", "bench", "--device", "cuda"), 45),
+             "--preset", "paper", "--out", str(work / "deltawam-batch")), 45),  # fmt: skip
+        Step("deltaworld bench: Best-of-Many K = 1 vs 256", ("deltaworld", "bench", "--device", "cuda", "--bf16"), 45),
+        Step("action-dit bench: the cache", ("action-dit", "bench", "--device", "cuda"), 30),
         Step("deltatok bench: backbone, tokenizer, RGB head", ("deltatok", "bench", "--device", "cuda", "--parts",
-             "backbone", "encoder", "decoder", "rgb_head", "--resolutions", "512", "--batch-sizes", "1", "8"), 45),
+             "backbone", "encoder", "decoder", "rgb_head", "--resolutions", "512", "--batch-sizes", "1", "8"), 30),
     ]  # fmt: skip
 
 

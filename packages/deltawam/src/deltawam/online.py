@@ -57,15 +57,20 @@ class OnlinePolicy:
 
     Speed (the modes `deltawam bench` measures): `precision` "bf16" runs every model call under bf16 autocast over
     fp32 weights, "bf16-weights" also holds the weights in bf16 (CUDA only; casts `model` in place); `compile`
-    compiles every transformer block in place (`precision.compile_blocks`; the first query pays for it)."""
+    compiles every transformer block in place (`precision.compile_blocks`; the first query pays for it); `graph`
+    compiles the whole query instead, as one graph (`answer_query`; on CUDA replayed as a CUDA graph, each batch
+    size captured on its first query)."""
 
     def __init__(self, model: DeltaWAM, seed: int = 0, decode_future: bool = False, precision: str = "fp32",
-                 compile: bool = False):  # fmt: skip
+                 compile: bool = False, graph: bool = False):  # fmt: skip
         check_precision(precision, model.device)
+        if compile and graph:
+            raise ValueError("compile (every block) and graph (the whole query) are two ways to compile: pick one")
         self.model = model.to(dtype=weights_dtype(precision))
         self.seed = seed
         self.decode_future = decode_future  # keep the decoded future maps of each query in last_query (pictures)
         self.precision, self.compiled = precision, compile and compile_blocks(model) > 0
+        self.answer = query_graph() if graph else answer_query
         c = model.config
         self.span = (c.context - 1) * c.stride + 1  # frames the buffers hold
         self.executor = ChunkExecutor(
@@ -288,6 +293,64 @@ def observe_all(policies: list[OnlinePolicy], observations: list[dict]) -> None:
         p.observe_latency = latency
 
 
+def answer_query(m: DeltaWAM, inputs: dict[str, Any], lap=None) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """The device side of a query for B environments, a function of tensors only: K futures each from one DeltaWorld
+    rollout, the DiT's memory and K/V for each, the Euler steps, the mean of the K chunks (DeltaWorld's uncertainty).
+    `inputs`: context (B, C, V, D), anchor (B, V, N, D), state (B, S) normalised, history (B, K, A) and its mask,
+    text (tokens, mask) or None, the world's noise (B, L, K, H) or None and the DiT's (B * K, H, A). Returns the
+    chunks (B, H, A) and the futures (B * K, L, V, D) or None. `lap(stage)`, when given, is called as each stage
+    ends (eager timing; nothing inside may read the clock when it is compiled)."""
+    c, x = m.config, inputs
+    b, k = x["context"].shape[0], (c.futures if m.uses_future else 1)
+    future = None
+    if m.uses_future:
+        times = torch.tensor([c.context_times()], device=m.device).expand(b, -1)
+        future_times = torch.tensor([c.future_times(c.future_steps)], device=m.device).expand(b, -1)
+        future = m.rollout(x["context"], times, future_times, x["text"], k, noise=x["world_noise"]).flatten(0, 1)
+        if lap:
+            lap("world")
+    each = lambda t: None if t is None else t.repeat_interleave(k, dim=0)  # noqa: E731
+    text = None if x["text"] is None else tuple(each(t) for t in x["text"])
+    memory = m.memory(each(x["anchor"]), future, each(x["state"]), each(x["history"]), text,
+                      history_mask=each(x["history_mask"]))  # fmt: skip
+    cache = m.precompute(memory)
+    if lap:
+        lap("memory")
+    chunks = m.sample(cache, noise=x["dit_noise"]).unflatten(0, (b, k)).mean(1).float()
+    if lap:
+        lap("dit")
+    return chunks, future
+
+
+def query_graph():
+    """`answer_query` compiled whole (`torch.compile`, fullgraph, static shapes, mode "reduce-overhead"): one graph
+    with no break (the validation that reads the device is skipped while compiling; our inputs come from the buffers
+    and the config), which on CUDA is captured as a CUDA graph into static buffers and replayed. Each batch size and
+    instruction length compiles once."""
+    return torch.compile(answer_query, fullgraph=True, dynamic=False, mode="reduce-overhead")
+
+
+def query_inputs(policies: list[OnlinePolicy]) -> dict[str, Any]:
+    """The host side of a query: `answer_query`'s inputs from each policy's buffers, history, state, instruction
+    and noise (drawn in the order a lone query draws it), batched."""
+    m = policies[0].model
+    c = m.config
+    k = c.futures if m.uses_future else 1
+    contexts, anchors = zip(*(p.context() for p in policies), strict=True)
+    noise = [p.draw_noise(k, c.future_steps) for p in policies]
+    history, mask = (torch.stack(x) for x in zip(*(p.history() for p in policies), strict=True))
+    return {
+        "context": torch.cat(contexts),  # (B, C, V, D)
+        "anchor": torch.cat(anchors),  # (B, V, N, D)
+        "state": m.normalize_state(torch.stack([p.state for p in policies]).to(m.device)),
+        "history": history,
+        "history_mask": mask,
+        "text": _padded([p._text for p in policies]),
+        "world_noise": torch.cat([n[0] for n in noise]).to(m.device) if m.uses_future else None,
+        "dit_noise": torch.cat([n[1] for n in noise]).to(m.device),
+    }
+
+
 @torch.no_grad()
 def query_all(policies: list[OnlinePolicy]) -> list[torch.Tensor]:
     """A normalised chunk (H, A) per policy, in one pass of DeltaWorld and one of the DiT for all of them; each from
@@ -299,33 +362,25 @@ def query_all(policies: list[OnlinePolicy]) -> list[torch.Tensor]:
         if not p.steps:
             raise RuntimeError("no observation yet: observe(observation) first")
     b, k = len(policies), (c.futures if m.uses_future else 1)
-    with eval_mode(m), autocast(m.device, policies[0].precision):
-        latency: dict[str, float] = dict(policies[0].observe_latency)
+    first = policies[0]
+    with eval_mode(m), autocast(m.device, first.precision):
+        latency: dict[str, float] = dict(first.observe_latency)
         tick = time.perf_counter()
-        contexts, anchors = zip(*(p.context() for p in policies), strict=True)
-        context, anchor = torch.cat(contexts), torch.cat(anchors)  # (B, C, V, D), (B, V, N, D)
-        noise = [p.draw_noise(k, c.future_steps) for p in policies]
-        text = _padded([p._text for p in policies])
-        latency["context"] = time.perf_counter() - tick
-        future = None
-        if m.uses_future:  # K futures each: the DiT answers each, the chunk is their mean (DeltaWorld's uncertainty)
-            tick = time.perf_counter()
-            times = torch.tensor([c.context_times()], device=m.device).expand(b, -1)
-            future_times = torch.tensor([c.future_times(c.future_steps)], device=m.device).expand(b, -1)
-            world_noise = torch.cat([n[0] for n in noise])
-            future = m.rollout(context, times, future_times, text, k, noise=world_noise).flatten(0, 1)  # (BK, L, V, D)
-            latency["world"] = time.perf_counter() - tick
-        tick = time.perf_counter()
-        history, mask = (torch.stack(x) for x in zip(*(p.history() for p in policies), strict=True))
-        state = m.normalize_state(torch.stack([p.state for p in policies]).to(m.device))
-        each = lambda x: None if x is None else x.repeat_interleave(k, dim=0)  # noqa: E731
-        memory = m.memory(each(anchor), future, each(state), each(history),
-                          None if text is None else tuple(each(t) for t in text), history_mask=each(mask))  # fmt: skip
-        cache = m.precompute(memory)
-        latency["memory"] = time.perf_counter() - tick
-        tick = time.perf_counter()
-        chunks = m.sample(cache, noise=torch.cat([n[1] for n in noise])).unflatten(0, (b, k)).mean(1).float()
-        latency["dit"] = time.perf_counter() - tick
+        inputs = query_inputs(policies)
+
+        def lap(stage: str) -> None:
+            nonlocal tick
+            now = time.perf_counter()
+            latency[stage], tick = now - tick, now
+
+        lap("context")
+        if first.answer is answer_query:
+            chunks, future = answer_query(m, inputs, lap)
+        else:  # compiled whole: one latency
+            chunks, future = first.answer(m, inputs)
+            chunks, future = chunks.clone(), None if future is None else future.clone()  # out of the graph's buffers
+            lap("query")
+    context, anchor = inputs["context"], inputs["anchor"]
     for i, p in enumerate(policies):
         mine = None if future is None else future[i * k : (i + 1) * k]
         p.last_query = {

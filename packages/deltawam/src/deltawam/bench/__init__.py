@@ -5,8 +5,9 @@ Protocol (the README's "Speed and memory" states it with the figures):
   steps; the text tokens are random tensors of the text encoder's width (T5 runs once per episode, outside the timer);
 - one case = one precision (fp32; bf16 = bf16 autocast over fp32 weights; bf16-weights = bf16-resident weights
   under autocast, CUDA only) x one mode (eager; compile = `torch.compile`, default mode, of every transformer block
-  in place, the loops between them eager; the first call of each stage, compilation included, is `first_ms`), each in
-  a fresh process;
+  in place, the loops between them eager; graph = the backbone and the new token eager, the rest of the query
+  compiled whole as `OnlinePolicy(graph=True)` runs it, on CUDA a CUDA graph, its stages not timed alone; the first
+  call of each stage, compilation included, is `first_ms`), each in a fresh process;
 - timed: each stage alone on the outputs of the stages before it, and the whole query (host uint8 frames in, chunk on
   the host out; see `deltawam.bench.query` for what is inside and outside the timer); `warmup` untimed calls, then
   `repeats` timed ones, synchronised before and after each on CUDA, `time.perf_counter`; median, p90, mean, std;

@@ -16,7 +16,7 @@ from deltawam_common.measure import count_flops, matmul_rate, peak_memory, time_
 from torch import nn
 
 from deltawam.bench import flops as analytic
-from deltawam.bench.query import STAGE_NAMES, QueryInputs, run_chain, stage_arguments, stage_functions
+from deltawam.bench.query import STAGE_NAMES, QueryInputs, graph_chain, run_chain, stage_arguments, stage_functions
 from deltawam.choices import Mode
 from deltawam.info import parameter_counts
 from deltawam.modeling_deltawam import DeltaWAM
@@ -129,16 +129,22 @@ def measure(config, precision: str, mode: str) -> dict:
     if mode == "compile":
         compile_blocks(model)  # in place: from here on every stage runs compiled blocks
     fns = eager
+    query = lambda: run_chain(inputs, device, fns)  # noqa: E731
+    # graph: the backbone and the new token stay eager (as OnlinePolicy observes), the rest is one graph in which
+    # the stages cannot be timed alone
+    timed = STAGE_NAMES if mode != "graph" else ("features", "tokenize")
+    if mode == "graph":
+        query = graph_chain(model, inputs, device, fns, precision)
     latency = {}
-    for name in STAGE_NAMES:
+    for name in timed:
         latency[name] = time_calls(lambda name=name: fns[name](*args[name]), device, warmup, repeats, name)
         latency[name].pop("output")
-    chunk = time_calls(lambda: run_chain(inputs, device, fns), device, warmup, repeats, "chunk")
+    chunk = time_calls(query, device, warmup, repeats, "chunk")
     out = chunk.pop("output")
     if not torch.isfinite(out).all():
         raise RuntimeError(f"{precision} {mode}: the chunk is not finite")
     latency["chunk"] = chunk
-    memory = peak_memory(lambda: run_chain(inputs, device, fns), device)  # last: it changes the allocator on CPU
+    memory = peak_memory(query, device)  # last: it changes the allocator on CPU
     rate_after = matmul_rate(config.matmul_size, matmul_dtype, device, warmup, repeats)
     rate = max(rate_before, rate_after)
     floor_ms = 1e3 * chunk_flops / rate

@@ -102,7 +102,7 @@ def markdown(result: dict) -> str:
         ]
         f = good[0]["flops"]
         for name, label in STAGES:
-            cells = [ms(r["latency_ms"][name]) for r in good]
+            cells = [ms(r["latency_ms"][name]) if name in r["latency_ms"] else "in the graph" for r in good]
             lines.append(
                 f"| {label} | {f['counted'][name] / 1e9:.2f} | {f['analytic'][name] / 1e9:.2f} | "
                 + " | ".join(cells)

@@ -45,6 +45,7 @@ class DeployConfig:
     device: str = "auto"  # auto: cuda if available
     precision: Precision = "fp32"  # bf16: autocast; bf16-weights: bf16-resident weights too (CUDA)
     compile: bool = False  # torch.compile every transformer block (the warm-up query pays for it, before the arm moves)
+    graph: bool = False  # the whole query compiled as one graph instead (a CUDA graph on CUDA); paid at warm-up too
     seed: int = 0  # sampling noise of the policy
     speed_pct: int = 50  # firmware speed once enabled
     max_speed_rad_s: float = 1.0  # per joint, enforced by the safety layer on the stream of targets
@@ -69,6 +70,8 @@ class DeployConfig:
         require_positive(self, "hz", "state_hz", "first_chunk_timeout_s", "max_speed_rad_s", "feedback_timeout_s",
                          "stop_after_s")  # fmt: skip
         self.safety()  # what the safety layer itself refuses (a speed out of the firmware's range)
+        if self.compile and self.graph:
+            raise ValueError("--compile (every block) and --graph (the whole query) are two ways to compile: pick one")
         if self.lockstep and self.robot != "piper-sim":
             raise ValueError("--lockstep waits for the policy at every step: a real arm would stand still at each "
                              "query; it runs on --robot piper-sim only")  # fmt: skip

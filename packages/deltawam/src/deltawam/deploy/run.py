@@ -46,7 +46,7 @@ def load_policy(config: DeployConfig):
 
     return load_online_policy(config.checkpoint, config.device, seed=config.seed,
                               decode_future=config.pictures_every > 0, precision=config.precision,
-                              compile=config.compile, conditioning=config.conditioning,
+                              compile=config.compile, graph=config.graph, conditioning=config.conditioning,
                               future_steps=config.future_steps)  # fmt: skip
 
 
