@@ -67,8 +67,9 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
     page = (report / "index.md").read_text()
     assert "reached" in page and "![success rates](success.png)" in page and "copy last" in page
     main_stages = {"backbone", "probe/random-init", "probe/backbone", "data/train", "data/heldout", "tokenizer",
-                   "tokenizer-eval", "world", "policy", "policy-current-dino", "eval/expert", "eval/deltawam",
-                   "eval/current-dino", "rgb-head", "prediction"}  # fmt: skip
+                   "tokenizer-eval", "world", "policy", "policy/cycle-2", "policy-current-dino",
+                   "policy-current-dino/cycle-2", "eval/expert", "eval/deltawam", "eval/current-dino", "rgb-head",
+                   "prediction"}  # fmt: skip
     assert main_stages == set(results["stage_wall_s"])
     # the policies ran on the backbone this run pretrained, loaded as released DINOv3 weights are
     backbone = json.loads((tmp_path / "demo" / "policy" / "model" / "config.json").read_text())["backbone"]
@@ -91,8 +92,10 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
     assert ran == ["[demo] eval current-dino-lighting", "[demo] eval current-dino-seed1",
                    "[demo] eval decoded-future-dino", "[demo] eval decoded-future-dino-seed1",
                    "[demo] eval deltawam-f0", "[demo] eval deltawam-lighting", "[demo] eval deltawam-seed1",
-                   "[demo] policy (current-dino-seed1)", "[demo] policy (decoded-future-dino)",
-                   "[demo] policy (decoded-future-dino-seed1)", "[demo] policy (deltawam-seed1)"]  # fmt: skip
+                   "[demo] policy (current-dino-seed1)", "[demo] policy (current-dino-seed1, cycle-2)",
+                   "[demo] policy (decoded-future-dino)", "[demo] policy (decoded-future-dino, cycle-2)",
+                   "[demo] policy (decoded-future-dino-seed1)", "[demo] policy (decoded-future-dino-seed1, cycle-2)",
+                   "[demo] policy (deltawam-seed1)", "[demo] policy (deltawam-seed1, cycle-2)"]  # fmt: skip
     assert out.count("done before") == len(main_stages)
     results = json.loads((report / "results.json").read_text())
     assert main_stages | {"eval/deltawam-lighting", "eval/current-dino-lighting", "policy-seed1",

@@ -35,6 +35,16 @@ def read_jsonl(path: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
+def cycle_metrics(folders: list[Path]) -> list[dict]:
+    """The metrics of a policy's training cycles as one run: each cycle's steps after the last of the one before."""
+    rows, offset = [], 0
+    for folder in folders:
+        cycle = read_jsonl(folder / "metrics.jsonl")
+        rows += [{**r, "step": r["step"] + offset} if "step" in r else r for r in cycle]
+        offset += max((r["step"] for r in cycle if "step" in r), default=0)
+    return rows
+
+
 def _plt():
     import matplotlib
 
@@ -205,7 +215,8 @@ def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: 
               "world": read_jsonl(paths.world / "metrics.jsonl")}  # fmt: skip
     for variant in policies:
         if variant != "expert":
-            curves[f"policy:{LABELS.get(variant, variant)}"] = read_jsonl(paths.policy(variant) / "metrics.jsonl")
+            curves[f"policy:{LABELS.get(variant, variant)}"] = cycle_metrics(
+                [paths.policy(variant, cycle=c) for c in range(1, cfg.policy_cycles + 1)])  # fmt: skip
     plot_success(policies, report / "success.png")
     plot_curves(curves, report / "curves.png")
     pred = prediction["result"]
@@ -386,8 +397,9 @@ def render_page(cfg, policies, sweep, trained, pred, stages, run, videos, curves
             else ["- Vision only: the policies see the two views, the robot's 9 values and the instruction."]
         ),
         f"- DeltaTok tiny ({cfg.tokenizer_steps} steps), DeltaWorld tiny from scratch ({cfg.world_steps} steps, "
-        f"Best-of-{cfg.world_candidates}), Action DiT {m.dit_depth} x {m.dit_width} ({cfg.policy_steps} steps, batch "
-        f"{cfg.policy_batch}, {cfg.policy_rollouts} DeltaWorld branches per sample). The current-DINO-only policy has "
+        f"Best-of-{cfg.world_candidates}), Action DiT {m.dit_depth} x {m.dit_width} ({cfg.policy_cycles} x "
+        f"{cfg.policy_steps} steps, a warm restart between cycles, batch {cfg.policy_batch}, {cfg.policy_rollouts} "
+        f"DeltaWorld branches per sample). The current-DINO-only policy has "
         f"the same training and inference; it sees no predicted future. Executed-action history: "
         f"{m.history or 'none'}.",
         f"- Closed loop: {cfg.trials} episodes per policy, at most {cfg.max_steps or 150} steps, {m.execute} actions "

@@ -45,9 +45,11 @@ class Paths:
     def probe(self, name: str) -> Path:
         return self.out / "probe" / name
 
-    def policy(self, variant: str, replica: int = 0) -> Path:
+    def policy(self, variant: str, replica: int = 0, cycle: int = 1) -> Path:
+        """A policy's folder; its training cycle c > 1 (a warm restart) in `<folder>/cycle-c`."""
         name = "policy" if variant == "deltawam" else f"policy-{variant}"
-        return self.out / (name if replica == 0 else f"{name}-seed{replica}")
+        folder = self.out / (name if replica == 0 else f"{name}-seed{replica}")
+        return folder if cycle == 1 else folder / f"cycle-{cycle}"
 
     def evaluation(self, name: str) -> Path:
         return self.out / "eval" / name
@@ -205,15 +207,25 @@ def eval_name(variant: str, replica: int = 0) -> str:
 
 
 def policy_stage(cfg: DemoConfig, paths: Paths, model, world: Path, variant: str, replica: int = 0) -> Path:
-    """One policy; replica r > 0 is the same recipe from training seed `seed + r` (`--seeds`)."""
+    """One policy, in `policy_cycles` cycles: the first in the policy's folder, cycle c > 1 in `<folder>/cycle-c`
+    from the weights of the cycle before. Replica r > 0 is the same recipe from training seed `seed + r` (`--seeds`).
+    Returns the last cycle's model."""
+    init = ""
+    for cycle in range(1, cfg.policy_cycles + 1):
+        init = policy_cycle(cfg, paths, paths.policy(variant, replica, cycle), model, world, variant, replica, init)
+    return Path(init)
+
+
+def policy_cycle(cfg: DemoConfig, paths: Paths, folder: Path, model, world: Path, variant: str, replica: int,
+                 init: str) -> str:  # fmt: skip
     from deltawam.configs import PolicyStageConfig
     from deltawam.train.policy import train as train_policy
 
-    folder = paths.policy(variant, replica)
     cfg = dataclasses.replace(cfg, seed=cfg.seed + replica)
     model = dataclasses.replace(model, conditioning=VARIANTS[variant])
     pc = PolicyStageConfig(
         sources=[str(paths.data)],
+        init=init,
         model=model,
         world=str(world),
         out=str(folder),
@@ -229,14 +241,17 @@ def policy_stage(cfg: DemoConfig, paths: Paths, model, world: Path, variant: str
     settings = {"steps": pc.steps, "batch": pc.batch_size, "lr": pc.lr, "cooldown": pc.cooldown_steps,
                 "rollouts": pc.num_rollouts,
                 "model": model.to_dict(), "world": str(world), "data": str(paths.data)}  # fmt: skip
-    run_stage(f"policy ({eval_name(variant, replica)})", folder, settings, lambda: str(train_policy(pc)))
-    return folder / "model"
+    name = eval_name(variant, replica)
+    if init:  # a restart (the first cycle's settings are those of a one-cycle run: its folder stays valid)
+        settings["init"], name = init, f"{name}, {folder.name}"
+    run_stage(f"policy ({name})", folder, settings, lambda: str(train_policy(pc)))
+    return str(folder / "model")
 
 
 def train_policies(cfg: DemoConfig, paths: Paths, model, world: Path, jobs: list[tuple[str, int]]) -> dict:
     """Every (variant, replica) policy stage; with `workers`, the unfinished ones side by side in spawned processes
     of `threads` threads each (finished ones are checked and skipped here)."""
-    todo = [job for job in jobs if finished(paths.policy(*job)) is None]
+    todo = [job for job in jobs if finished(paths.policy(*job, cfg.policy_cycles)) is None]
     if cfg.workers >= 2 and len(todo) >= 2:
         processes, spawn = min(cfg.workers, len(todo)), multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(processes, spawn, torch.set_num_threads, (max(1, cfg.threads),)) as pool:
