@@ -11,7 +11,7 @@ from deltatok.configuration_deltatok import BackboneConfig, DeltaTokConfig
 from deltawam.bench import bench
 from deltawam.bench import flops as analytic
 from deltawam.bench.query import STAGE_NAMES
-from deltawam.bench.report import markdown, summary
+from deltawam.bench.report import floors_at_the_best_rate, markdown, summary
 from deltawam.configs import BenchConfig
 from deltawam.configuration_deltawam import WAMConfig
 
@@ -45,6 +45,7 @@ def test_tiny_bench_writes_every_case_with_flops_that_add_up(tiny_result):
         for name in (*STAGE_NAMES, "chunk"):
             t = r["latency_ms"][name]
             assert 0 < t["median_ms"] <= t["p90_ms"] and t["iters"] == 2
+        assert r["floor_rate"]["dtype"] == r["matmul"]["dtype"]  # one case per dtype here: its own rate is the best
         assert r["floor_ms"] == pytest.approx(1e3 * f["counted_chunk"] / (r["matmul"]["tflop_s"] * 1e12))
         assert r["of_floor"] == pytest.approx(r["latency_ms"]["chunk"]["median_ms"] / r["floor_ms"])
         assert r["params"]["total"] == sum(v for k, v in r["params"].items() if k != "total")
@@ -70,6 +71,24 @@ def record(precision, median, floor, device="cpu", peak_mb=100.0):
     return {"precision": precision, "mode": "eager", "device": device, "floor_ms": floor, "of_floor": median / floor,
             "latency_ms": {"chunk": {"median_ms": median, "p90_ms": median}},
             "memory": {"peak_mb": peak_mb}, "resident_weights_mb": 0.0}  # fmt: skip
+
+
+def test_every_floor_uses_the_best_rate_of_the_run_not_its_own_process():
+    """The issue's case: bf16 eager's process measured 1.19 TFLOP/s, bf16 compile's 0.53; both floors at 1.19."""
+
+    def case(mode, rate, median_ms):
+        return {"precision": "bf16", "mode": mode, "device": "cpu", "flops": {"counted_chunk": int(2e12)},
+                "matmul": {"dtype": "bf16", "tflop_s": rate}, "latency_ms": {"chunk": {"median_ms": median_ms}},
+                "floor_ms": 1e3 * 2e12 / (rate * 1e12), "of_floor": 0.0}  # fmt: skip
+
+    eager, compiled = case("eager", 1.19, 3730.0), case("compile", 0.53, 4380.0)
+    floors_at_the_best_rate([eager, compiled])
+    assert eager["floor_ms"] == compiled["floor_ms"] == pytest.approx(1e3 * 2 / 1.19)
+    assert compiled["of_floor"] == pytest.approx(4380 / (2000 / 1.19))  # 2.61x, not the 1.16x its own rate gave
+    assert compiled["floor_rate"] == {"tflop_s": 1.19, "dtype": "bf16", "measured_in": "bf16 eager"}
+    assert compiled["matmul"]["tflop_s"] == 0.53  # its own measurement is kept
+    verdict = summary([eager, compiled])
+    assert not verdict["reached"] and verdict["best"] == "bf16 eager" and "bf16 eager" in verdict["goal"]
 
 
 def test_goal_verdicts():

@@ -13,8 +13,9 @@ Protocol (the README's "Speed and memory" states it with the figures):
   `repeats` timed ones, synchronised before and after each on CUDA, `time.perf_counter`; median, p90, mean, std;
 - FLOPs: `torch.utils.flop_counter.FlopCounterMode` over one eager call of each stage and of the whole query (which
   must equal their sum), beside a count by hand from the architectures (`deltawam.bench.flops`);
-- floor: the query's counted FLOPs at the rate of an n^3 matrix product in the same precision, measured in the same
-  process before and after the case (the better of the two);
+- floor: the query's counted FLOPs at the rate of an n^3 matrix product in the same precision, measured in each
+  case's process before and after it; every case's floor uses the best such rate of the run (`floor_rate` names the
+  case that measured it), so a case that measured a slow rate gets no flattering floor;
 - peak memory: CUDA `torch.cuda.max_memory_allocated` over one query (weights included); CPU the growth of the
   process's peak resident set over one query (VmHWM after clear_refs) on top of the resident weights.
 """
@@ -29,7 +30,7 @@ import torch
 from deltawam_common.measure import machine_info
 
 from deltawam.bench.case import run_case
-from deltawam.bench.report import markdown, summary, write_report
+from deltawam.bench.report import floors_at_the_best_rate, markdown, summary, write_report
 from deltawam.configs import BenchConfig
 
 
@@ -61,6 +62,7 @@ def bench(config: BenchConfig) -> dict:
                     "error": f"the case process died (exit {proc.exitcode})",
                 }
             records.append(record)
+    floors_at_the_best_rate(records)
     result = {
         "command": "deltawam bench",
         "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),

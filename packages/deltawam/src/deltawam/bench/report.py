@@ -35,6 +35,23 @@ def peak_bytes(r: dict) -> float | None:
     return (m["peak_above_start_mb"] + r["resident_weights_mb"]) * 2**20
 
 
+def floors_at_the_best_rate(records: list[dict]) -> None:
+    """Every case's floor at the best matrix-product rate of its dtype measured anywhere in the run (in place): a
+    case whose own process measured a slow rate (a loaded core, a compile worker beside it) must not get a low floor
+    and so a flattering `of_floor`. The case's own rate stays in `matmul`; `floor_rate` says which case measured
+    the rate used."""
+    best: dict[str, tuple[float, str]] = {}
+    for r in ok(records):
+        dtype, rate = r["matmul"]["dtype"], r["matmul"]["tflop_s"]
+        if rate > best.get(dtype, (0.0, ""))[0]:
+            best[dtype] = (rate, f"{r['precision']} {r['mode']}")
+    for r in ok(records):
+        rate, case = best[r["matmul"]["dtype"]]
+        r["floor_rate"] = {"tflop_s": rate, "dtype": r["matmul"]["dtype"], "measured_in": case}
+        r["floor_ms"] = 1e3 * r["flops"]["counted_chunk"] / (rate * 1e12)
+        r["of_floor"] = r["latency_ms"]["chunk"]["median_ms"] / r["floor_ms"]
+
+
 def summary(records: list[dict]) -> dict:
     """The goal of the device (they are stated in bf16), against the bf16 cases (autocast or bf16-resident)."""
     good = [r for r in ok(records) if r["precision"].startswith("bf16")]
@@ -52,8 +69,10 @@ def summary(records: list[dict]) -> dict:
                 "peak_gb": None if peak is None else peak / 1e9, "floor_ms": best["floor_ms"],
                 "reached": bool(passing)}  # fmt: skip
     best = min(good, key=lambda r: r["of_floor"])
-    return {"goal": f"CPU, bf16: within {CPU_FLOOR_FACTOR:g}x of the FLOP floor (counted FLOPs at the bf16 "
-                    f"matmul rate of the same run)",
+    rate = best.get("floor_rate", {})
+    return {"goal": f"CPU, bf16: within {CPU_FLOOR_FACTOR:g}x of the FLOP floor (counted FLOPs at the best bf16 "
+                    f"matmul rate of the run: {rate.get('tflop_s', 0):.3f} TFLOP/s, in case "
+                    f"{rate.get('measured_in', '?')})",
             "best": f"{best['precision']} {best['mode']}", "chunk_median_ms": chunk(best),
             "floor_ms": best["floor_ms"], "of_floor": best["of_floor"],
             "reached": bool(best["of_floor"] <= CPU_FLOOR_FACTOR)}  # fmt: skip
