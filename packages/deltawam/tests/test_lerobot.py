@@ -240,6 +240,16 @@ def test_inference_precision_reaches_the_online_policies_and_bf16_weights_is_ref
         tiny_config(inference_precision="bf16-weights")
 
 
+def test_inference_graph_reaches_the_online_policies(dataset):
+    from deltawam import online
+
+    _, meta = dataset
+    policy = make_policy(tiny_config(inference_graph=True), ds_meta=meta).eval()
+    lanes = policy._policies([{"instruction": "a"}, {"instruction": "b"}])
+    assert all(p.answer is not online.answer_query for p in lanes)  # compiled whole (at the first query)
+    assert make_policy(tiny_config(), ds_meta=meta)._policies([{"instruction": "a"}])[0].answer is online.answer_query
+
+
 def test_a_saved_policy_stands_alone_and_pushes_everything_it_needs(dataset, tmp_path, monkeypatch):
     """`--policy.world=FOLDER` takes the world's architecture and frozen parts from its pipeline.json; the saved
     policy then loads and acts the same with the training folders gone, and `push_to_hub` uploads all of it."""

@@ -53,6 +53,8 @@ class DeltaWAMConfig(PreTrainedConfig):
     init_seed: int | None = None  # of the randomly initialised parts; None: drawn from torch's generator, then saved
     # select_action / predict_action_chunk: "fp32", or "bf16" (autocast over the fp32 weights training updates)
     inference_precision: str = "fp32"
+    # select_action / predict_action_chunk: the whole query as one graph (OnlinePolicy's graph; a CUDA graph on CUDA)
+    inference_graph: bool = False
     # -- stage-2 training ------------------------------------------------------------------------------------------
     num_rollouts: int = 8
     p_oracle: float = 0.5

@@ -118,8 +118,9 @@ class DeltaWAMPolicy(PreTrainedPolicy):
 
     def _policies(self, observations: list[dict]) -> list[OnlinePolicy]:
         if not self._online:
-            precision = self.config.inference_precision
-            self._online = [OnlinePolicy(self.model, seed=i, precision=precision) for i in range(len(observations))]
+            c = self.config
+            self._online = [OnlinePolicy(self.model, seed=i, precision=c.inference_precision, graph=c.inference_graph)
+                            for i in range(len(observations))]  # fmt: skip
             for policy, obs in zip(self._online, observations, strict=True):
                 policy.reset(obs["instruction"])
         elif len(self._online) != len(observations):
