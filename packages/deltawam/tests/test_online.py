@@ -337,6 +337,8 @@ def test_graph_mode_answers_the_eager_chunks(model, monkeypatch):
         if t % model.config.execute == 0:
             torch.testing.assert_close(graph.last_query["chunk"], eager.last_query["chunk"], atol=1e-5, rtol=1e-5)
             assert "query" in graph.last_query["latency_s"] and "world" in eager.last_query["latency_s"]
+    again = pickle.loads(pickle.dumps(graph))  # deltawam_envs workers pickle the policy: compiled again there
+    assert again.graph and again.answer is not online.answer_query
     with pytest.raises(ValueError, match="pick one"):
         OnlinePolicy(model, compile=True, graph=True)
 

@@ -70,6 +70,7 @@ class OnlinePolicy:
         self.seed = seed
         self.decode_future = decode_future  # keep the decoded future maps of each query in last_query (pictures)
         self.precision, self.compiled = precision, compile and compile_blocks(model) > 0
+        self.graph = graph
         self.answer = query_graph() if graph else answer_query
         c = model.config
         self.span = (c.context - 1) * c.stride + 1  # frames the buffers hold
@@ -101,7 +102,12 @@ class OnlinePolicy:
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)
         state["_generator"] = None  # torch generators do not pickle; reset() makes a new one
+        state["answer"] = None  # a compiled function does not pickle either: compiled again where it is unpickled
         return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self.answer = query_graph() if self.graph else answer_query
 
     # -- episode ---------------------------------------------------------------------------------------------------
     def reset(self, instruction: str, seed: int | None = None) -> None:
@@ -293,6 +299,11 @@ def observe_all(policies: list[OnlinePolicy], observations: list[dict]) -> None:
         p.observe_latency = latency
 
 
+def futures_per_query(m: DeltaWAM) -> int:
+    """K: the futures each query samples (`config.futures`; one, unused, without future conditioning)."""
+    return m.config.futures if m.uses_future else 1
+
+
 def answer_query(m: DeltaWAM, inputs: dict[str, Any], lap=None) -> tuple[torch.Tensor, torch.Tensor | None]:
     """The device side of a query for B environments, a function of tensors only: K futures each from one DeltaWorld
     rollout, the DiT's memory and K/V for each, the Euler steps, the mean of the K chunks (DeltaWorld's uncertainty).
@@ -301,7 +312,7 @@ def answer_query(m: DeltaWAM, inputs: dict[str, Any], lap=None) -> tuple[torch.T
     chunks (B, H, A) and the futures (B * K, L, V, D) or None. `lap(stage)`, when given, is called as each stage
     ends (eager timing; nothing inside may read the clock when it is compiled)."""
     c, x = m.config, inputs
-    b, k = x["context"].shape[0], (c.futures if m.uses_future else 1)
+    b, k = x["context"].shape[0], futures_per_query(m)
     future = None
     if m.uses_future:
         times = torch.tensor([c.context_times()], device=m.device).expand(b, -1)
@@ -334,8 +345,7 @@ def query_inputs(policies: list[OnlinePolicy]) -> dict[str, Any]:
     """The host side of a query: `answer_query`'s inputs from each policy's buffers, history, state, instruction
     and noise (drawn in the order a lone query draws it), batched."""
     m = policies[0].model
-    c = m.config
-    k = c.futures if m.uses_future else 1
+    c, k = m.config, futures_per_query(m)
     contexts, anchors = zip(*(p.context() for p in policies), strict=True)
     noise = [p.draw_noise(k, c.future_steps) for p in policies]
     history, mask = (torch.stack(x) for x in zip(*(p.history() for p in policies), strict=True))
@@ -356,12 +366,11 @@ def query_all(policies: list[OnlinePolicy]) -> list[torch.Tensor]:
     """A normalised chunk (H, A) per policy, in one pass of DeltaWorld and one of the DiT for all of them; each from
     its own buffers, history, instruction and noise, so each is the chunk that policy alone would answer."""
     m = _same_model(policies)
-    c = m.config
     for p in policies:
         p._check_started()
         if not p.steps:
             raise RuntimeError("no observation yet: observe(observation) first")
-    b, k = len(policies), (c.futures if m.uses_future else 1)
+    b, k = len(policies), futures_per_query(m)
     first = policies[0]
     with eval_mode(m), autocast(m.device, first.precision):
         latency: dict[str, float] = dict(first.observe_latency)
