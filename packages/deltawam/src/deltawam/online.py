@@ -18,7 +18,7 @@ import time
 from collections import deque
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -304,30 +304,42 @@ def futures_per_query(m: DeltaWAM) -> int:
     return m.config.futures if m.uses_future else 1
 
 
-def answer_query(m: DeltaWAM, inputs: dict[str, Any], lap=None) -> tuple[torch.Tensor, torch.Tensor | None]:
+class Query(NamedTuple):
+    """What the device side of a query for B environments reads (a tuple of tensors: `torch.compile` takes it as
+    graph inputs). K = `futures_per_query`."""
+
+    context: torch.Tensor  # (B, C, V, D) delta tokens, the newest last
+    anchor: torch.Tensor  # (B, V, N, D) the current DINO maps
+    state: torch.Tensor  # (B, S) normalised
+    history: torch.Tensor  # (B, K_a, A) executed actions, normalised
+    history_mask: torch.Tensor  # (B, K_a) which of them exist
+    text: tuple[torch.Tensor, torch.Tensor] | None  # the encoded instructions (B, S_t, E) and their mask
+    world_noise: torch.Tensor | None  # DeltaWorld's (B, L, K, H); None without future conditioning
+    dit_noise: torch.Tensor  # the DiT's initial noise (B * K, H, A)
+
+
+def answer_query(m: DeltaWAM, x: Query, lap=None) -> tuple[torch.Tensor, torch.Tensor | None]:
     """The device side of a query for B environments, a function of tensors only: K futures each from one DeltaWorld
     rollout, the DiT's memory and K/V for each, the Euler steps, the mean of the K chunks (DeltaWorld's uncertainty).
-    `inputs`: context (B, C, V, D), anchor (B, V, N, D), state (B, S) normalised, history (B, K, A) and its mask,
-    text (tokens, mask) or None, the world's noise (B, L, K, H) or None and the DiT's (B * K, H, A). Returns the
-    chunks (B, H, A) and the futures (B * K, L, V, D) or None. `lap(stage)`, when given, is called as each stage
-    ends (eager timing; nothing inside may read the clock when it is compiled)."""
-    c, x = m.config, inputs
-    b, k = x["context"].shape[0], futures_per_query(m)
+    Returns the chunks (B, H, A) and the futures (B * K, L, V, D) or None. `lap(stage)`, when given, is called as
+    each stage ends (eager timing; nothing inside may read the clock when it is compiled)."""
+    c = m.config
+    b, k = x.context.shape[0], futures_per_query(m)
     future = None
     if m.uses_future:
         times = torch.tensor([c.context_times()], device=m.device).expand(b, -1)
         future_times = torch.tensor([c.future_times(c.future_steps)], device=m.device).expand(b, -1)
-        future = m.rollout(x["context"], times, future_times, x["text"], k, noise=x["world_noise"]).flatten(0, 1)
+        future = m.rollout(x.context, times, future_times, x.text, k, noise=x.world_noise).flatten(0, 1)
         if lap:
             lap("world")
     each = lambda t: None if t is None else t.repeat_interleave(k, dim=0)  # noqa: E731
-    text = None if x["text"] is None else tuple(each(t) for t in x["text"])
-    memory = m.memory(each(x["anchor"]), future, each(x["state"]), each(x["history"]), text,
-                      history_mask=each(x["history_mask"]))  # fmt: skip
+    text = None if x.text is None else tuple(each(t) for t in x.text)
+    memory = m.memory(each(x.anchor), future, each(x.state), each(x.history), text,
+                      history_mask=each(x.history_mask))  # fmt: skip
     cache = m.precompute(memory)
     if lap:
         lap("memory")
-    chunks = m.sample(cache, noise=x["dit_noise"]).unflatten(0, (b, k)).mean(1).float()
+    chunks = m.sample(cache, noise=x.dit_noise).unflatten(0, (b, k)).mean(1).float()
     if lap:
         lap("dit")
     return chunks, future
@@ -341,7 +353,7 @@ def query_graph():
     return torch.compile(answer_query, fullgraph=True, dynamic=False, mode="reduce-overhead")
 
 
-def query_inputs(policies: list[OnlinePolicy]) -> dict[str, Any]:
+def query_inputs(policies: list[OnlinePolicy]) -> Query:
     """The host side of a query: `answer_query`'s inputs from each policy's buffers, history, state, instruction
     and noise (drawn in the order a lone query draws it), batched."""
     m = policies[0].model
@@ -349,16 +361,16 @@ def query_inputs(policies: list[OnlinePolicy]) -> dict[str, Any]:
     contexts, anchors = zip(*(p.context() for p in policies), strict=True)
     noise = [p.draw_noise(k, c.future_steps) for p in policies]
     history, mask = (torch.stack(x) for x in zip(*(p.history() for p in policies), strict=True))
-    return {
-        "context": torch.cat(contexts),  # (B, C, V, D)
-        "anchor": torch.cat(anchors),  # (B, V, N, D)
-        "state": m.normalize_state(torch.stack([p.state for p in policies]).to(m.device)),
-        "history": history,
-        "history_mask": mask,
-        "text": _padded([p._text for p in policies]),
-        "world_noise": torch.cat([n[0] for n in noise]).to(m.device) if m.uses_future else None,
-        "dit_noise": torch.cat([n[1] for n in noise]).to(m.device),
-    }
+    return Query(
+        context=torch.cat(contexts),
+        anchor=torch.cat(anchors),
+        state=m.normalize_state(torch.stack([p.state for p in policies]).to(m.device)),
+        history=history,
+        history_mask=mask,
+        text=_padded([p._text for p in policies]),
+        world_noise=torch.cat([n[0] for n in noise]).to(m.device) if m.uses_future else None,
+        dit_noise=torch.cat([n[1] for n in noise]).to(m.device),
+    )
 
 
 @torch.no_grad()
@@ -389,7 +401,7 @@ def query_all(policies: list[OnlinePolicy]) -> list[torch.Tensor]:
             chunks, future = first.answer(m, inputs)
             chunks, future = chunks.clone(), None if future is None else future.clone()  # out of the graph's buffers
             lap("query")
-    context, anchor = inputs["context"], inputs["anchor"]
+    context, anchor = inputs.context, inputs.anchor
     for i, p in enumerate(policies):
         mine = None if future is None else future[i * k : (i + 1) * k]
         p.last_query = {

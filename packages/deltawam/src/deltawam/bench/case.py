@@ -146,8 +146,7 @@ def measure(config, precision: str, mode: str) -> dict:
     latency["chunk"] = chunk
     memory = peak_memory(query, device)  # last: it changes the allocator on CPU
     rate_after = matmul_rate(config.matmul_size, matmul_dtype, device, warmup, repeats)
-    rate = max(rate_before, rate_after)
-    floor_ms = 1e3 * chunk_flops / rate
+    rate = max(rate_before, rate_after)  # the run's best rate of this dtype gives every case its floor
     return {
         "precision": precision,
         "mode": mode,
@@ -173,8 +172,6 @@ def measure(config, precision: str, mode: str) -> dict:
             "after_tflop_s": rate_after / 1e12,
             "tflop_s": rate / 1e12,
         },
-        "floor_ms": floor_ms,
-        "of_floor": chunk["median_ms"] / floor_ms,
         "load_average": {"before": load_before, "after": load_average()},
         "seconds": time.time() - started,
     }

@@ -92,7 +92,7 @@ def graph_chain(model, inputs: QueryInputs, device: torch.device, fns: dict[str,
     `online.answer_query` compiled whole (`online.query_graph`: one graph, on CUDA a CUDA graph), its noise drawn
     from the query's seed on the host, as eager's Euler steps draw theirs. Returns the chain as a function of
     nothing: host frames in, the chunk (1, H, A) on the host out."""
-    from deltawam.online import query_graph
+    from deltawam.online import Query, query_graph
     from deltawam.precision import autocast
 
     graphed, c, i = query_graph(), model.config, inputs
@@ -102,10 +102,10 @@ def graph_chain(model, inputs: QueryInputs, device: torch.device, fns: dict[str,
         features = fns["features"](i.frames_host.to(device, non_blocking=True))
         token = fns["tokenize"](i.prev_features, features)
         world_noise = model.world.sample_noise(1, c.future_steps, 1, generator=g) if model.uses_future else None
-        x = {"context": torch.cat([i.past_tokens, token[:, None]], dim=1), "anchor": features, "state": i.state,
-             "history": i.history, "history_mask": torch.ones(i.history.shape[:2], dtype=torch.bool, device=device),
-             "text": i.text, "world_noise": None if world_noise is None else world_noise.to(device),
-             "dit_noise": torch.randn((1, c.horizon, c.action_dim), generator=g).to(device)}  # fmt: skip
+        x = Query(context=torch.cat([i.past_tokens, token[:, None]], dim=1), anchor=features, state=i.state,
+                  history=i.history, history_mask=torch.ones(i.history.shape[:2], dtype=torch.bool, device=device),
+                  text=i.text, world_noise=None if world_noise is None else world_noise.to(device),
+                  dit_noise=torch.randn((1, c.horizon, c.action_dim), generator=g).to(device))  # fmt: skip
         with torch.inference_mode(), autocast(device, precision):
             chunk, _ = graphed(model, x)
         return chunk.cpu()
