@@ -124,6 +124,14 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
     with pytest.raises(StageMismatch, match="steps"):  # a finished folder is never mixed with other settings
         demo(dataclasses.replace(cfg, policy_steps=cfg.policy_steps + 1))
 
+    # how the policies act is a setting of their evaluations, not of their training: none is retrained for it
+    capsys.readouterr()
+    acting = dataclasses.replace(cfg.model, futures=cfg.model.futures + 1)
+    with pytest.raises(StageMismatch, match="eval deltawam.*futures"):
+        demo(dataclasses.replace(cfg, model=acting))
+    out = capsys.readouterr().out
+    assert "policy (deltawam, cycle-2): done before" in out and ": running" not in out
+
 
 def test_success_counts_each_episode_once_and_errors_as_failures(tmp_path):
     from deltawam.demo.run import summary_success

@@ -137,6 +137,12 @@ def test_builtin_eval_then_resumes_and_refuses_another_policy(checkpoint, tmp_pa
     assert len((out / "episodes.jsonl").read_text().splitlines()) == 2
     assert cli.main([*argv, "--future-steps", "2"]) == 1  # an ablation needs its own folder
     assert re.search("another policy.*future_steps: 6 -> 2", capsys.readouterr().err)
+    assert cli.main([*argv, "--flow-steps", "2", "--ensemble", "False"]) == 1  # as does every way of acting
+    assert re.search(r"another policy.*flow_steps: \d+ -> 2, ensemble: True -> False", capsys.readouterr().err)
+    for name in ("flow_steps", "ensemble", "ensemble_decay", "futures"):  # a folder from before they were recorded
+        run.pop(name)
+    (out / "deltawam_eval.json").write_text(json.dumps(run))
+    assert cli.main(argv) in (0, None) and len((out / "episodes.jsonl").read_text().splitlines()) == 2
 
 
 def test_shards_through_the_cli_merge_into_one_folder(checkpoint, tmp_path, capsys):

@@ -30,8 +30,10 @@ CONDITIONINGS = ("delta_tokens", "current_dino", "decoded_future_dino")
 TINY_TEXT = "tiny-random-t5"
 
 
+# How a trained policy acts: training never reads these, so a change of them needs no retraining.
+ACTING_FIELDS = ("flow_steps", "execute", "futures", "ensemble_decay", "ensemble")
 # Fields that only change how the trained model is used, so from_pretrained(..., field=value) may set them.
-RUNTIME_FIELDS = ("conditioning", "future_steps", "flow_steps", "execute", "ensemble_decay", "ensemble", "futures")
+RUNTIME_FIELDS = ("conditioning", "future_steps", *ACTING_FIELDS)
 
 
 @dataclass

@@ -24,7 +24,7 @@ import hashlib
 import json
 import math
 import zlib
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -34,6 +34,7 @@ from deltawam_common.files import WEIGHTS_NAME, resolve_file
 from deltawam_envs.perturb import Family
 
 from deltawam.choices import Conditioning, Precision
+from deltawam.configuration_deltawam import RUNTIME_FIELDS, WAMConfig
 
 HEADLINE_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10")  # LIBERO average = their mean
 SIM_FPS = 20.0  # LIBERO and the built-in task step at 20 Hz
@@ -58,6 +59,9 @@ class EvalConfig:
     future_steps: int | None = None  # ablation: predicted future steps per view, 0..6; None: the checkpoint's
     execute: int | None = None  # actions executed per query (the query period), 1..horizon; None: the checkpoint's
     futures: int | None = None  # futures sampled per query, the chunk their mean; None: the checkpoint's (1)
+    flow_steps: int | None = None  # Euler steps per chunk; None: the checkpoint's
+    ensemble: bool | None = None  # temporal ensembling of the chunks; None: the checkpoint's
+    ensemble_decay: float | None = None  # its weight exp(-decay * age); None: the checkpoint's
     trials: int | None = None  # per task and seed; None: the protocol's (50; LIBERO-Plus 1)
     seeds: tuple[int, ...] = (7,)
     workers: int = 1  # spawned simulator processes, served by the one model here; 0: all in this process
@@ -78,7 +82,7 @@ class EvalConfig:
 
     def __post_init__(self) -> None:
         # A zero limit used to fall back to the suite's; zero trials or negative workers ran and meant nothing.
-        for name in ("trials", "max_steps", "execute", "futures"):
+        for name in ("trials", "max_steps", "execute", "futures", "flow_steps"):
             value = getattr(self, name)
             if value is not None and value < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1 (or left out), got {value}")
@@ -178,8 +182,8 @@ def load_online_policy(checkpoint: str, device: str = "auto", seed: int = 0, dec
                        precision: str = "fp32", compile: bool = False, graph: bool = False,
                        **runtime):  # fmt: skip
     """`OnlinePolicy(DeltaWAM.from_pretrained(checkpoint, **runtime))` on `device`, in `precision`, its blocks compiled
-    with `compile`, its whole query with `graph`; `runtime`: the test-time settings given (conditioning,
-    future_steps, execute), None: the checkpoint's."""
+    with `compile`, its whole query with `graph`; `runtime`: the test-time settings given (`RUNTIME_FIELDS`), None:
+    the checkpoint's."""
     import torch
 
     from .modeling_deltawam import DeltaWAM
@@ -280,21 +284,22 @@ def _default_out_dir(cfg: EvalConfig, tasks: list[str], model_config: dict) -> s
     return str(Path("runs/eval") / f"{cfg.env}-{name}{extra}-{conditioning}-f{future}{sampled}{shard}")
 
 
+def acting_with(given: dict, model_config: dict) -> dict:
+    """The runtime settings (`RUNTIME_FIELDS`) a run acts with: those `given` (not None), else the checkpoint's
+    (else WAMConfig's default, for checkpoints saved before the field existed)."""
+    defaults = {f.name: f.default for f in fields(WAMConfig) if f.name in RUNTIME_FIELDS}
+    return {k: given[k] if given.get(k) is not None else model_config.get(k, defaults[k]) for k in RUNTIME_FIELDS}
+
+
 def _check_same_policy(path: Path, run: dict) -> None:
     """A run folder holds episodes of one policy: resuming with other weights or ablation settings would mix them."""
     if not path.is_file():
         return
     before = json.loads(path.read_text())
     before.setdefault("precision", "fp32")  # folders from before --precision ran in fp32
-    before.setdefault("futures", 1)  # and before --futures, one future per query
-    before.setdefault(
-        "execute", before.get("model_config", {}).get("execute")
-    )  # and before --execute, the checkpoint's
-    changed = [
-        k
-        for k in ("sha256", "conditioning", "future_steps", "execute", "futures", "seed", "precision")
-        if before.get(k) != run.get(k)
-    ]
+    # and before a runtime field was recorded, the checkpoint's (or its default)
+    before |= acting_with(before, before.get("model_config", {}))
+    changed = [k for k in ("sha256", *RUNTIME_FIELDS, "seed", "precision") if before.get(k) != run.get(k)]
     if changed:
         diff = ", ".join(f"{k}: {before.get(k)} -> {run.get(k)}" for k in changed)
         raise ValueError(f"{path.parent} holds episodes of another policy ({diff}); use another --out-dir")
@@ -359,12 +364,10 @@ def evaluate(cfg: EvalConfig) -> dict:
     trials = cfg.trials if cfg.trials is not None else (1 if cfg.plus else 50)
     out_dir = Path(cfg.out_dir or _default_out_dir(cfg, tasks, model_config))
     out_dir.mkdir(parents=True, exist_ok=True)
+    runtime = {k: getattr(cfg, k) for k in RUNTIME_FIELDS}
     run = {
         "sha256": identity["sha256"],
-        "conditioning": cfg.conditioning or model_config.get("conditioning"),
-        "future_steps": cfg.future_steps if cfg.future_steps is not None else model_config.get("future_steps"),
-        "execute": cfg.execute if cfg.execute is not None else model_config.get("execute"),
-        "futures": cfg.futures or model_config.get("futures", 1),
+        **acting_with(runtime, model_config),
         "seed": cfg.seed,
         "precision": cfg.precision,
         "checkpoint": cfg.checkpoint,
@@ -391,8 +394,6 @@ def evaluate(cfg: EvalConfig) -> dict:
         shard=cfg.shard,
         out_dir=str(out_dir),
     )
-    runtime = {"conditioning": cfg.conditioning, "future_steps": cfg.future_steps, "execute": cfg.execute,
-               "futures": cfg.futures}  # fmt: skip
     policy = CheckpointPolicy(cfg.checkpoint, cfg.device, cfg.seed, cfg.threads, cfg.precision, cfg.compile,
                               cfg.graph, views=views, state_dim=state_dim, **runtime)  # fmt: skip
     if cfg.workers <= 0:

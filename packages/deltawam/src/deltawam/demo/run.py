@@ -24,6 +24,7 @@ from pathlib import Path
 import torch
 from deltawam_common.files import read_json
 
+from deltawam.configuration_deltawam import ACTING_FIELDS
 from deltawam.demo.config import DemoConfig, demo_rgb_head
 from deltawam.demo.stages import finished, run_stage
 
@@ -176,6 +177,12 @@ def rgb_head_stage(cfg: DemoConfig, paths: Paths) -> Path | None:
     return paths.rgb_head / "model"
 
 
+def trained_fields(model) -> dict:
+    """The model's settings in a training stage's: not how the policy acts (`ACTING_FIELDS`), which its evaluations
+    set, so that a change of those reruns the evaluations and retrains nothing."""
+    return {k: v for k, v in model.to_dict().items() if k not in ACTING_FIELDS}
+
+
 def world_stage(cfg: DemoConfig, paths: Paths, model) -> Path:
     from deltawam.configs import WorldStageConfig
     from deltawam.train.world import train as train_world
@@ -197,7 +204,7 @@ def world_stage(cfg: DemoConfig, paths: Paths, model) -> Path:
         **loop_fields(cfg, cfg.world_steps, paths.world),
     )
     settings = {"steps": wc.steps, "batch": wc.batch_size, "lr": wc.lr, "candidates": wc.num_candidates,
-                "model": model.to_dict(), "data": str(paths.data)}  # fmt: skip
+                "model": trained_fields(model), "data": str(paths.data)}  # fmt: skip
     run_stage("world", paths.world, settings, lambda: str(train_world(wc)))
     return paths.world / "model"
 
@@ -239,8 +246,8 @@ def policy_cycle(cfg: DemoConfig, paths: Paths, folder: Path, model, world: Path
         **loop_fields(cfg, cfg.policy_steps, folder, max_warmup=200),
     )
     settings = {"steps": pc.steps, "batch": pc.batch_size, "lr": pc.lr, "cooldown": pc.cooldown_steps,
-                "rollouts": pc.num_rollouts,
-                "model": model.to_dict(), "world": str(world), "data": str(paths.data)}  # fmt: skip
+                "rollouts": pc.num_rollouts, "model": trained_fields(model), "world": str(world),
+                "data": str(paths.data)}  # fmt: skip
     name = eval_name(variant, replica)
     if init:  # a restart (the first cycle's settings are those of a one-cycle run: its folder stays valid)
         settings["init"], name = init, f"{name}, {folder.name}"
@@ -286,17 +293,18 @@ def policy_eval_stage(cfg: DemoConfig, paths: Paths, name: str, checkpoint: Path
     from deltawam.evaluate import EvalConfig, evaluate
 
     folder = paths.evaluation(name)
+    acting = {k: getattr(cfg.model, k) for k in ACTING_FIELDS}  # the demo's, whatever the checkpoint was saved with
     ec = EvalConfig(checkpoint=str(checkpoint), env="builtin", future_steps=future_steps, trials=trials or cfg.trials,
                     seeds=(cfg.eval_seed,), workers=cfg.workers, max_steps=cfg.max_steps, device=cfg.device,
                     threads=cfg.threads, seed=cfg.seed, object_state=cfg.object_state, videos_per_task=cfg.videos,
-                    perturbation=perturbation, severity=cfg.severity, out_dir=str(folder))  # fmt: skip
+                    perturbation=perturbation, severity=cfg.severity, out_dir=str(folder), **acting)  # fmt: skip
 
     def work():
         evaluate(ec)
         return summary_success(folder)
 
-    settings = eval_settings(cfg, trials) | {"checkpoint": str(checkpoint), "future_steps": future_steps,
-                                     "trained": finished(checkpoint.parent)["finished"]}  # fmt: skip
+    settings = eval_settings(cfg, trials) | acting | {"checkpoint": str(checkpoint), "future_steps": future_steps,
+                                              "trained": finished(checkpoint.parent)["finished"]}  # fmt: skip
     if perturbation:
         settings |= {"perturbation": perturbation, "severity": cfg.severity}
     return run_stage(f"eval {name}", folder, settings, work)
