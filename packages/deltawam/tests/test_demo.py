@@ -82,6 +82,16 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
     rgb = results["prediction"]["rgb"]
     assert len(rgb["truth_via_head"]) == len(rgb["copy_last"]) == cfg.model.max_future_steps
     assert "### As pictures" in page and "futures-rgb.png" in page
+    # every goal with its verdict; the wall time one too, since this invocation ran every stage
+    goals = results["goals"]
+    assert set(goals) == {"deltawam_success", "deltawam_minus_current_dino", "deltatok_vs_copy_previous",
+                          "other_pair_token_vs_own", "world_vs_copy_last", "world_vs_decoded_other_clip_tokens",
+                          "wall_minutes"}  # fmt: skip
+    assert goals["deltawam_success"]["measured"] == results["success"]["deltawam"]["success_rate"]
+    tok = results["tokenizer_heldout"]
+    assert goals["other_pair_token_vs_own"]["measured"] == tok["other_pair_token"]["mse"] / tok["deltatok"]["mse"]
+    assert goals["wall_minutes"]["reached"] == (results["this_run"]["wall_s"] <= 20 * 60)
+    assert "## Goals" in page and "not measured" not in page
 
     # --seeds 2, robustness and --ablations on the same folder: every finished stage is skipped, only the new ones run
     capsys.readouterr()
@@ -102,6 +112,7 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
                           "policy-current-dino-seed1", "eval/deltawam-seed1",
                           "eval/current-dino-seed1"} <= set(results["stage_wall_s"])  # fmt: skip
     page = (report / "index.md").read_text()
+    assert not results["goals"]["wall_minutes"]["reached"] and "not measured: this invocation skipped" in page
     assert set(results["seeds"]) == {"deltawam", "current-dino", "decoded-future-dino"}  # the ablation has replicas too
     assert len(results["seeds"]["deltawam"]["rates"]) == 2
     assert results["seeds"]["deltawam"]["episodes"] == 2 * cfg.trials and "## Training seeds" in page

@@ -15,6 +15,9 @@ from deltawam.demo.stages import finished
 from deltawam.probe import markdown as probe_markdown
 
 GOAL = 0.8  # the issue's goal: the DeltaWAM policy succeeds in at least 80% of episodes
+TOKEN_VS_COPY = 0.75  # DeltaTok's held-out error at most this times copy-previous's
+OTHER_VS_OWN = 2.0  # and another pair's token at least this times its own: the token carries the change
+BUDGET_MIN = 20.0  # the default run, every stage, on 2 cores
 LABELS = {"expert": "scripted expert", "deltawam": "DeltaWAM (delta tokens)", "current-dino": "current DINO only",
           "decoded-future-dino": "decoded future DINO"}  # fmt: skip
 
@@ -151,7 +154,7 @@ def prediction_table(summary: dict) -> list[str]:
     return lines
 
 
-def facts(policies: dict[str, dict], pred: dict, tail: dict[str, dict]) -> list[str]:
+def facts(policies: dict[str, dict], pred: dict, tokenizer_eval: dict) -> list[str]:
     """What the run itself says about where the policy's success comes from, or why it does not come."""
     out = []
     if "expert" in policies:
@@ -163,12 +166,15 @@ def facts(policies: dict[str, dict], pred: dict, tail: dict[str, dict]) -> list[
         diff = ours["success_rate"] - base["success_rate"]
         out.append(f"- Predicted delta tokens vs none: DeltaWAM {ours['success_rate']:.0%} against current-DINO-only "
                    f"{base['success_rate']:.0%} ({diff:+.0%}).")  # fmt: skip
-    tok = tail.get("tokenizer", {})
-    if "loss" in tok and "copy_prev" in tok:
-        below = tok["loss"] < tok["copy_prev"]
-        out.append(f"- DeltaTok's last logged loss {tok['loss']:.4f} is {'below' if below else 'not below'} its "
-                   f"copy-previous baseline {tok['copy_prev']:.4f} on the same pairs: its token "
-                   f"{'carries' if below else 'barely carries'} the change between frames.")  # fmt: skip
+    if tokenizer_eval:  # the held-out pairs, not a training batch
+        own, copy, other = (tokenizer_eval[k]["mse"] for k in ("deltatok", "copy_previous", "other_pair_token"))
+        carried = (
+            "its token carries the change"
+            if other / own >= OTHER_VS_OWN
+            else "the decoder guesses most of the change from the previous map, and the token adds little"
+        )
+        out.append(f"- DeltaTok on held-out pairs: {own / copy:.2f} x copy-previous's error; another pair's token "
+                   f"costs {other / own:.2f} x its own: {carried}.")  # fmt: skip
     mse = pred["mse"]
     gain = [1 - b / c for b, c in zip(mse["mean_of_k"], mse["copy_last"], strict=True)]
     line = (f"- DeltaWorld (mean of {pred['num_samples']}) vs copy-last, feature MSE: "
@@ -197,6 +203,56 @@ def verdict(policies: dict[str, dict], object_state: bool) -> str:
             f"= {rate:.0%} (95% interval {lo:.0%}-{hi:.0%}), from {inputs}.")  # fmt: skip
 
 
+def goals(policies: dict, pred: dict, tokenizer_eval: dict, run: dict, fresh: bool) -> dict[str, dict]:
+    """Each of the demo's goals as this run measured it: {name: {"measured", "goal", "reached"}}. The world model's
+    margin is the smallest relative one over the horizons, mean and best of K; the wall time is a goal only of an
+    invocation that ran every stage (`fresh`)."""
+
+    def goal(measured: float, text: str, reached: bool) -> dict:
+        return {"measured": measured, "goal": text, "reached": bool(reached)}
+
+    ours = policies["deltawam"]["success_rate"]
+    out = {"deltawam_success": goal(ours, f">= {GOAL:.0%}", ours >= GOAL)}
+    if "current-dino" in policies:
+        gap = ours - policies["current-dino"]["success_rate"]
+        out["deltawam_minus_current_dino"] = goal(gap, ">= 0 (the paper's ordering)", gap >= 0)
+    if tokenizer_eval:
+        own, copy, other = (tokenizer_eval[k]["mse"] for k in ("deltatok", "copy_previous", "other_pair_token"))
+        out["deltatok_vs_copy_previous"] = goal(own / copy, f"<= {TOKEN_VS_COPY:g}", own / copy <= TOKEN_VS_COPY)
+        out["other_pair_token_vs_own"] = goal(other / own, f">= {OTHER_VS_OWN:g}", other / own >= OTHER_VS_OWN)
+    mse = pred["mse"]
+    for control in ("copy_last", "decoded_other_clip_tokens"):
+        if control in mse:
+            margin = min(
+                1 - f / c for k in ("mean_of_k", "best_of_k") for f, c in zip(mse[k], mse[control], strict=True)
+            )
+            out[f"world_vs_{control}"] = goal(margin, "> 0 at every horizon", margin > 0)
+    minutes = run["wall_s"] / 60
+    out["wall_minutes"] = goal(minutes, f"<= {BUDGET_MIN:g}, one invocation that ran every stage",
+                               fresh and minutes <= BUDGET_MIN)  # fmt: skip
+    return out
+
+
+GOAL_NAMES = {"deltawam_success": "DeltaWAM success rate",
+              "deltawam_minus_current_dino": "DeltaWAM - current DINO only",
+              "deltatok_vs_copy_previous": "DeltaTok error / copy-previous's (held-out pairs)",
+              "other_pair_token_vs_own": "another pair's token / its own token (held-out pairs)",
+              "world_vs_copy_last": "DeltaWorld's smallest margin over copy-last",
+              "world_vs_decoded_other_clip_tokens": "DeltaWorld's smallest margin over another clip's tokens",
+              "wall_minutes": "wall time (min)"}  # fmt: skip
+
+
+def goal_lines(table: dict[str, dict], fresh: bool) -> list[str]:
+    lines = ["## Goals", "", "| goal | measured | target | verdict |", "|---|---|---|---|"]
+    for name, g in table.items():
+        verdict = "reached" if g["reached"] else "**not reached**"
+        if name == "wall_minutes" and not fresh:
+            verdict = "not measured: this invocation skipped or resumed stages"
+        value = f"{g['measured']:.2%}" if name.startswith(("deltawam_", "world_")) else f"{g['measured']:.3g}"
+        lines.append(f"| {GOAL_NAMES[name]} | {value} | {g['goal']} | {verdict} |")
+    return [*lines, ""]
+
+
 def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: dict, probes: dict,
                  tokenizer_eval: dict, robustness: dict) -> Path:  # fmt: skip
     """Gathers every stage's output into `paths.report`; returns the folder."""
@@ -210,6 +266,7 @@ def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: 
     records = [(p, json.loads(p.read_text())) for p in paths.out.rglob("stage.json") if report not in p.parents]
     records.sort(key=lambda pr: pr[1].get("finished_unix", 0.0))  # in the order they ran
     stages = {str(p.parent.relative_to(paths.out)): round(r["wall_s"], 1) for p, r in records}
+    fresh = all(r.get("finished_unix", 0.0) >= run["started_unix"] and not r.get("resumed") for _, r in records)
 
     curves = {"tokenizer": read_jsonl(paths.tokenizer / "metrics.jsonl"),
               "world": read_jsonl(paths.world / "metrics.jsonl")}  # fmt: skip
@@ -232,6 +289,7 @@ def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: 
     summary = {
         "goal": GOAL,
         "goal_reached": policies["deltawam"]["success_rate"] >= GOAL,
+        "goals": goals(policies, pred, tokenizer_eval, run, fresh),
         "success": {k: {**v, "wilson95": wilson(v["successes"], v["episodes"])} for k, v in policies.items()},
         "seeds": seeds,
         "robustness": {"severity": cfg.severity, **robustness},
@@ -246,11 +304,11 @@ def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: 
         "config": json.loads(json.dumps(cfg, default=lambda o: o.__dict__)),
     }
     atomic_write(report / "results.json", lambda p: Path(p).write_text(json.dumps(summary, indent=2) + "\n"))
-    tail = {name: rows[-1] for name, rows in curves.items() if rows}
     if "policies' backbone" in probes:
         shutil.copyfile(paths.probe("backbone") / "probe.png", report / "probe.png")
+    table = goal_lines(summary["goals"], fresh)
     page = render_page(cfg, policies, sweep_results, results.get("sweep_trained_steps"), pred, stages, run, videos,
-                       tail, probes, tokenizer_eval, seeds, robustness, rgb_head)  # fmt: skip
+                       probes, tokenizer_eval, seeds, robustness, rgb_head, table)  # fmt: skip
     atomic_write(report / "index.md", lambda p: Path(p).write_text(page))
     return report
 
@@ -361,8 +419,8 @@ def rgb_lines(cfg, pred: dict, head: dict | None) -> list[str]:  # head: the rgb
     ]
 
 
-def render_page(cfg, policies, sweep, trained, pred, stages, run, videos, curves_tail, probes, tokenizer_eval,
-                seeds, robustness, rgb_head) -> str:  # fmt: skip
+def render_page(cfg, policies, sweep, trained, pred, stages, run, videos, probes, tokenizer_eval, seeds, robustness,
+                rgb_head, goals_table: list[str]) -> str:  # fmt: skip
     m = cfg.model
     lines = ["# DeltaWAM demo: the built-in pick-and-place task", "",
              verdict(policies, cfg.object_state), "",
@@ -372,8 +430,9 @@ def render_page(cfg, policies, sweep, trained, pred, stages, run, videos, curves
         steps = f"{r['mean_steps']:.0f}" if r.get("mean_steps") is not None else "-"
         lines.append(f"| {LABELS.get(name, name)} | {r['success_rate']:.0%} | {r['episodes']} | {lo:.0%}-{hi:.0%} "
                      f"| {steps} |")  # fmt: skip
-    lines += ["", "![success rates](success.png)", "", *seed_lines(seeds), *robustness_lines(cfg, policies, robustness)]
-    lines += ["## Reading the numbers", "", *facts(policies, pred, curves_tail), ""]
+    lines += ["", "![success rates](success.png)", "", *goals_table, *seed_lines(seeds),
+              *robustness_lines(cfg, policies, robustness)]  # fmt: skip
+    lines += ["## Reading the numbers", "", *facts(policies, pred, tokenizer_eval), ""]
     lines += [
         "## What ran",
         "",

@@ -397,7 +397,7 @@ def run_demo(cfg: DemoConfig) -> Path:
     paths = Paths(cfg.out)
     paths.out.mkdir(parents=True, exist_ok=True)
     (paths.out / "demo_config.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=2, default=str) + "\n")
-    start = time.perf_counter()
+    start, started_unix = time.perf_counter(), time.time()
     at_start = machine()
     cpu0 = os.times()
 
@@ -447,7 +447,7 @@ def run_demo(cfg: DemoConfig) -> Path:
     prediction = prediction_stage(cfg, paths, world, rgb_head_stage(cfg, paths))
 
     cpu = [a - b for a, b in zip(os.times()[:4], cpu0[:4], strict=True)]
-    run = {"wall_s": time.perf_counter() - start, "cpu_s": sum(cpu),
+    run = {"wall_s": time.perf_counter() - start, "cpu_s": sum(cpu), "started_unix": started_unix,
            "machine_start": at_start, "machine_end": machine()}  # fmt: skip
     report = write_report(cfg, paths, results, sweep, prediction, run, probes, tokenizer_eval,
                           {k: v["result"] for k, v in robustness.items()})  # fmt: skip
