@@ -116,6 +116,11 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
     assert set(results["seeds"]) == {"deltawam", "current-dino", "decoded-future-dino"}  # the ablation has replicas too
     assert len(results["seeds"]["deltawam"]["rates"]) == 2
     assert results["seeds"]["deltawam"]["episodes"] == 2 * cfg.trials and "## Training seeds" in page
+    # with several training seeds the success goals read their mean, not the first seed's rate
+    assert results["goals"]["deltawam_success"]["measured"] == results["seeds"]["deltawam"]["mean"]
+    gap = results["seeds"]["deltawam"]["mean"] - results["seeds"]["current-dino"]["mean"]
+    assert results["goals"]["deltawam_minus_current_dino"]["measured"] == gap
+    assert "the mean of 2 training seeds" in page.splitlines()[2]
     assert results["robustness"]["deltawam-lighting"]["episodes"] == 1 and "## Robustness" in page
     assert sorted(results["future_steps_sweep"]) == ["0", "6"]
     assert results["future_steps_sweep"]["0"]["episodes"] == 1  # sweep_trials

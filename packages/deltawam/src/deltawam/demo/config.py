@@ -166,7 +166,8 @@ class DemoConfig:
 
     @classmethod
     def paper(cls) -> Self:
-        """The default demo (the README's first command): at most 20 minutes on 2 CPU cores."""
+        """The default demo (the README's first command): about 100 minutes on 2 CPU cores, three quarters
+        of them the policies' training."""
         return cls()
 
     @classmethod

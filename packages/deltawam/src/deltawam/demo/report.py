@@ -193,29 +193,39 @@ def facts(policies: dict[str, dict], pred: dict, tokenizer_eval: dict) -> list[s
 PROBE_METRICS = ("block_error_cm", "pad_identity_accuracy", "pad_error_cm", "map_mae")
 
 
-def verdict(policies: dict[str, dict], object_state: bool) -> str:
-    ours = policies["deltawam"]
-    rate = ours["success_rate"]
+def verdict(policies: dict[str, dict], seeds: dict, object_state: bool) -> str:
+    """The page's first line: DeltaWAM's success against the goal; with several training seeds, their mean."""
+    ours = seeds.get("deltawam") or policies["deltawam"]
+    rate = ours["mean"] if "mean" in ours else ours["success_rate"]
     lo, hi = wilson(ours["successes"], ours["episodes"])
     reached = "reached" if rate >= GOAL else "**not reached**"
     inputs = "images and the true object state" if object_state else "images alone"
-    return (f"Goal ({GOAL:.0%} success for the DeltaWAM policy): {reached}: {ours['successes']}/{ours['episodes']} "
-            f"= {rate:.0%} (95% interval {lo:.0%}-{hi:.0%}), from {inputs}.")  # fmt: skip
+    rates = ours.get("rates", [])
+    measured = (f"the mean of {len(rates)} training seeds ({', '.join(f'{r:.0%}' for r in rates)}) = {rate:.0%}, "
+                f"pooled {ours['successes']}/{ours['episodes']}" if rates else
+                f"{ours['successes']}/{ours['episodes']} = {rate:.0%}")  # fmt: skip
+    return (f"Goal ({GOAL:.0%} success for the DeltaWAM policy): {reached}: {measured} (95% interval "
+            f"{lo:.0%}-{hi:.0%}), from {inputs}.")  # fmt: skip
 
 
-def goals(policies: dict, pred: dict, tokenizer_eval: dict, run: dict, fresh: bool) -> dict[str, dict]:
-    """Each of the demo's goals as this run measured it: {name: {"measured", "goal", "reached"}}. The world model's
-    margin is the smallest relative one over the horizons, mean and best of K; the wall time is a goal only of an
-    invocation that ran every stage (`fresh`)."""
+def goals(policies: dict, seeds: dict, pred: dict, tokenizer_eval: dict, run: dict, fresh: bool) -> dict[str, dict]:
+    """Each of the demo's goals as this run measured it: {name: {"measured", "goal", "reached"}}. With several
+    training seeds (`--seeds`) the success goals read their mean: one seed's rate says little of the recipe. The
+    world model's margin is the smallest relative one over the horizons, mean and best of K; the wall time is a goal
+    only of an invocation that ran every stage (`fresh`)."""
 
     def goal(measured: float, text: str, reached: bool) -> dict:
         return {"measured": measured, "goal": text, "reached": bool(reached)}
 
-    ours = policies["deltawam"]["success_rate"]
-    out = {"deltawam_success": goal(ours, f">= {GOAL:.0%}", ours >= GOAL)}
+    def success(variant: str) -> float:
+        return seeds[variant]["mean"] if variant in seeds else policies[variant]["success_rate"]
+
+    over = f", the mean of {len(seeds['deltawam']['rates'])} training seeds" if "deltawam" in seeds else ""
+    ours = success("deltawam")
+    out = {"deltawam_success": goal(ours, f">= {GOAL:.0%}{over}", ours >= GOAL)}
     if "current-dino" in policies:
-        gap = ours - policies["current-dino"]["success_rate"]
-        out["deltawam_minus_current_dino"] = goal(gap, ">= 0 (the paper's ordering)", gap >= 0)
+        gap = ours - success("current-dino")
+        out["deltawam_minus_current_dino"] = goal(gap, f">= 0 (the paper's ordering){over}", gap >= 0)
     if tokenizer_eval:
         own, copy, other = (tokenizer_eval[k]["mse"] for k in ("deltatok", "copy_previous", "other_pair_token"))
         out["deltatok_vs_copy_previous"] = goal(own / copy, f"<= {TOKEN_VS_COPY:g}", own / copy <= TOKEN_VS_COPY)
@@ -233,13 +243,15 @@ def goals(policies: dict, pred: dict, tokenizer_eval: dict, run: dict, fresh: bo
     return out
 
 
-GOAL_NAMES = {"deltawam_success": "DeltaWAM success rate",
-              "deltawam_minus_current_dino": "DeltaWAM - current DINO only",
-              "deltatok_vs_copy_previous": "DeltaTok error / copy-previous's (held-out pairs)",
-              "other_pair_token_vs_own": "another pair's token / its own token (held-out pairs)",
-              "world_vs_copy_last": "DeltaWorld's smallest margin over copy-last",
-              "world_vs_decoded_other_clip_tokens": "DeltaWorld's smallest margin over another clip's tokens",
-              "wall_minutes": "wall time (min)"}  # fmt: skip
+# Each goal's row on the page: its name and how its measured value reads.
+GOAL_ROWS = {"deltawam_success": ("DeltaWAM success rate", "{:.0%}"),
+             "deltawam_minus_current_dino": ("DeltaWAM - current DINO only", "{:+.0%}"),
+             "deltatok_vs_copy_previous": ("DeltaTok error / copy-previous's (held-out pairs)", "{:.2f} x"),
+             "other_pair_token_vs_own": ("another pair's token / its own token (held-out pairs)", "{:.2f} x"),
+             "world_vs_copy_last": ("DeltaWorld's smallest margin over copy-last", "{:.2%}"),
+             "world_vs_decoded_other_clip_tokens": ("DeltaWorld's smallest margin over another clip's tokens",
+                                                    "{:.2%}"),
+             "wall_minutes": ("wall time", "{:.0f} min")}  # fmt: skip
 
 
 def goal_lines(table: dict[str, dict], fresh: bool) -> list[str]:
@@ -248,8 +260,8 @@ def goal_lines(table: dict[str, dict], fresh: bool) -> list[str]:
         verdict = "reached" if g["reached"] else "**not reached**"
         if name == "wall_minutes" and not fresh:
             verdict = "not measured: this invocation skipped or resumed stages"
-        value = f"{g['measured']:.2%}" if name.startswith(("deltawam_", "world_")) else f"{g['measured']:.3g}"
-        lines.append(f"| {GOAL_NAMES[name]} | {value} | {g['goal']} | {verdict} |")
+        label, value = GOAL_ROWS[name]
+        lines.append(f"| {label} | {value.format(g['measured'])} | {g['goal']} | {verdict} |")
     return [*lines, ""]
 
 
@@ -286,10 +298,11 @@ def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: 
         plot_future_steps(sweep_results, results["sweep_trained_steps"], report / "future_steps.png")
     videos = {name: copy_videos(paths.evaluation(name), name, report / "videos") for name in policies}
 
+    table = goals(policies, seeds, pred, tokenizer_eval, run, fresh)
     summary = {
         "goal": GOAL,
-        "goal_reached": policies["deltawam"]["success_rate"] >= GOAL,
-        "goals": goals(policies, pred, tokenizer_eval, run, fresh),
+        "goal_reached": table["deltawam_success"]["reached"],
+        "goals": table,
         "success": {k: {**v, "wilson95": wilson(v["successes"], v["episodes"])} for k, v in policies.items()},
         "seeds": seeds,
         "robustness": {"severity": cfg.severity, **robustness},
@@ -306,9 +319,8 @@ def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: 
     atomic_write(report / "results.json", lambda p: Path(p).write_text(json.dumps(summary, indent=2) + "\n"))
     if "policies' backbone" in probes:
         shutil.copyfile(paths.probe("backbone") / "probe.png", report / "probe.png")
-    table = goal_lines(summary["goals"], fresh)
     page = render_page(cfg, policies, sweep_results, results.get("sweep_trained_steps"), pred, stages, run, videos,
-                       probes, tokenizer_eval, seeds, robustness, rgb_head, table)  # fmt: skip
+                       probes, tokenizer_eval, seeds, robustness, rgb_head, goal_lines(table, fresh))  # fmt: skip
     atomic_write(report / "index.md", lambda p: Path(p).write_text(page))
     return report
 
@@ -423,7 +435,7 @@ def render_page(cfg, policies, sweep, trained, pred, stages, run, videos, probes
                 rgb_head, goals_table: list[str]) -> str:  # fmt: skip
     m = cfg.model
     lines = ["# DeltaWAM demo: the built-in pick-and-place task", "",
-             verdict(policies, cfg.object_state), "",
+             verdict(policies, seeds, cfg.object_state), "",
              "| policy | success | episodes | 95% interval | mean steps |", "|---|---|---|---|---|"]  # fmt: skip
     for name, r in policies.items():
         lo, hi = wilson(r["successes"], r["episodes"])
