@@ -32,6 +32,8 @@ def test_parallel_evaluation_writes_records_summary_and_videos(tmp_path):
     row = summary["tasks"]["builtin:pick_place"]
     assert row["success_rate"] == pytest.approx(sum(r["success"] for r in records) / 6) and row["success_rate"] > 0.8
     assert set(row["per_seed"]) == {"0", "1"}
+    assert all((r["outcome"] == "success") == r["success"] for r in records)  # every episode says how it ended
+    assert sum(row["outcomes"].values()) == 6
     saved = json.loads((tmp_path / "summary.json").read_text())
     assert saved["suites"]["builtin"]["episodes"] == 6
     config = json.loads((tmp_path / "config.json").read_text())
@@ -100,6 +102,9 @@ def test_random_policy_and_chunks(tmp_path):
     )  # fmt: skip
     assert s["tasks"]["builtin:pick_place"]["success_rate"] == 0.0
     assert all(r["steps"] == 30 for r in read_records(tmp_path / "r" / "episodes.jsonl"))
+    assert s["tasks"]["builtin:pick_place"]["outcomes"] == {"never lifted": 2}  # the table says how they failed
+    table = (tmp_path / "r" / "summary.md").read_text()
+    assert "| task | never lifted |\n|---|---|\n| builtin:pick_place | 2 |" in table
     with pytest.raises(TypeError, match="unknown evaluation option 'trails'"):
         evaluate(RandomPolicy(), "builtin", trails=3)
 

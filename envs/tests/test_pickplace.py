@@ -100,6 +100,40 @@ def test_gripper_sign_and_success_predicate(env):
         assert info["success"] is expected and terminated is expected and reward == float(expected)
 
 
+def test_the_outcome_names_how_the_episode_ended(env):
+    expert = PickPlaceExpert()
+    expert.bind(env)
+    obs, _ = env.reset(seed=11)
+    expert.reset(obs["instruction"])
+    start = env.block_pos()[:2]  # clear of every pad
+    assert env.outcome() == "never lifted"
+    seen = []
+    for _ in range(env.max_steps):
+        obs, _, terminated, truncated, _ = env.step(expert.act(obs))
+        seen.append(env.outcome())
+        if terminated or truncated:
+            break
+    assert "held at the end" in seen and seen[-1] == "success"  # carried, then placed and released
+    assert seen.index("held at the end") > 0 and "wrong pad" not in seen
+
+    def place(xy, height, steps=1):
+        env.data.qpos[env._block_q : env._block_q + 3] = [*xy, height]
+        env.data.qvel[:] = 0
+        for _ in range(steps):
+            env.step([0, 0, 0, 0, 0, 0, -1])
+
+    env.reset(seed=11)
+    place(env.layout.pads[(env.layout.target + 1) % 3], BLOCK_HALF)
+    assert env.outcome() == "wrong pad" and not env._success()
+    env.reset(seed=11)
+    place(start, BLOCK_HALF)
+    assert env.outcome() == "never lifted"  # pushed along the table is not lifted
+    place(start, BLOCK_HALF + 0.1, steps=10)  # let go in the air: it falls where no pad is
+    assert env.block_pos()[2] < BLOCK_HALF + 0.005 and env.outcome() == "dropped off the pads"
+    env.reset(seed=11)
+    assert env.outcome() == "never lifted"  # a reset forgets the lift
+
+
 def test_random_policy_does_not_succeed(env):
     policy = RandomPolicy(seed=0)
     for seed in range(3):

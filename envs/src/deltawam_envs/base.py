@@ -81,6 +81,11 @@ class DeltaWAMEnv(gym.Env):
         truncated = self.steps >= self.max_steps and not success
         return self._last_obs, float(success), success, truncated, {"success": success}
 
+    def outcome(self) -> str:
+        """How the episode stands now, in a word the evaluation counts: "success" or "failure"; a task that can
+        tell why it failed names the way (the built-in task's `OUTCOMES`)."""
+        return "success" if self._success() else "failure"
+
     def _observation(self) -> dict:
         """What the policy sees: the clean render of `_observe()`, through the perturbation (``noise`` corrupts it)."""
         obs = self._observe()

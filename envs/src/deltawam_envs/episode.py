@@ -76,7 +76,8 @@ class EpisodeRunner:
                         break
             if frames is not None:
                 write_mp4(spec.video_path, frames, self.fps)
-            record |= {"status": "ok", "success": success, "steps": steps, "instruction": obs["instruction"]}
+            record |= {"status": "ok", "success": success, "outcome": env.outcome(), "steps": steps,
+                       "instruction": obs["instruction"]}  # fmt: skip
         except Exception as e:
             self.close()  # the environment may be in any state now
             record |= {"status": "error", "success": False, "error": f"{type(e).__name__}: {e}"}

@@ -32,6 +32,10 @@ PHRASES = (
     "pick up the yellow block and put it on the {} target",
 )
 _COLORS = tuple(PAD_COLORS)
+# How an episode ended (`PickPlaceEnv.outcome`): the ways of failing say which skill a policy lacks, e.g. a policy that
+# ignores the instruction fails on the wrong pad, one that cannot localise the block never lifts it.
+OUTCOMES = ("success", "wrong pad", "held at the end", "dropped off the pads", "never lifted")
+LIFTED = 0.02  # m above the block's resting height: it was in the air, not pushed
 # As robosuite's object-state: the objects' poses, and the same relative to the gripper (what a grasp servoes on).
 # The block is square, so its yaw matters modulo 90 degrees: 4 x yaw as (sin, cos) is continuous where it wraps.
 OBJECT_STATE = (
@@ -82,6 +86,7 @@ class PickPlaceEnv(DeltaWAMEnv):
     # -- episode layout ---------------------------------------------------------------------------------------------
     def _reset_sim(self, seed, options):
         mujoco.mj_resetData(self.model, self.data)
+        self._lifted = False
         if "state" in options:
             self.set_state(options["state"])
             return
@@ -132,6 +137,7 @@ class PickPlaceEnv(DeltaWAMEnv):
         ctrl[self._act["finger_0"]] = ctrl[self._act["finger_1"]] = close
         self.last_gripper = float(action[6])
         mujoco.mj_step(self.model, self.data, nstep=SUBSTEPS)
+        self._lifted |= bool(self.block_pos()[2] > BLOCK_HALF + LIFTED)
 
     def _observe(self):
         if self._renderer is None:
@@ -191,10 +197,26 @@ class PickPlaceEnv(DeltaWAMEnv):
                          *target, *(target - tcp[:2])], dtype=np.float32)  # fmt: skip
 
     def _success(self) -> bool:
+        return self._resting_on() == self.layout.target and not self._fingers_touch_block()
+
+    def _resting_on(self) -> int | None:
+        """The pad the block lies on, if any."""
         block = self.block_pos()
-        target = self.layout.pads[self.layout.target]
-        on_pad = np.all(np.abs(block[:2] - target) < PAD_HALF - 0.01) and block[2] < BLOCK_HALF + 0.005
-        return bool(on_pad and not self._fingers_touch_block())
+        if block[2] >= BLOCK_HALF + 0.005:
+            return None
+        on = np.all(np.abs(block[:2] - self.layout.pads) < PAD_HALF - 0.01, axis=1)
+        return int(np.argmax(on)) if on.any() else None
+
+    def outcome(self) -> str:
+        """One of `OUTCOMES`; "wrong pad" whether or not the fingers still touch the block there."""
+        pad = self._resting_on()
+        if pad == self.layout.target:
+            return "held at the end" if self._fingers_touch_block() else "success"
+        if pad is not None:
+            return "wrong pad"
+        if self._fingers_touch_block() and self.block_pos()[2] > BLOCK_HALF + 0.005:
+            return "held at the end"
+        return "dropped off the pads" if self._lifted else "never lifted"
 
     def _fingers_touch_block(self) -> bool:
         for c in self.data.contact[: self.data.ncon]:

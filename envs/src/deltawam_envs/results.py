@@ -1,7 +1,7 @@
 """Episode records as JSONL (appended as episodes finish, read back to resume) and the summary table."""
 
 import json
-from collections import defaultdict
+from collections import Counter, defaultdict
 from pathlib import Path
 
 import numpy as np
@@ -32,14 +32,21 @@ def append_record(path: Path, record: dict) -> None:
         f.flush()
 
 
+def outcome_of(record: dict) -> str:
+    """How an episode ended: the env's `outcome`, "error" for one that raised, "unknown" in older logs."""
+    return record.get("outcome", "error" if record["status"] == "error" else "unknown")
+
+
 def summarize(records: list[dict]) -> dict:
-    """Per task: success rate per seed, their mean and standard deviation over seeds; per suite: the mean over tasks."""
+    """Per task: success rate per seed, their mean and standard deviation over seeds, and how the episodes ended (the
+    env's `outcome`; "error" for an episode that raised); per suite: the mean over tasks."""
     by_task = defaultdict(lambda: defaultdict(list))
-    errors, instructions = defaultdict(int), {}
+    errors, instructions, outcomes = defaultdict(int), {}, defaultdict(Counter)
     for r in latest_by_key(records).values():
         task = f"{r['suite']}:{r['task']}"
         if r["status"] == "error":
             errors[task] += 1
+        outcomes[task][outcome_of(r)] += 1
         by_task[task][r["seed"]].append(bool(r["success"]))
         instructions.setdefault(task, r.get("instruction", ""))
     tasks = {}
@@ -51,6 +58,7 @@ def summarize(records: list[dict]) -> dict:
             "per_seed": {str(s): float(np.mean(v)) for s, v in sorted(seeds.items())},
             "episodes": sum(len(v) for v in seeds.values()),
             "errors": errors[task],
+            "outcomes": dict(outcomes[task].most_common()),
             "instruction": instructions[task],
         }
     suites = defaultdict(list)
@@ -85,4 +93,9 @@ def format_table(summary: dict) -> str:
             f"| **{suite}** ({r['tasks']} tasks) | **{100 * r['success_rate']:.1f}%** | "
             f"{100 * r['std_over_seeds']:.1f} | {r['episodes']} | {r['errors']} |"
         )
+    kinds = list(dict.fromkeys(k for r in summary["tasks"].values() for k in r.get("outcomes", {})))
+    if set(kinds) - {"success", "failure"}:  # a task that tells its ways of failing: how each episode ended
+        lines += ["", "| task | " + " | ".join(kinds) + " |", "|---" * (len(kinds) + 1) + "|"]
+        for task, r in summary["tasks"].items():
+            lines.append(f"| {task} | " + " | ".join(str(r["outcomes"].get(k, 0)) for k in kinds) + " |")
     return "\n".join(lines)

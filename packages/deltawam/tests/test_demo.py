@@ -61,11 +61,13 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
         assert r["episodes"] == cfg.trials, name
         assert 0 <= r["successes"] <= r["episodes"]
         assert r["success_rate"] == r["successes"] / r["episodes"]
+        assert sum(r["outcomes"].values()) == r["episodes"] and r["outcomes"].get("success", 0) == r["successes"]
     assert len(results["prediction"]["mse"]["copy_last"]) == cfg.model.max_future_steps
     videos = {p.name for p in (report / "videos").glob("*.mp4")}
     assert {"expert-0.mp4", "deltawam-0.mp4", "current-dino-0.mp4"} <= videos
     page = (report / "index.md").read_text()
     assert "reached" in page and "![success rates](success.png)" in page and "copy last" in page
+    assert "## How the episodes ended" in page
     main_stages = {"backbone", "probe/random-init", "probe/backbone", "data/train", "data/heldout", "tokenizer",
                    "tokenizer-eval", "world", "policy", "policy/cycle-2", "policy-current-dino",
                    "policy-current-dino/cycle-2", "eval/expert", "eval/deltawam", "eval/current-dino", "rgb-head",
@@ -154,13 +156,14 @@ def test_success_counts_each_episode_once_and_errors_as_failures(tmp_path):
 
     rows = [
         {"key": "a", "status": "error", "success": False, "steps": 0},
-        {"key": "b", "status": "ok", "success": True, "steps": 40},
-        {"key": "a", "status": "ok", "success": True, "steps": 60},  # a retried episode: its last attempt counts
+        {"key": "b", "status": "ok", "success": True, "outcome": "success", "steps": 40},
+        {"key": "a", "status": "ok", "success": True, "outcome": "success", "steps": 60},  # retried: the last counts
         {"key": "c", "status": "error", "success": False, "steps": 3},
     ]
     (tmp_path / "episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     result = summary_success(tmp_path)
-    assert result == {"successes": 2, "episodes": 3, "errors": 1, "success_rate": 2 / 3, "mean_steps": 50.0}
+    assert result == {"successes": 2, "episodes": 3, "errors": 1, "success_rate": 2 / 3, "mean_steps": 50.0,
+                      "outcomes": {"success": 2, "error": 1}}  # fmt: skip
     (tmp_path / "episodes.jsonl").write_text("")
     with pytest.raises(RuntimeError, match="no episode"):
         summary_success(tmp_path)

@@ -8,7 +8,7 @@ import shutil
 from pathlib import Path
 
 from deltawam_common.files import atomic_write
-from deltawam_envs.pickplace import OBJECT_STATE
+from deltawam_envs.pickplace import OBJECT_STATE, OUTCOMES
 
 from deltawam.demo.config import SHIPPED_BACKBONE
 from deltawam.demo.stages import finished
@@ -392,6 +392,17 @@ def tokenizer_lines(cfg, metrics: dict) -> list[str]:
     return lines
 
 
+def outcome_lines(policies: dict) -> list[str]:
+    """How each policy's episodes ended: its ways of failing say which skill it lacks."""
+    kinds = [k for k in (*OUTCOMES, "error", "unknown") if any(r.get("outcomes", {}).get(k) for r in policies.values())]
+    if not kinds:
+        return []
+    lines = ["## How the episodes ended", "", "| policy | " + " | ".join(kinds) + " |", "|---" * (len(kinds) + 1) + "|"]
+    for name, r in policies.items():
+        lines.append(f"| {LABELS.get(name, name)} | " + " | ".join(str(r["outcomes"].get(k, 0)) for k in kinds) + " |")
+    return [*lines, ""]
+
+
 def robustness_lines(cfg, policies: dict, robustness: dict) -> list[str]:
     if not robustness:
         return []
@@ -442,7 +453,7 @@ def render_page(cfg, policies, sweep, trained, pred, stages, run, videos, probes
         steps = f"{r['mean_steps']:.0f}" if r.get("mean_steps") is not None else "-"
         lines.append(f"| {LABELS.get(name, name)} | {r['success_rate']:.0%} | {r['episodes']} | {lo:.0%}-{hi:.0%} "
                      f"| {steps} |")  # fmt: skip
-    lines += ["", "![success rates](success.png)", "", *goals_table, *seed_lines(seeds),
+    lines += ["", "![success rates](success.png)", "", *goals_table, *outcome_lines(policies), *seed_lines(seeds),
               *robustness_lines(cfg, policies, robustness)]  # fmt: skip
     lines += ["## Reading the numbers", "", *facts(policies, pred, tokenizer_eval), ""]
     lines += [

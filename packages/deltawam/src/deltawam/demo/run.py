@@ -18,6 +18,7 @@ import multiprocessing
 import os
 import platform
 import time
+from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -343,19 +344,18 @@ def prediction_stage(cfg: DemoConfig, paths: Paths, world: Path, rgb_head: Path 
 
 
 def summary_success(folder: Path) -> dict:
-    """Successes and episodes of an evaluation folder, from its episode log (errors count as failures)."""
-    lines = (folder / "episodes.jsonl").read_text().splitlines()
-    latest = {}  # one record per episode: a retried episode's last attempt counts
-    for row in (json.loads(line) for line in lines if line.strip()):
-        latest[row.get("key", len(latest))] = row
-    rows = list(latest.values())
+    """Successes, episodes and how they ended, of an evaluation folder, from its episode log (a retried episode's
+    last attempt counts; errors count as failures)."""
+    from deltawam_envs.results import latest_by_key, outcome_of, read_records
+
+    rows = list(latest_by_key(read_records(folder / "episodes.jsonl")).values())
     if not rows:
         raise RuntimeError(f"{folder}/episodes.jsonl holds no episode")
-    successes = sum(bool(r.get("success")) for r in rows)
-    errors = sum(r.get("status") != "ok" for r in rows)
-    steps = [r["steps"] for r in rows if r.get("status") == "ok"]
-    return {"successes": successes, "episodes": len(rows), "errors": errors, "success_rate": successes / len(rows),
-            "mean_steps": sum(steps) / len(steps) if steps else None}  # fmt: skip
+    successes = sum(bool(r["success"]) for r in rows)
+    steps = [r["steps"] for r in rows if r["status"] == "ok"]
+    return {"successes": successes, "episodes": len(rows), "errors": sum(r["status"] != "ok" for r in rows),
+            "success_rate": successes / len(rows), "mean_steps": sum(steps) / len(steps) if steps else None,
+            "outcomes": dict(Counter(map(outcome_of, rows)).most_common())}  # fmt: skip
 
 
 # -- the whole job -----------------------------------------------------------------------------------------------
