@@ -33,7 +33,8 @@ NOOP = np.array([0, 0, 0, 0, 0, 0, GRIPPER_OPEN], dtype=np.float64)
 
 
 class DeltaWAMEnv(gym.Env):
-    """Subclasses implement ``_reset_sim(seed, options)``, ``_physics_step(action)``, ``_observe()``, ``_success()``."""
+    """Subclasses implement ``_reset_sim(seed, options)``, ``_physics_step(action)``, ``_observe()``, ``_success()``;
+    ``outcome()`` where they can tell how an episode failed."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}  # LIBERO and the built-in task run at 20 Hz
     default_max_steps: int = 300

@@ -36,6 +36,7 @@ _COLORS = tuple(PAD_COLORS)
 # ignores the instruction fails on the wrong pad, one that cannot localise the block never lifts it.
 OUTCOMES = ("success", "wrong pad", "held at the end", "dropped off the pads", "never lifted")
 LIFTED = 0.02  # m above the block's resting height: it was in the air, not pushed
+RESTING = 0.005  # m above it: the block lies on the table or a pad
 # As robosuite's object-state: the objects' poses, and the same relative to the gripper (what a grasp servoes on).
 # The block is square, so its yaw matters modulo 90 degrees: 4 x yaw as (sin, cos) is continuous where it wraps.
 OBJECT_STATE = (
@@ -65,6 +66,7 @@ class PickPlaceEnv(DeltaWAMEnv):
         self.model = mujoco.MjModel.from_xml_string(scene_xml(max(512, self.config.resolution)))
         self.data = mujoco.MjData(self.model)
         self._renderer = None
+        self._lifted = False  # whether the block has been in the air this episode
         m = self.model
         self._jnt = {n: m.joint(n).qposadr[0] for n in ("x", "y", "z", "yaw", "finger_0", "finger_1")}
         self._act = {n: m.actuator(n).id for n in ("x", "y", "z", "yaw", "finger_0", "finger_1")}
@@ -202,7 +204,7 @@ class PickPlaceEnv(DeltaWAMEnv):
     def _resting_on(self) -> int | None:
         """The pad the block lies on, if any."""
         block = self.block_pos()
-        if block[2] >= BLOCK_HALF + 0.005:
+        if block[2] >= BLOCK_HALF + RESTING:
             return None
         on = np.all(np.abs(block[:2] - self.layout.pads) < PAD_HALF - 0.01, axis=1)
         return int(np.argmax(on)) if on.any() else None
@@ -214,7 +216,7 @@ class PickPlaceEnv(DeltaWAMEnv):
             return "held at the end" if self._fingers_touch_block() else "success"
         if pad is not None:
             return "wrong pad"
-        if self._fingers_touch_block() and self.block_pos()[2] > BLOCK_HALF + 0.005:
+        if self._fingers_touch_block():
             return "held at the end"
         return "dropped off the pads" if self._lifted else "never lifted"
 

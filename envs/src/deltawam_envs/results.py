@@ -37,16 +37,35 @@ def outcome_of(record: dict) -> str:
     return record.get("outcome", "error" if record["status"] == "error" else "unknown")
 
 
+def count_outcomes(records: list[dict]) -> dict[str, int]:
+    """How many episodes ended each way (`outcome_of`), the most common first."""
+    return dict(Counter(map(outcome_of, records)).most_common())
+
+
+def outcome_table(rows: dict[str, dict[str, int]], header: str) -> list[str]:
+    """Markdown lines: how each row's episodes ended (success first, then the most common ways of failing); none
+    where no episode tells more than success or failure (LIBERO)."""
+    totals = Counter()
+    for counts in rows.values():
+        totals.update(counts)
+    if not set(totals) - {"success", "failure", "error", "unknown"}:
+        return []
+    kinds = sorted(totals, key=lambda k: (k != "success", -totals[k]))
+    lines = [f"| {header} | " + " | ".join(kinds) + " |", "|---" * (len(kinds) + 1) + "|"]
+    return lines + [f"| {name} | " + " | ".join(str(counts.get(k, 0)) for k in kinds) + " |"
+                    for name, counts in rows.items()]  # fmt: skip
+
+
 def summarize(records: list[dict]) -> dict:
     """Per task: success rate per seed, their mean and standard deviation over seeds, and how the episodes ended (the
     env's `outcome`; "error" for an episode that raised); per suite: the mean over tasks."""
     by_task = defaultdict(lambda: defaultdict(list))
-    errors, instructions, outcomes = defaultdict(int), {}, defaultdict(Counter)
+    errors, instructions, ended = defaultdict(int), {}, defaultdict(list)
     for r in latest_by_key(records).values():
         task = f"{r['suite']}:{r['task']}"
         if r["status"] == "error":
             errors[task] += 1
-        outcomes[task][outcome_of(r)] += 1
+        ended[task].append(r)
         by_task[task][r["seed"]].append(bool(r["success"]))
         instructions.setdefault(task, r.get("instruction", ""))
     tasks = {}
@@ -58,7 +77,7 @@ def summarize(records: list[dict]) -> dict:
             "per_seed": {str(s): float(np.mean(v)) for s, v in sorted(seeds.items())},
             "episodes": sum(len(v) for v in seeds.values()),
             "errors": errors[task],
-            "outcomes": dict(outcomes[task].most_common()),
+            "outcomes": count_outcomes(ended[task]),
             "instruction": instructions[task],
         }
     suites = defaultdict(list)
@@ -93,9 +112,5 @@ def format_table(summary: dict) -> str:
             f"| **{suite}** ({r['tasks']} tasks) | **{100 * r['success_rate']:.1f}%** | "
             f"{100 * r['std_over_seeds']:.1f} | {r['episodes']} | {r['errors']} |"
         )
-    kinds = list(dict.fromkeys(k for r in summary["tasks"].values() for k in r.get("outcomes", {})))
-    if set(kinds) - {"success", "failure"}:  # a task that tells its ways of failing: how each episode ended
-        lines += ["", "| task | " + " | ".join(kinds) + " |", "|---" * (len(kinds) + 1) + "|"]
-        for task, r in summary["tasks"].items():
-            lines.append(f"| {task} | " + " | ".join(str(r["outcomes"].get(k, 0)) for k in kinds) + " |")
-    return "\n".join(lines)
+    ended = outcome_table({task: r.get("outcomes", {}) for task, r in summary["tasks"].items()}, "task")
+    return "\n".join([*lines, *([""] if ended else []), *ended])

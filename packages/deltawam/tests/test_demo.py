@@ -151,6 +151,33 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
     assert "policy (deltawam, cycle-2): done before" in out and ": running" not in out
 
 
+def test_with_several_training_seeds_the_goals_read_their_mean():
+    from deltawam.demo.report import goal_lines, goals, outcome_lines, seed_table, verdict
+
+    run = lambda k: {"successes": k, "episodes": 50, "success_rate": k / 50}  # noqa: E731
+    runs = {"deltawam": run(48), "deltawam-seed1": run(20), "deltawam-seed2": run(50),
+            "current-dino": run(30), "current-dino-seed1": run(45), "current-dino-seed2": run(45)}  # fmt: skip
+    policies = {k: v for k, v in runs.items() if "-seed" not in k}
+    pred = {"mse": {"mean_of_k": [0.5], "best_of_k": [0.4], "copy_last": [1.0]}}
+    one = goals(policies, {}, pred, {}, {"wall_s": 60.0}, fresh=True)
+    assert one["deltawam_success"]["reached"] and one["deltawam_minus_current_dino"]["reached"]  # seed 0: 96% vs 60%
+    three = goals(policies, seed_table(runs, 3), pred, {}, {"wall_s": 60.0}, fresh=True)
+    success, gap = three["deltawam_success"], three["deltawam_minus_current_dino"]
+    assert abs(success["measured"] - 118 / 150) < 1e-12 and not success["reached"]
+    assert "the mean of 3 training seeds" in success["goal"]
+    assert abs(gap["measured"] - (118 - 120) / 150) < 1e-12 and not gap["reached"]  # the ordering fails on the means
+    assert "| DeltaWAM success rate | 78.7% |" in "\n".join(goal_lines(three, fresh=True))
+    assert "not reached" in verdict(policies, seed_table(runs, 3), object_state=False)
+    assert "78.7%" not in verdict(policies, {}, object_state=False)  # one seed: that seed's rate
+    exact = {"deltawam": run(20), "deltawam-seed1": run(50), "deltawam-seed2": run(50)}  # a mean of exactly 80%
+    assert goals(exact, seed_table(exact, 3), pred, {}, {"wall_s": 60.0}, True)["deltawam_success"]["reached"]
+    # a stage finished before outcomes were recorded has none: the table shows what the others have
+    policies["deltawam"]["outcomes"] = {"success": 48, "wrong pad": 2}
+    assert outcome_lines(policies)[2:] == ["| policy | success | wrong pad |", "|---|---|---|",
+                                           "| DeltaWAM (delta tokens) | 48 | 2 |",
+                                           "| current DINO only | 0 | 0 |", ""]  # fmt: skip
+
+
 def test_success_counts_each_episode_once_and_errors_as_failures(tmp_path):
     from deltawam.demo.run import summary_success
 

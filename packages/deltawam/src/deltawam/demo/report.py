@@ -8,7 +8,8 @@ import shutil
 from pathlib import Path
 
 from deltawam_common.files import atomic_write
-from deltawam_envs.pickplace import OBJECT_STATE, OUTCOMES
+from deltawam_envs.pickplace import OBJECT_STATE
+from deltawam_envs.results import outcome_table
 
 from deltawam.demo.config import SHIPPED_BACKBONE
 from deltawam.demo.stages import finished
@@ -198,7 +199,7 @@ def verdict(policies: dict[str, dict], seeds: dict, object_state: bool) -> str:
     ours = seeds.get("deltawam") or policies["deltawam"]
     rate = ours["mean"] if "mean" in ours else ours["success_rate"]
     lo, hi = wilson(ours["successes"], ours["episodes"])
-    reached = "reached" if rate >= GOAL else "**not reached**"
+    reached = "reached" if rate >= GOAL - 1e-9 else "**not reached**"
     inputs = "images and the true object state" if object_state else "images alone"
     rates = ours.get("rates", [])
     measured = (f"the mean of {len(rates)} training seeds ({', '.join(f'{r:.0%}' for r in rates)}) = {rate:.0%}, "
@@ -221,11 +222,11 @@ def goals(policies: dict, seeds: dict, pred: dict, tokenizer_eval: dict, run: di
         return seeds[variant]["mean"] if variant in seeds else policies[variant]["success_rate"]
 
     over = f", the mean of {len(seeds['deltawam']['rates'])} training seeds" if "deltawam" in seeds else ""
-    ours = success("deltawam")
-    out = {"deltawam_success": goal(ours, f">= {GOAL:.0%}{over}", ours >= GOAL)}
+    ours = success("deltawam")  # a mean of k / n: 0.8 may come out a rounding error below it
+    out = {"deltawam_success": goal(ours, f">= {GOAL:.0%}{over}", ours >= GOAL - 1e-9)}
     if "current-dino" in policies:
         gap = ours - success("current-dino")
-        out["deltawam_minus_current_dino"] = goal(gap, f">= 0 (the paper's ordering){over}", gap >= 0)
+        out["deltawam_minus_current_dino"] = goal(gap, f">= 0 (the paper's ordering){over}", gap >= -1e-9)
     if tokenizer_eval:
         own, copy, other = (tokenizer_eval[k]["mse"] for k in ("deltatok", "copy_previous", "other_pair_token"))
         out["deltatok_vs_copy_previous"] = goal(own / copy, f"<= {TOKEN_VS_COPY:g}", own / copy <= TOKEN_VS_COPY)
@@ -244,8 +245,8 @@ def goals(policies: dict, seeds: dict, pred: dict, tokenizer_eval: dict, run: di
 
 
 # Each goal's row on the page: its name and how its measured value reads.
-GOAL_ROWS = {"deltawam_success": ("DeltaWAM success rate", "{:.0%}"),
-             "deltawam_minus_current_dino": ("DeltaWAM - current DINO only", "{:+.0%}"),
+GOAL_ROWS = {"deltawam_success": ("DeltaWAM success rate", "{:.1%}"),
+             "deltawam_minus_current_dino": ("DeltaWAM - current DINO only", "{:+.1%}"),
              "deltatok_vs_copy_previous": ("DeltaTok error / copy-previous's (held-out pairs)", "{:.2f} x"),
              "other_pair_token_vs_own": ("another pair's token / its own token (held-out pairs)", "{:.2f} x"),
              "world_vs_copy_last": ("DeltaWorld's smallest margin over copy-last", "{:.2%}"),
@@ -393,14 +394,10 @@ def tokenizer_lines(cfg, metrics: dict) -> list[str]:
 
 
 def outcome_lines(policies: dict) -> list[str]:
-    """How each policy's episodes ended: its ways of failing say which skill it lacks."""
-    kinds = [k for k in (*OUTCOMES, "error", "unknown") if any(r.get("outcomes", {}).get(k) for r in policies.values())]
-    if not kinds:
-        return []
-    lines = ["## How the episodes ended", "", "| policy | " + " | ".join(kinds) + " |", "|---" * (len(kinds) + 1) + "|"]
-    for name, r in policies.items():
-        lines.append(f"| {LABELS.get(name, name)} | " + " | ".join(str(r["outcomes"].get(k, 0)) for k in kinds) + " |")
-    return [*lines, ""]
+    """How each policy's episodes ended: its ways of failing say which skill it lacks (a stage finished before
+    outcomes were recorded has none)."""
+    table = outcome_table({LABELS.get(k, k): r.get("outcomes", {}) for k, r in policies.items()}, "policy")
+    return ["## How the episodes ended", "", *table, ""] if table else []
 
 
 def robustness_lines(cfg, policies: dict, robustness: dict) -> list[str]:
@@ -447,6 +444,8 @@ def render_page(cfg, policies, sweep, trained, pred, stages, run, videos, probes
     m = cfg.model
     lines = ["# DeltaWAM demo: the built-in pick-and-place task", "",
              verdict(policies, seeds, cfg.object_state), "",
+             *(["Where not said otherwise, the figures below are each policy's first training seed's (seed 0); the "
+                "training seeds' table has every seed's.", ""] if seeds else []),
              "| policy | success | episodes | 95% interval | mean steps |", "|---|---|---|---|---|"]  # fmt: skip
     for name, r in policies.items():
         lo, hi = wilson(r["successes"], r["episodes"])

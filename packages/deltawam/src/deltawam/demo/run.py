@@ -18,7 +18,6 @@ import multiprocessing
 import os
 import platform
 import time
-from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -346,7 +345,7 @@ def prediction_stage(cfg: DemoConfig, paths: Paths, world: Path, rgb_head: Path 
 def summary_success(folder: Path) -> dict:
     """Successes, episodes and how they ended, of an evaluation folder, from its episode log (a retried episode's
     last attempt counts; errors count as failures)."""
-    from deltawam_envs.results import latest_by_key, outcome_of, read_records
+    from deltawam_envs.results import count_outcomes, latest_by_key, read_records
 
     rows = list(latest_by_key(read_records(folder / "episodes.jsonl")).values())
     if not rows:
@@ -355,7 +354,7 @@ def summary_success(folder: Path) -> dict:
     steps = [r["steps"] for r in rows if r["status"] == "ok"]
     return {"successes": successes, "episodes": len(rows), "errors": sum(r["status"] != "ok" for r in rows),
             "success_rate": successes / len(rows), "mean_steps": sum(steps) / len(steps) if steps else None,
-            "outcomes": dict(Counter(map(outcome_of, rows)).most_common())}  # fmt: skip
+            "outcomes": count_outcomes(rows)}  # fmt: skip
 
 
 # -- the whole job -----------------------------------------------------------------------------------------------
