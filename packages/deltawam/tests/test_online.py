@@ -384,8 +384,17 @@ def test_several_futures_answer_one_chunk_their_mean(model, monkeypatch):
         assert futures.shape[0] == 4 and not torch.allclose(futures[0], futures[1])  # four distinct futures
         assert chunks.shape == (4, 16, 7) and not torch.allclose(chunks[0], chunks[1])  # each answered on its own
         torch.testing.assert_close(chunk, chunks.mean(0))
+        # without a future, the same ensemble: K draws of the DiT from the one memory, their mean
+        model.configure(futures=3, conditioning="current_dino")
+        seen.clear()
+        policy = OnlinePolicy(model)
+        policy.reset("open the drawer")
+        policy.observe(observation(model.config, 0))
+        chunk, chunks = policy.query(), seen["chunks"]
+        assert "futures" not in seen and chunks.shape == (3, 16, 7) and not torch.allclose(chunks[0], chunks[1])
+        torch.testing.assert_close(chunk, chunks.mean(0))
     finally:
-        model.configure(futures=1)
+        model.configure(futures=1, conditioning="delta_tokens")
     with pytest.raises(ValueError, match="futures must be >= 1"):
         WAMConfig.tiny().replace(futures=0)
 

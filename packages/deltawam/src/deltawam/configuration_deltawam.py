@@ -80,7 +80,7 @@ class WAMConfig:
     # -- acting ----------------------------------------------------------------------------------------------------
     flow_steps: int = 10  # Euler steps per chunk
     execute: int = 8  # actions executed per query (the query period)
-    futures: int = 1  # futures sampled per query; the chunk is the mean of the DiT's chunks, one per future
+    futures: int = 1  # chunks sampled per query, each on its own sampled future if the policy has one; their mean acts
     ensemble_decay: float = 0.1  # temporal ensembling weight exp(-decay * age): newer chunks weigh more
     ensemble: bool = True
 

@@ -300,8 +300,9 @@ def observe_all(policies: list[OnlinePolicy], observations: list[dict]) -> None:
 
 
 def futures_per_query(m: DeltaWAM) -> int:
-    """K: the futures each query samples (`config.futures`; one, unused, without future conditioning)."""
-    return m.config.futures if m.uses_future else 1
+    """K: the chunks each query samples and averages (`config.futures`): each on its own sampled future, or, without
+    future conditioning, K draws of the DiT from the one memory, so that an ablation acts with the same ensemble."""
+    return m.config.futures
 
 
 class Query(NamedTuple):
@@ -320,7 +321,8 @@ class Query(NamedTuple):
 
 def answer_query(m: DeltaWAM, x: Query, lap=None) -> tuple[torch.Tensor, torch.Tensor | None]:
     """The device side of a query for B environments, a function of tensors only: K futures each from one DeltaWorld
-    rollout, the DiT's memory and K/V for each, the Euler steps, the mean of the K chunks (DeltaWorld's uncertainty).
+    rollout, the DiT's memory and K/V for each, the Euler steps, the mean of the K chunks (DeltaWorld's uncertainty
+    and the DiT's).
     Returns the chunks (B, H, A) and the futures (B * K, L, V, D) or None. `lap(stage)`, when given, is called as
     each stage ends (eager timing; nothing inside may read the clock when it is compiled)."""
     c = m.config

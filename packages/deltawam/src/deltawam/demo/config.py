@@ -35,7 +35,9 @@ def demo_model(resolution: int = 96, backbone: BackboneConfig | None = None) -> 
     predicted before the gripper reached the block or the pad, and averaged in they delay the close and the release
     (the vision-only DeltaWAM on 20 held-out layouts: 5/20 successes ensembled, 9/20 not; 2026-12-17). Eight sampled
     futures per query, the chunk their mean: DeltaWorld's uncertainty averaged over rather than one sample trusted
-    (run v4's checkpoints, 100 held-out episodes, seeds 7 and 8: 67 successes with one future, 72 with 4, 74 with 8)."""
+    (run v4's checkpoints, 100 held-out episodes, seeds 7 and 8: 67 successes with one future, 72 with 4, 74 with 8);
+    the policy without a future averages eight of the DiT's chunks too, so that the ablation differs only in what
+    conditions the DiT."""
     return WAMConfig(
         backbone=backbone or shipped_backbone(),
         tokenizer="",  # the demo sets its trained tokenizer here

@@ -48,7 +48,7 @@ class DeltaWAMConfig(PreTrainedConfig):
     chunk_size: int | None = None  # the action horizon H
     history: int | None = None  # executed actions in the memory
     n_action_steps: int | None = None  # actions executed per query (WAMConfig.execute)
-    futures: int | None = None  # futures sampled per query, the chunk their mean (WAMConfig.futures)
+    futures: int | None = None  # chunks sampled per query, the chunk their mean (WAMConfig.futures)
     flow_steps: int | None = None
     init_seed: int | None = None  # of the randomly initialised parts; None: drawn from torch's generator, then saved
     # select_action / predict_action_chunk: "fp32", or "bf16" (autocast over the fp32 weights training updates)
