@@ -58,7 +58,7 @@ class EvalConfig:
     conditioning: Conditioning | None = None  # ablation: what the Action DiT sees; None: the checkpoint's
     future_steps: int | None = None  # ablation: predicted future steps per view, 0..6; None: the checkpoint's
     execute: int | None = None  # actions executed per query (the query period), 1..horizon; None: the checkpoint's
-    futures: int | None = None  # futures sampled per query, the chunk their mean; None: the checkpoint's (1)
+    futures: int | None = None  # chunks sampled per query their mean acts; None: the checkpoint's
     flow_steps: int | None = None  # Euler steps per chunk; None: the checkpoint's
     ensemble: bool | None = None  # temporal ensembling of the chunks; None: the checkpoint's
     ensemble_decay: float | None = None  # its weight exp(-decay * age); None: the checkpoint's
