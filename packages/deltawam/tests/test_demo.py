@@ -167,8 +167,9 @@ def test_with_several_training_seeds_the_goals_read_their_mean():
     assert "the mean of 3 training seeds" in success["goal"]
     assert abs(gap["measured"] - (118 - 120) / 150) < 1e-12 and not gap["reached"]  # the ordering fails on the means
     assert "| DeltaWAM success rate | 78.7% |" in "\n".join(goal_lines(three, fresh=True))
-    assert "not reached" in verdict(policies, seed_table(runs, 3), object_state=False)
-    assert "78.7%" not in verdict(policies, {}, object_state=False)  # one seed: that seed's rate
+    page_line = verdict(policies, seed_table(runs, 3), success, object_state=False)
+    assert "not reached" in page_line and "(96%, 40%, 100%) = 79%, pooled 118/150" in page_line
+    assert "reached: 48/50 = 96%" in verdict(policies, {}, one["deltawam_success"], object_state=False)
     exact = {"deltawam": run(20), "deltawam-seed1": run(50), "deltawam-seed2": run(50)}  # a mean of exactly 80%
     assert goals(exact, seed_table(exact, 3), pred, {}, {"wall_s": 60.0}, True)["deltawam_success"]["reached"]
     # a stage finished before outcomes were recorded has none: the table shows what the others have

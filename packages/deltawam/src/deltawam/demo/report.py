@@ -194,12 +194,13 @@ def facts(policies: dict[str, dict], pred: dict, tokenizer_eval: dict) -> list[s
 PROBE_METRICS = ("block_error_cm", "pad_identity_accuracy", "pad_error_cm", "map_mae")
 
 
-def verdict(policies: dict[str, dict], seeds: dict, object_state: bool) -> str:
-    """The page's first line: DeltaWAM's success against the goal; with several training seeds, their mean."""
+def verdict(policies: dict[str, dict], seeds: dict, success_goal: dict, object_state: bool) -> str:
+    """The page's first line: `goals()`'s verdict on DeltaWAM's success, with the counts behind it (with several
+    training seeds, their mean and the pooled counts)."""
     ours = seeds.get("deltawam") or policies["deltawam"]
-    rate = ours["mean"] if "mean" in ours else ours["success_rate"]
+    rate = success_goal["measured"]
     lo, hi = wilson(ours["successes"], ours["episodes"])
-    reached = "reached" if rate >= GOAL - 1e-9 else "**not reached**"
+    reached = "reached" if success_goal["reached"] else "**not reached**"
     inputs = "images and the true object state" if object_state else "images alone"
     rates = ours.get("rates", [])
     measured = (f"the mean of {len(rates)} training seeds ({', '.join(f'{r:.0%}' for r in rates)}) = {rate:.0%}, "
@@ -321,7 +322,7 @@ def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: 
     if "policies' backbone" in probes:
         shutil.copyfile(paths.probe("backbone") / "probe.png", report / "probe.png")
     page = render_page(cfg, policies, sweep_results, results.get("sweep_trained_steps"), pred, stages, run, videos,
-                       probes, tokenizer_eval, seeds, robustness, rgb_head, goal_lines(table, fresh))  # fmt: skip
+                       probes, tokenizer_eval, seeds, robustness, rgb_head, table, fresh)  # fmt: skip
     atomic_write(report / "index.md", lambda p: Path(p).write_text(page))
     return report
 
@@ -440,10 +441,10 @@ def rgb_lines(cfg, pred: dict, head: dict | None) -> list[str]:  # head: the rgb
 
 
 def render_page(cfg, policies, sweep, trained, pred, stages, run, videos, probes, tokenizer_eval, seeds, robustness,
-                rgb_head, goals_table: list[str]) -> str:  # fmt: skip
+                rgb_head, goal_table: dict, fresh: bool) -> str:  # fmt: skip
     m = cfg.model
     lines = ["# DeltaWAM demo: the built-in pick-and-place task", "",
-             verdict(policies, seeds, cfg.object_state), "",
+             verdict(policies, seeds, goal_table["deltawam_success"], cfg.object_state), "",
              *(["Where not said otherwise, the figures below are each policy's first training seed's (seed 0); the "
                 "training seeds' table has every seed's.", ""] if seeds else []),
              "| policy | success | episodes | 95% interval | mean steps |", "|---|---|---|---|---|"]  # fmt: skip
@@ -452,8 +453,8 @@ def render_page(cfg, policies, sweep, trained, pred, stages, run, videos, probes
         steps = f"{r['mean_steps']:.0f}" if r.get("mean_steps") is not None else "-"
         lines.append(f"| {LABELS.get(name, name)} | {r['success_rate']:.0%} | {r['episodes']} | {lo:.0%}-{hi:.0%} "
                      f"| {steps} |")  # fmt: skip
-    lines += ["", "![success rates](success.png)", "", *goals_table, *outcome_lines(policies), *seed_lines(seeds),
-              *robustness_lines(cfg, policies, robustness)]  # fmt: skip
+    lines += ["", "![success rates](success.png)", "", *goal_lines(goal_table, fresh), *outcome_lines(policies),
+              *seed_lines(seeds), *robustness_lines(cfg, policies, robustness)]  # fmt: skip
     lines += ["## Reading the numbers", "", *facts(policies, pred, tokenizer_eval), ""]
     lines += [
         "## What ran",
