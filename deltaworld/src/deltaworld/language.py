@@ -79,16 +79,21 @@ class LanguageModulation(nn.Module):
         return out.view(-1, self.num_layers, NUM_MODULATIONS, self.hidden)
 
 
+# The tiny tokenizer's words, each one token as a real T5's common words are; the last sentences hold the built-in
+# task's (`deltawam_envs.pickplace`): a colour split into letters left the pad the instruction names to the DiT to
+# reassemble, and vision-only policies put the block on a wrong pad in up to a quarter of their episodes.
 TINY_CORPUS = (
     "pick up the red block and put it in the basket. open the top drawer of the cabinet. push the plate to the "
     "front of the stove. put the bowl on the plate. turn on the stove. close the microwave. the shapes move left, "
-    "right, up and down. a person walks a dog in the park. put both the soup and the sauce in the basket."
+    "right, up and down. a person walks a dog in the park. put both the soup and the sauce in the basket. "
+    "place the yellow block on the green square. put it on the blue pad. the red target."
 )
 
 
 def build_tiny_text_encoder(folder: str | Path, d_model: int = 32, seed: int = 0) -> Path:
-    """A random 1-layer T5 encoder and a BPE tokenizer trained here on a few sentences: a folder that
-    `TextEncoder` loads like a real one, with no download (for tests and offline demos)."""
+    """A random 1-layer T5 encoder and a BPE tokenizer trained here on a few sentences, every word of them merged
+    into one token: a folder that `TextEncoder` loads like a real one, with no download (for tests and offline
+    demos)."""
     from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
     from transformers import PreTrainedTokenizerFast
 
@@ -97,7 +102,7 @@ def build_tiny_text_encoder(folder: str | Path, d_model: int = 32, seed: int = 0
     tok.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=True)
     tok.decoder = decoders.ByteLevel()
     trainer = trainers.BpeTrainer(
-        vocab_size=300, special_tokens=["<pad>", "</s>", "<unk>"], initial_alphabet=pre_tokenizers.ByteLevel.alphabet()
+        vocab_size=1000, special_tokens=["<pad>", "</s>", "<unk>"], initial_alphabet=pre_tokenizers.ByteLevel.alphabet()
     )
     tok.train_from_iterator([TINY_CORPUS], trainer)
     fast = PreTrainedTokenizerFast(tokenizer_object=tok, pad_token="<pad>", eos_token="</s>", unk_token="<unk>")

@@ -179,6 +179,24 @@ def test_with_several_training_seeds_the_goals_read_their_mean():
                                            "| current DINO only | 0 | 0 |", ""]  # fmt: skip
 
 
+def test_the_demo_text_encoder_reads_the_target_colour_as_one_word():
+    """Every built-in instruction fits `max_length` whole, and the pad it names is one token, the instructions' only
+    difference: the DiT reads the colour from one position instead of reassembling it from letters."""
+    from deltawam.demo.config import demo_model
+    from deltawam.parts import build_text_encoder
+    from deltawam_envs.pickplace import PAD_COLORS, PHRASES
+
+    model = demo_model()
+    encoder = build_text_encoder(model.text, model.world_config.text_dim)
+    for phrase in PHRASES:
+        ids = [encoder.tokenizer(phrase.format(c)).input_ids for c in PAD_COLORS]
+        assert all(len(i) == len(ids[0]) <= model.text.max_length for i in ids)
+        differ = [k for k in range(len(ids[0])) if len({i[k] for i in ids}) > 1]
+        assert len(differ) == 1 and len({i[differ[0]] for i in ids}) == len(PAD_COLORS)
+        tokens, _ = encoder([phrase.format(c) for c in PAD_COLORS])
+        assert (tokens[0] - tokens[1]).abs().max() > 1e-3  # the encoder's output tells them apart too
+
+
 def test_success_counts_each_episode_once_and_errors_as_failures(tmp_path):
     from deltawam.demo.run import summary_success
 

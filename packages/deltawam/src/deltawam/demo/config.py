@@ -25,9 +25,9 @@ def shipped_backbone() -> BackboneConfig:
 def demo_model(resolution: int = 96, backbone: BackboneConfig | None = None) -> WAMConfig:
     """The demo's policy: the built-in task's pretrained DINOv3-architecture ViT (4 blocks, width 64; shipped, loaded
     as the released weights are), the tiny DeltaTok (trained by the demo), a tiny DeltaWorld (trained from scratch)
-    and a small Action DiT, both views at `resolution` px. The text encoder is the tiny random T5 with room for the
-    whole instruction: the built-in task's instructions take 19-32 tiny-BPE tokens and name the target colour near the
-    end, so a shorter limit would cut off the one word that says where the block goes. No executed-action history:
+    and a small Action DiT, both views at `resolution` px. The text encoder is the tiny random T5, whose vocabulary
+    holds the built-in task's words: an instruction is 8-12 tokens, the target colour one of them, near the end, so a
+    shorter limit would cut off the one word that says where the block goes. No executed-action history:
     with it, behaviour cloning from 100 demonstrations copies the last actions instead of reading the scene (measured on
     this task with the true object state as the DiT's memory: 8/20 successes with the history, 14/20 without, after
     2000 steps). A query every 4 steps, not 8: the grasp needs the closer loop (15/30 successes at 8, 20/30 at 4, on
@@ -44,7 +44,7 @@ def demo_model(resolution: int = 96, backbone: BackboneConfig | None = None) -> 
         tokenizer_config=DeltaTokConfig.tiny(),
         world="",
         world_config=DeltaWorldConfig.tiny(),
-        text=TextEncoderConfig(model=TINY_TEXT, max_length=32),
+        text=TextEncoderConfig(model=TINY_TEXT, max_length=16),
         resolution=resolution,
         history=0,
         execute=4,
