@@ -2,6 +2,8 @@
 generator of the gated AdaLN modulation of every predictor block, zero-initialised so that conditioning starts as a
 no-op."""
 
+import hashlib
+import inspect
 from pathlib import Path
 
 import torch
@@ -79,9 +81,9 @@ class LanguageModulation(nn.Module):
         return out.view(-1, self.num_layers, NUM_MODULATIONS, self.hidden)
 
 
-# The tiny tokenizer's words, each one token as a real T5's common words are; the last sentences hold the built-in
-# task's (`deltawam_envs.pickplace`): a colour split into letters left the pad the instruction names to the DiT to
-# reassemble, and vision-only policies put the block on a wrong pad in up to a quarter of their episodes.
+# The tiny tokenizer's words, each one token as a real T5's common words are; the last sentence holds the built-in
+# task's (`deltawam_envs.pickplace`): with its colours split into letters, the demo's policy without a forecast put
+# the block on a wrong pad in 8-9 of 50 episodes at its weak training seed, with them one token in none of 150.
 TINY_CORPUS = (
     "pick up the red block and put it in the basket. open the top drawer of the cabinet. push the plate to the "
     "front of the stove. put the bowl on the plate. turn on the stove. close the microwave. the shapes move left, "
@@ -116,3 +118,9 @@ def build_tiny_text_encoder(folder: str | Path, d_model: int = 32, seed: int = 0
     )  # fmt: skip
     T5EncoderModel(config).save_pretrained(folder)
     return folder
+
+
+def tiny_text_encoder_digest() -> str:
+    """8 hex digits of what `build_tiny_text_encoder` builds (its code and corpus): a cached build is current while
+    they are unchanged."""
+    return hashlib.sha256((inspect.getsource(build_tiny_text_encoder) + TINY_CORPUS).encode()).hexdigest()[:8]

@@ -3,7 +3,6 @@ tokenizer copy, the sources a trained DeltaWorld folder names, and the versions 
 
 import contextlib
 import dataclasses
-import hashlib
 import os
 import platform
 import shutil
@@ -15,7 +14,7 @@ from typing import Any
 import torch
 from deltawam_common.files import CONFIG_NAME, WEIGHTS_NAME, follow_umask, resolve_file
 from deltaworld.configuration_deltaworld import DeltaWorldConfig, TextEncoderConfig
-from deltaworld.language import TINY_CORPUS, TextEncoder, build_tiny_text_encoder
+from deltaworld.language import TextEncoder, build_tiny_text_encoder, tiny_text_encoder_digest
 from deltaworld.pipeline import read_pipeline
 
 from deltatok import BackboneConfig, DeltaTok, DeltaTokConfig
@@ -35,10 +34,9 @@ def versions() -> dict[str, str]:
 
 def tiny_text_folder(dim: int, seed: int = 0) -> Path:
     """The tiny random T5 (deltaworld's generator), built once under $DELTAWAM_CACHE (default ~/.cache/deltawam);
-    the folder names its corpus, so that a new vocabulary is never read from an old build."""
+    the folder names the generator's digest, so that a changed recipe is never read from an old build."""
     root = Path(os.environ.get("DELTAWAM_CACHE", Path.home() / ".cache" / "deltawam"))
-    corpus = hashlib.sha256(TINY_CORPUS.encode()).hexdigest()[:8]
-    folder = root / f"tiny-t5-d{dim}-s{seed}-{corpus}"
+    folder = root / f"tiny-t5-d{dim}-s{seed}-{tiny_text_encoder_digest()}"
     if not (folder / "config.json").is_file():
         root.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(dir=root, prefix=".tiny-t5."))
