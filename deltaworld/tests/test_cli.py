@@ -84,6 +84,29 @@ def test_eval_scores_and_draws_forecasts_as_rgb(world_dir, assets, tmp_path):
     assert saved["rgb"]["truth_via_head"] == rgb["truth_via_head"]
 
 
+def test_eval_tells_a_model_that_reads_the_instruction_from_one_that_ignores_it(assets, tmp_path):
+    from deltaworld.configs import ClipConfig, EvalConfig
+    from deltaworld.evaluate import evaluate
+
+    def score(model: DeltaWorld, name: str) -> dict:
+        model.save_pretrained(tmp_path / name)
+        text = TextEncoderConfig(model=assets["text"])
+        write_pipeline(tmp_path / name, assets["backbone"], assets["tokenizer"], text, 32)
+        data = ClipConfig(sources=[assets["lerobot"]], resolution=32, fixed_stride=2, augment=False, seed=1)
+        return evaluate(EvalConfig(data=data, world=str(tmp_path / name), context=2, horizon=3, samples=2,
+                                   num_clips=6, batch_size=6, out=str(tmp_path / name / "eval")))  # fmt: skip
+
+    reading = randomise(DeltaWorld(DeltaWorldConfig.tiny()))
+    read = score(reading, "reads")["mse"]
+    assert all(abs(w - m) > 1e-7 for w, m in zip(read["mean_of_k_other_instruction"], read["mean_of_k"], strict=True))
+    with torch.no_grad():  # the language layer back at its zero init: the same model, deaf to the instruction
+        reading.language.fc2.weight.zero_()
+        reading.language.fc2.bias.zero_()
+    deaf = score(reading, "deaf")
+    assert deaf["mse"]["mean_of_k_other_instruction"] == deaf["mse"]["mean_of_k"]
+    assert deaf["reads_instruction"] is False
+
+
 def test_predict_bad_input_says_what_to_change(world_dir, tmp_path, capsys):
     short = make_moving_shapes_video(tmp_path / "short.mp4", num_frames=5, height=32, width=32)
     broken = tmp_path / "broken.mp4"

@@ -32,9 +32,13 @@ def evaluate(config: EvalConfig) -> dict:
         times = batch["times"]
         c = config.context
         instructions = list(batch["instruction"]) if wm.text is not None else None
-        _, maps = wm.forecast(features[:, :c], times[:, :c], times[:, c:], config.samples, instructions)
+        noise = wm.world.sample_noise(len(features), config.horizon, config.samples, device=wm.device)
+        _, maps = wm.forecast(features[:, :c], times[:, :c], times[:, c:], config.samples, instructions, noise)
         other = wm.decode_truth(features, c, shift=1) if len(features) > 1 else None  # another clip's tokens
-        metrics.update(maps, features[:, c:], features[:, c - 1], wm.decode_truth(features, c), other)
+        wrong = None  # the same noise, another clip's instruction
+        if instructions is not None and (swapped := other_instructions(instructions)) is not None:
+            _, wrong = wm.forecast(features[:, :c], times[:, :c], times[:, c:], config.samples, swapped, noise)
+        metrics.update(maps, features[:, c:], features[:, c - 1], wm.decode_truth(features, c), other, wrong)
         if pictures is not None:
             pictures.update(maps, features[:, c:], batch["frames"], c)
     summary = metrics.summary() | {"skipped_unreadable": len(data.skipped), "world": config.world}
@@ -45,6 +49,16 @@ def evaluate(config: EvalConfig) -> dict:
     (out / "config.json").write_text(json.dumps(dataclasses.asdict(config), indent=2) + "\n")
     print(table(summary))
     return summary
+
+
+def other_instructions(instructions: list[str]) -> list[str] | None:
+    """Each clip's instruction replaced by the next different one in the batch (cyclically); None when the batch
+    holds one instruction only."""
+    if len(set(instructions)) < 2:
+        return None
+    n = len(instructions)
+    return [next(instructions[(i + j) % n] for j in range(1, n) if instructions[(i + j) % n] != own)
+            for i, own in enumerate(instructions)]  # fmt: skip
 
 
 class RGBPictures:

@@ -3,14 +3,17 @@ sample (lowest MSE at the last step, as the official evaluation picks it), of th
 repeating the last context frame. Optionally also of the ground-truth future tokens decoded the same way (the ceiling
 that the tokenizer sets for any token-space predictor), and of another clip's true tokens decoded from this clip's
 last frame: what the decoder alone gives from the last map, without knowing this clip's future (its regression to the
-mean). A forecast that beats the latter carries information about this clip's future."""
+mean). A forecast that beats the latter carries information about this clip's future. For a language-conditioned
+model, also the mean of K forecast under another clip's instruction (the same noise): a model that reads the
+instruction forecasts worse with the wrong one; one that ignores it, exactly as well."""
 
 import json
 from pathlib import Path
 
 import torch
 
-METHODS = ("copy_last", "best_of_k", "mean_of_k", "per_sample", "decoded_gt_tokens", "decoded_other_clip_tokens")
+METHODS = ("copy_last", "best_of_k", "mean_of_k", "per_sample", "decoded_gt_tokens", "decoded_other_clip_tokens",
+           "mean_of_k_other_instruction")  # fmt: skip
 
 
 def cosine(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -38,10 +41,11 @@ class ForecastMetrics:
         last_bvnd: torch.Tensor,
         oracle_blvnd: torch.Tensor | None = None,
         other_blvnd: torch.Tensor | None = None,
+        other_instruction_bklvnd: torch.Tensor | None = None,
     ) -> None:
         """Predicted maps (B, K, L, V, N, D) vs the truth (B, L, V, N, D); `last` is the last context map;
         `oracle` the ground-truth future tokens decoded recurrently from it; `other` another clip's true future
-        tokens decoded from it."""
+        tokens decoded from it; `other_instruction` the maps forecast under another clip's instruction."""
         b, k, length = pred_bklvnd.shape[:3]
         assert target_blvnd.shape == (b, *pred_bklvnd.shape[2:]), (
             f"target {tuple(target_blvnd.shape)} vs prediction {tuple(pred_bklvnd.shape)}"
@@ -64,6 +68,10 @@ class ForecastMetrics:
         if other_blvnd is not None:
             values["mse"]["decoded_other_clip_tokens"] = mse(other_blvnd, target)
             values["cosine"]["decoded_other_clip_tokens"] = cosine(other_blvnd, target)
+        if other_instruction_bklvnd is not None:
+            wrong = other_instruction_bklvnd.float().mean(dim=1)
+            values["mse"]["mean_of_k_other_instruction"] = mse(wrong, target)
+            values["cosine"]["mean_of_k_other_instruction"] = cosine(wrong, target)
         for metric, per_method in values.items():
             for method, v_blv in per_method.items():
                 s = v_blv.mean(-1).sum(0).cpu()  # (L,)
@@ -91,6 +99,9 @@ class ForecastMetrics:
                 "mse_best_of_k": all(a < c for a, c in zip(out["mse"]["best_of_k"], other, strict=True)),
                 "mse_mean_of_k": all(a < c for a, c in zip(out["mse"]["mean_of_k"], other, strict=True)),
             }
+        if "mean_of_k_other_instruction" in out["mse"]:
+            wrong = out["mse"]["mean_of_k_other_instruction"]
+            out["reads_instruction"] = all(a < w for a, w in zip(out["mse"]["mean_of_k"], wrong, strict=True))
         return out
 
 
@@ -156,11 +167,13 @@ def write_metrics(summary: dict, out_dir: str | Path, name: str = "metrics") -> 
     json_path.write_text(json.dumps(summary, indent=2) + "\n")
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
     styles = {"copy_last": "k--", "best_of_k": "C0-o", "mean_of_k": "C1-s", "per_sample": "C2:",
-              "decoded_gt_tokens": "C3-.", "decoded_other_clip_tokens": "C4:"}  # fmt: skip
+              "decoded_gt_tokens": "C3-.", "decoded_other_clip_tokens": "C4:",
+              "mean_of_k_other_instruction": "C5-x"}  # fmt: skip
     labels = {"copy_last": "copy last", "best_of_k": f"best of {summary['num_samples']}",
               "mean_of_k": f"mean of {summary['num_samples']}", "per_sample": "single sample (avg)",
               "decoded_gt_tokens": "true tokens, decoded (ceiling)",
-              "decoded_other_clip_tokens": "another clip's tokens, decoded"}  # fmt: skip
+              "decoded_other_clip_tokens": "another clip's tokens, decoded",
+              "mean_of_k_other_instruction": f"mean of {summary['num_samples']}, another instruction"}  # fmt: skip
     for ax, metric, ylabel in zip(
         axes, ("mse", "cosine"), ("feature MSE (lower is better)", "feature cosine"), strict=True
     ):

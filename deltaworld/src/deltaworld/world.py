@@ -75,14 +75,15 @@ class WorldModel:
         future_times_bl: torch.Tensor,
         num_samples: int,
         instructions: list[str] | None = None,
+        noise_blkh: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Sampled future tokens (B, K, L, V, D) and their decoded DINO maps (B, K, L, V, N, D) after context maps
-        (B, T, V, N, D) at times (B, T) in seconds."""
+        (B, T, V, N, D) at times (B, T) in seconds; the queries `noise_blkh`, or drawn here."""
         black = self.backbone.black(self.resolution, self.resolution)
         tokens = self.tokenizer.tokenize(features_btvnd, black)
         text = self.encode_text(instructions) if instructions is not None else None
         times, future_times = times_bt.to(self.device), future_times_bl.to(self.device)
-        future = rollout(self.world, tokens, times, future_times, num_samples, text)
+        future = rollout(self.world, tokens, times, future_times, num_samples, text, noise_blkh)
         return future, decode_rollout(self.tokenizer, future, features_btvnd[:, -1])
 
     @torch.no_grad()

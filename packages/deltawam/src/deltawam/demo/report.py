@@ -148,7 +148,8 @@ def prediction_table(summary: dict) -> list[str]:
     names = {"copy_last": "copy last", "best_of_k": f"best of {summary['num_samples']}",
              "mean_of_k": f"mean of {summary['num_samples']}", "per_sample": "one sample",
              "decoded_gt_tokens": "true tokens, decoded",
-             "decoded_other_clip_tokens": "another clip's tokens, decoded"}  # fmt: skip
+             "decoded_other_clip_tokens": "another clip's tokens, decoded",
+             "mean_of_k_other_instruction": f"mean of {summary['num_samples']}, another instruction"}  # fmt: skip
     for metric in ("mse", "cosine"):
         for method, values in summary[metric].items():
             lines.append(f"| {metric} | {names.get(method, method)} | " + " | ".join(f"{v:.4f}" for v in values) + " |")
@@ -188,6 +189,11 @@ def facts(policies: dict[str, dict], pred: dict, tokenizer_eval: dict) -> list[s
         other = 1 - mse["decoded_other_clip_tokens"][-1] / mse["copy_last"][-1]
         line += f"; another clip's true tokens, decoded from this clip's last map, reach {other:+.1%}"
     out.append(line + ".")
+    if "mean_of_k_other_instruction" in mse:  # the same noise, another clip's instruction
+        cost = [w / m - 1 for w, m in zip(mse["mean_of_k_other_instruction"], mse["mean_of_k"], strict=True)]
+        out.append(f"- DeltaWorld given another clip's instruction: its mean of {pred['num_samples']} errs by "
+                   + ", ".join(f"+{h}: {c:+.2%}" for h, c in zip(pred["horizon"], cost, strict=True))
+                   + " (0: the forecast ignores the instruction).")  # fmt: skip
     return out
 
 
