@@ -63,6 +63,8 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
         assert r["success_rate"] == r["successes"] / r["episodes"]
         assert sum(r["outcomes"].values()) == r["episodes"] and r["outcomes"].get("success", 0) == r["successes"]
     assert len(results["prediction"]["mse"]["copy_last"]) == cfg.model.max_future_steps
+    trained = json.loads((tmp_path / "demo" / "policy" / "cycle-2" / "config.json").read_text())
+    assert trained["p_oracle"] == cfg.policy_p_oracle == 0.0  # the DiT trains on random branches, as it acts
     videos = {p.name for p in (report / "videos").glob("*.mp4")}
     assert {"expert-0.mp4", "deltawam-0.mp4", "current-dino-0.mp4"} <= videos
     page = (report / "index.md").read_text()

@@ -122,6 +122,11 @@ class DemoConfig:
     held-out action error 0.094 -> 0.053)"""
     policy_rollouts: int = 2
     """DeltaWorld branches per training sample (the paper: 8; with 4, the rollout took a fifth of a demo step)"""
+    policy_p_oracle: float = 0.0
+    """how often the DiT trains on DeltaWorld's best branch rather than a random one (`PolicyStageConfig.p_oracle`;
+    the paper: a "reasonable" share). At 0 it always trains on a random branch, as it acts: measured on run v6's prefix,
+    three seeds each, DeltaWAM 130/150 at 0 against 111/150 at 0.5, wrong pads 8 against 17 (docs/experiments/,
+    2026-12-18)"""
     trials: int = 50
     """closed-loop episodes per policy"""
     seeds: int = 1

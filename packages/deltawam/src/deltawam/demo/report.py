@@ -487,8 +487,9 @@ def render_page(cfg, policies, sweep, trained, pred, stages, run, videos, probes
         f"- DeltaTok tiny ({cfg.tokenizer_steps} steps), DeltaWorld tiny from scratch ({cfg.world_steps} steps, "
         f"Best-of-{cfg.world_candidates}), Action DiT {m.dit_depth} x {m.dit_width} ({cfg.policy_cycles} x "
         f"{cfg.policy_steps} steps, a warm restart between cycles, batch {cfg.policy_batch}, {cfg.policy_rollouts} "
-        f"DeltaWorld branches per sample). The current-DINO-only policy has "
-        f"the same training and inference; it sees no predicted future. Executed-action history: "
+        f"DeltaWorld branches per sample, the best one with probability {cfg.policy_p_oracle:g}, else a random "
+        f"one). The current-DINO-only policy has the same training and inference; it sees no predicted future. "
+        f"Executed-action history: "
         f"{m.history or 'none'}.",
         f"- Closed loop: {cfg.trials} episodes per policy, at most {cfg.max_steps or 150} steps, {m.execute} actions "
         f"executed per chunk of {m.horizon}, {m.flow_steps} Euler steps.",

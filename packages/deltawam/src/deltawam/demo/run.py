@@ -242,12 +242,13 @@ def policy_cycle(cfg: DemoConfig, paths: Paths, folder: Path, model, world: Path
         lr=cfg.policy_lr,
         cooldown_steps=round(cfg.policy_cooldown * cfg.policy_steps),
         num_rollouts=cfg.policy_rollouts,
+        p_oracle=cfg.policy_p_oracle,
         cache=str(paths.out / "cache" / "policy-frames"),
         **loop_fields(cfg, cfg.policy_steps, folder, max_warmup=200),
     )
     settings = {"steps": pc.steps, "batch": pc.batch_size, "lr": pc.lr, "cooldown": pc.cooldown_steps,
-                "rollouts": pc.num_rollouts, "model": trained_fields(model), "world": str(world),
-                "data": str(paths.data)}  # fmt: skip
+                "rollouts": pc.num_rollouts, "p_oracle": pc.p_oracle, "model": trained_fields(model),
+                "world": str(world), "data": str(paths.data)}  # fmt: skip
     name = eval_name(variant, replica)
     if init:  # a restart (the first cycle's settings are those of a one-cycle run: its folder stays valid)
         settings["init"], name = init, f"{name}, {folder.name}"
