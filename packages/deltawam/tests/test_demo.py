@@ -65,6 +65,9 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
     assert len(results["prediction"]["mse"]["copy_last"]) == cfg.model.max_future_steps
     trained = json.loads((tmp_path / "demo" / "policy" / "cycle-2" / "config.json").read_text())
     assert trained["p_oracle"] == cfg.policy_p_oracle == 0.0  # the DiT trains on random branches, as it acts
+    settings = {n: json.loads((tmp_path / "demo" / n / "stage.json").read_text())["settings"]
+                for n in ("policy", "policy-current-dino")}  # fmt: skip
+    assert settings["policy"]["p_oracle"] == 0.0 and "p_oracle" not in settings["policy-current-dino"]
     videos = {p.name for p in (report / "videos").glob("*.mp4")}
     assert {"expert-0.mp4", "deltawam-0.mp4", "current-dino-0.mp4"} <= videos
     page = (report / "index.md").read_text()

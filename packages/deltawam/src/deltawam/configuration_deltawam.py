@@ -152,6 +152,11 @@ class WAMConfig:
     def has_text(self) -> bool:
         return bool(self.text.model)
 
+    @property
+    def uses_future(self) -> bool:
+        """Whether the DiT's memory holds DeltaWorld's forecast."""
+        return self.conditioning != "current_dino" and self.future_steps > 0
+
     def context_times(self) -> list[float]:
         """Seconds of the context frames relative to now: -(context-1)*dt .. 0."""
         return [(i - self.context + 1) * self.dt for i in range(self.context)]

@@ -123,7 +123,7 @@ class DeltaWAM(nn.Module, TrainingObjective, Checkpoints):
 
     @property
     def uses_future(self) -> bool:
-        return self.config.conditioning != "current_dino" and self.config.future_steps > 0
+        return self.config.uses_future
 
     # -- normalisation -------------------------------------------------------------------------------------------------
     def normalize_state(self, state: torch.Tensor) -> torch.Tensor:

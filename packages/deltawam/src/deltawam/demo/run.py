@@ -247,8 +247,10 @@ def policy_cycle(cfg: DemoConfig, paths: Paths, folder: Path, model, world: Path
         **loop_fields(cfg, cfg.policy_steps, folder, max_warmup=200),
     )
     settings = {"steps": pc.steps, "batch": pc.batch_size, "lr": pc.lr, "cooldown": pc.cooldown_steps,
-                "rollouts": pc.num_rollouts, "p_oracle": pc.p_oracle, "model": trained_fields(model),
-                "world": str(world), "data": str(paths.data)}  # fmt: skip
+                "rollouts": pc.num_rollouts, "model": trained_fields(model), "world": str(world),
+                "data": str(paths.data)}  # fmt: skip
+    if model.uses_future:  # the branch choice only reaches a policy that sees the forecast
+        settings["p_oracle"] = pc.p_oracle
     name = eval_name(variant, replica)
     if init:  # a restart (the first cycle's settings are those of a one-cycle run: its folder stays valid)
         settings["init"], name = init, f"{name}, {folder.name}"
