@@ -99,6 +99,14 @@ def test_cached_samples_equal_uncached(dataset, frozen, tmp_path):
                                    atol=1e-5, rtol=1e-5)  # fmt: skip
     # token 0 is g(frame - stride, frame) too: the token sample i - stride has at its second slot
     torch.testing.assert_close(cached[17]["tokens_tvd"][0], cached[15]["tokens_tvd"][1])
+    # held in memory (the cache fits the budget) or read from the files per sample: the same samples
+    held_cache = FrameCache(tmp_path / "cache", memory_bytes=2**30)
+    assert cache.held is None and held_cache.held == {}
+    held = PolicySamples(dataset, LAYOUT, cache=held_cache)
+    for i in range(len(held)):
+        for key, value in held[i].items():
+            assert value == cached[i][key] if key == "instruction" else torch.equal(value, cached[i][key]), (i, key)
+    assert sorted(held_cache.held) == [0, 1, 2]
     # float16 storage (the default) stays within half precision of the same maps
     half = build_cache(dataset, tmp_path / "half", backbone, tokenizer, LAYOUT, R, "tiny", "tiny")
     f16 = PolicySamples(dataset, LAYOUT, cache=half)[17]["features_vnd"]

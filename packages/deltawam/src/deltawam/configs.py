@@ -90,6 +90,7 @@ class PolicyStageConfig(LoopConfig):
     p_oracle: float = 0.5  # probability of conditioning on the oracle branch instead of a random one
     cache: str = ""  # frame-cache root (one folder per source): anchor maps and tokens computed once, no video
     cache_dtype: str = "float16"  # dtype of the cached DINO maps
+    cache_memory_gb: float = 4.0  # a source's frame cache is held in memory (per process) when it fits in this
     balance_sources: bool = True  # draw the source uniformly first (suite-balanced), then a frame within it
 
     @classmethod

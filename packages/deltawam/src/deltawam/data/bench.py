@@ -3,7 +3,7 @@
 Records `--episodes` built-in expert episodes (`data record`), writes them as a LIBERO-layout HDF5 and converts that
 back (`data convert-libero`, replay + re-render + encode), builds the frozen-output cache of the recorded dataset for
 the tiny WAMConfig (random weights; the paper's backbone costs far more per frame), then reads `--samples` training
-samples without and with the cache (random order)."""
+samples without the cache, with it read per sample from its files, and with it held in memory (random order)."""
 
 import json
 import tempfile
@@ -50,8 +50,10 @@ def bench(cfg: DataBenchConfig) -> dict:
         out["cache_build_frames_per_s"] = frames / (time.perf_counter() - tick)
         layout = SampleLayout.of(config)
         order = np.random.default_rng(0).permutation(frames)[: cfg.samples]
+        held = cache_for(model, tmp / "rec", tmp / "cache", memory_bytes=2**40)
         for name, samples in (("uncached", PolicySamples(tmp / "rec", layout, resolution=config.resolution)),
-                              ("cached", PolicySamples(tmp / "rec", layout, cache=cache))):  # fmt: skip
+                              ("cached", PolicySamples(tmp / "rec", layout, cache=cache)),
+                              ("cached_held", PolicySamples(tmp / "rec", layout, cache=held))):  # fmt: skip
             samples[int(order[0])]
             tick = time.perf_counter()
             for i in order:

@@ -23,7 +23,7 @@ from deltawam_common.files import atomic_write
 from deltaworld.cache import encode_sequence, fingerprint
 from deltaworld.configs import ClipConfig
 from safetensors import safe_open
-from safetensors.torch import save_file
+from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
 from deltawam.data.layout import SampleLayout
@@ -90,9 +90,11 @@ def encode_episode(frames_nv3hw: torch.Tensor, stride: int, backbone, tokenizer,
 
 
 class FrameCache:
-    """A built cache (see the module doc); `read(episode, position, frame_positions, n)` gives one sample's part."""
+    """A built cache (see the module doc); `read(episode, position, frame_positions, n)` gives one sample's part.
+    When its files add up to at most `memory_bytes`, each episode is read whole once and held: a training step reads
+    a batch of samples, and opening one file per sample cost the demo's policy a sixth of each step."""
 
-    def __init__(self, folder: str | Path):
+    def __init__(self, folder: str | Path, memory_bytes: int = 0):
         self.folder = Path(folder)
         if not (self.folder / INDEX).is_file():
             raise FileNotFoundError(f"{self.folder} is not a complete frame cache (no {INDEX}): build it first")
@@ -100,6 +102,8 @@ class FrameCache:
         self.fingerprint = index["fingerprint"]
         self.lengths = {int(e): int(n) for e, n in index["episodes"].items()}
         self.stride = int(self.fingerprint["stride"])
+        size = sum(self.path(e).stat().st_size for e in self.lengths)
+        self.held: dict[int, dict[str, torch.Tensor]] | None = {} if size <= memory_bytes else None
 
     def check(self, expected: dict) -> None:
         """Fail, saying what differs, unless this cache holds what `expected` (a fingerprint) describes. The
@@ -122,17 +126,26 @@ class FrameCache:
     def read(self, episode: int, position: int, frame_positions: np.ndarray, n: int) -> dict[str, torch.Tensor]:
         """Anchor maps (V, N, D) at `position`, tokens (T, V, D) at `frame_positions` (clamped), black token (V, D)."""
         rows = np.clip(frame_positions, 0, n - 1 + self.stride)
-        with safe_open(self.path(episode), framework="pt") as f:
-            features = f.get_slice("features")[position].float()
-            tokens = f.get_slice("tokens")
-            tokens = torch.stack([tokens[int(r)] for r in rows])
-            black = f.get_slice("black")[int(np.clip(frame_positions[0], 0, n - 1))]
+        first = int(np.clip(frame_positions[0], 0, n - 1))
+        if self.held is not None:
+            if episode not in self.held:
+                self.held[episode] = load_file(self.path(episode))
+            ep = self.held[episode]
+            # copies, never views of the held episode: a caller may change a sample in place
+            features = ep["features"][position].to(torch.float32, copy=True)
+            tokens, black = ep["tokens"][rows], ep["black"][first].clone()
+        else:
+            with safe_open(self.path(episode), framework="pt") as f:
+                features = f.get_slice("features")[position].float()
+                tokens = f.get_slice("tokens")
+                tokens = torch.stack([tokens[int(r)] for r in rows])
+                black = f.get_slice("black")[first]
         return {"features_vnd": features, "tokens_tvd": tokens, "black_token_vd": black}
 
 
 def build_cache(dataset: str | Path, folder: str | Path, backbone, tokenizer, layout: SampleLayout, resolution: int,
                 backbone_name: str, tokenizer_name: str, features_dtype: str = "float16",
-                video_backend: str | None = None) -> FrameCache:  # fmt: skip
+                video_backend: str | None = None, memory_bytes: int = 0) -> FrameCache:  # fmt: skip
     """Encode every episode of `dataset` once into `folder` (episodes already there are kept: a resumed build).
     Under torch.distributed, each rank encodes its share of the episodes and rank 0 writes the index."""
     if features_dtype not in DTYPES:
@@ -143,7 +156,7 @@ def build_cache(dataset: str | Path, folder: str | Path, backbone, tokenizer, la
     expected = expected_fingerprint(meta.root, layout, resolution, backbone, tokenizer, backbone_name, tokenizer_name)
     expected["features_dtype"] = features_dtype
     if (folder / INDEX).is_file():  # built: it must be this one
-        cache = FrameCache(folder)
+        cache = FrameCache(folder, memory_bytes)
         cache.check(expected)
         return cache
     if (folder / "fingerprint.json").is_file():  # a build in progress: it must be the same one
@@ -175,13 +188,14 @@ def build_cache(dataset: str | Path, folder: str | Path, backbone, tokenizer, la
         atomic_write(folder / INDEX, lambda p: Path(p).write_text(json.dumps(index, indent=1) + "\n"))
     if world > 1:
         torch.distributed.barrier()
-    return FrameCache(folder)
+    return FrameCache(folder, memory_bytes)
 
 
-def cache_for(model, dataset: str | Path, folder: str | Path, features_dtype: str = "float16") -> FrameCache:
+def cache_for(model, dataset: str | Path, folder: str | Path, features_dtype: str = "float16",
+              memory_bytes: int = 0) -> FrameCache:  # fmt: skip
     """The cache of `dataset` for a `DeltaWAM` (its backbone, tokenizer, cameras, resolution, stride): built or
     resumed if needed, refused if it was built for another model."""
     c = model.config
     return build_cache(dataset, folder, model.backbone, model.tokenizer, SampleLayout.of(c), c.resolution,
                        json.dumps(c.backbone.to_dict(), sort_keys=True), c.tokenizer or "random",
-                       features_dtype)  # fmt: skip
+                       features_dtype, memory_bytes=memory_bytes)  # fmt: skip

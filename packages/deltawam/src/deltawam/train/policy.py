@@ -75,7 +75,7 @@ def open_samples(config: "PolicyStageConfig", model: DeltaWAM, layout: SampleLay
         cache = None
         if config.cache:
             folder = Path(config.cache) / f"{i:02d}-{Path(source).name or 'source'}"
-            cache = cache_for(model, source, folder, config.cache_dtype)
+            cache = cache_for(model, source, folder, config.cache_dtype, round(config.cache_memory_gb * 2**30))
         out.append(PolicySamples(source, layout, resolution=model.config.resolution, cache=cache))
     check_dims(out, model.config)
     return out
