@@ -2,16 +2,17 @@
 
     [backbone (deltawam pretrain-backbone), with --pretrain-backbone; else the shipped one]  ->  its probe against
     random init (deltawam probe)  ->  record (deltawam data record)  ->  DeltaTok (deltatok train)
-    ->  DeltaWorld (deltawam train world)
+    ->  DeltaWorld (deltawam train world), beside them a DINO-to-RGB head (deltatok train-rgb)
     ->  policy, and the current-DINO-only policy (deltawam train policy)  ->  closed loop (deltawam eval; the expert
-    through deltawam_envs.evaluate)  ->  a DINO-to-RGB head (deltatok train-rgb)  ->  prediction quality against
-    copy-last, in features and as pictures (deltaworld eval)  ->  report
+    through deltawam_envs.evaluate)  ->  prediction quality against copy-last, in features and as pictures
+    (deltaworld eval)  ->  report
 
 Each stage writes its own folder under `out` and is skipped once finished (`stages.run_stage`); an interrupted stage
 resumes through its command's own resume (checkpoints, dataset journal, episode log). `--ablations` adds the paper's
 analysis (section 4): the decoded-future-DINO policy and the main policy at the future steps of `sweep`.
 """
 
+import contextlib
 import dataclasses
 import json
 import multiprocessing
@@ -258,6 +259,14 @@ def policy_cycle(cfg: DemoConfig, paths: Paths, folder: Path, model, world: Path
     return str(folder / "model")
 
 
+def spare_worker(cfg: DemoConfig):
+    """A pool of one spawned process of `threads` threads when `workers` >= 2, for a stage that runs beside this
+    process's; else a context of None (the stage runs here)."""
+    if cfg.workers < 2:
+        return contextlib.nullcontext()
+    return ProcessPoolExecutor(1, multiprocessing.get_context("spawn"), torch.set_num_threads, (max(1, cfg.threads),))
+
+
 def train_policies(cfg: DemoConfig, paths: Paths, model, world: Path, jobs: list[tuple[str, int]]) -> dict:
     """Every (variant, replica) policy stage; with `workers`, the unfinished ones side by side in spawned processes
     of `threads` threads each (finished ones are checked and skipped here)."""
@@ -418,10 +427,15 @@ def run_demo(cfg: DemoConfig) -> Path:
 
     record_stage(cfg, paths, heldout=False)
     record_stage(cfg, paths, heldout=True)
-    tokenizer = tokenizer_stage(cfg, paths)
-    tokenizer_eval = tokenizer_eval_stage(cfg, paths, tokenizer)["result"]
-    model = dataclasses.replace(cfg.model, tokenizer=str(tokenizer))
-    world = world_stage(cfg, paths, model)
+    # The RGB head needs only the frames and the backbone: with a second worker it trains beside DeltaTok and
+    # DeltaWorld, which each keep one core busy (run v5: 496 s of a 102-min run, on an otherwise idle core).
+    with spare_worker(cfg) as pool:
+        rgb_head = pool.submit(rgb_head_stage, cfg, paths) if pool else None
+        tokenizer = tokenizer_stage(cfg, paths)
+        tokenizer_eval = tokenizer_eval_stage(cfg, paths, tokenizer)["result"]
+        model = dataclasses.replace(cfg.model, tokenizer=str(tokenizer))
+        world = world_stage(cfg, paths, model)
+    rgb_head = rgb_head.result() if rgb_head else rgb_head_stage(cfg, paths)
     variants = ["deltawam", "current-dino"] + (["decoded-future-dino"] if cfg.ablations and cfg.decoded_future else [])
     jobs = [(v, r) for r in range(cfg.seeds) for v in variants]
     checkpoints = train_policies(cfg, paths, model, world, jobs)
@@ -446,7 +460,7 @@ def run_demo(cfg: DemoConfig) -> Path:
                 else policy_eval_stage(cfg, paths, name, policies["deltawam"], steps, cfg.sweep_trials)
             )
         results["sweep_trained_steps"] = trained
-    prediction = prediction_stage(cfg, paths, world, rgb_head_stage(cfg, paths))
+    prediction = prediction_stage(cfg, paths, world, rgb_head)
 
     cpu = [a - b for a, b in zip(os.times()[:4], cpu0[:4], strict=True)]
     run = {"wall_s": time.perf_counter() - start, "cpu_s": sum(cpu), "started_unix": started_unix,
