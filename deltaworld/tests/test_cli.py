@@ -99,6 +99,20 @@ def test_eval_tells_a_model_that_reads_the_instruction_from_one_that_ignores_it(
     reading = randomise(DeltaWorld(DeltaWorldConfig.tiny()))
     read = score(reading, "reads")["mse"]
     assert all(abs(w - m) > 1e-7 for w, m in zip(read["mean_of_k_other_instruction"], read["mean_of_k"], strict=True))
+    # the evaluation tokenizes each clip once and hands the tokens on: the same forecast and truth as from the maps
+    from deltaworld.data import ClipDataset
+    from deltaworld.world import WorldModel
+
+    wm = WorldModel.load(str(tmp_path / "reads"))
+    clips = ClipDataset(ClipConfig(sources=[assets["lerobot"]], num_frames=5, resolution=32, fixed_stride=2,
+                                   augment=False, seed=1), 3)  # fmt: skip
+    batch = torch.utils.data.default_collate([clips[i] for i in range(3)])
+    features, times, words = wm.features(batch["frames"]), batch["times"], list(batch["instruction"])
+    tokens, noise = wm.tokenize(features), wm.world.sample_noise(3, 3, 2)
+    given = wm.forecast(features[:, :2], times[:, :2], times[:, 2:], 2, words, noise, tokens[:, :2])
+    for a, b in zip(given, wm.forecast(features[:, :2], times[:, :2], times[:, 2:], 2, words, noise), strict=True):
+        torch.testing.assert_close(a, b)
+    torch.testing.assert_close(wm.decode_truth(features, 2, 1, tokens), wm.decode_truth(features, 2, 1))
     with torch.no_grad():  # the language layer back at its zero init: the same model, deaf to the instruction
         reading.language.fc2.weight.zero_()
         reading.language.fc2.bias.zero_()

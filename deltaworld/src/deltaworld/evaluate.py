@@ -33,12 +33,15 @@ def evaluate(config: EvalConfig) -> dict:
         c = config.context
         instructions = list(batch["instruction"]) if wm.text is not None else None
         noise = wm.world.sample_noise(len(features), config.horizon, config.samples, device=wm.device)
-        _, maps = wm.forecast(features[:, :c], times[:, :c], times[:, c:], config.samples, instructions, noise)
-        other = wm.decode_truth(features, c, shift=1) if len(features) > 1 else None  # another clip's tokens
+        tokens = wm.tokenize(features)  # once: the context's are the first of the clip's
+        clip = (features[:, :c], times[:, :c], times[:, c:], config.samples)
+        _, maps = wm.forecast(*clip, instructions, noise, tokens[:, :c])
+        truth = wm.decode_truth(features, c, tokens_btvd=tokens)
+        other = wm.decode_truth(features, c, 1, tokens) if len(features) > 1 else None  # another clip's tokens
         wrong = None  # the same noise, another clip's instruction
         if instructions is not None and (swapped := other_instructions(instructions)) is not None:
-            _, wrong = wm.forecast(features[:, :c], times[:, :c], times[:, c:], config.samples, swapped, noise)
-        metrics.update(maps, features[:, c:], features[:, c - 1], wm.decode_truth(features, c), other, wrong)
+            _, wrong = wm.forecast(*clip, swapped, noise, tokens[:, :c])
+        metrics.update(maps, features[:, c:], features[:, c - 1], truth, other, wrong)
         if pictures is not None:
             pictures.update(maps, features[:, c:], batch["frames"], c)
     summary = metrics.summary() | {"skipped_unreadable": len(data.skipped), "world": config.world}

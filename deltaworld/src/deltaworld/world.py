@@ -68,6 +68,11 @@ class WorldModel:
         return self.backbone(frames_btv3hw.to(self.device))
 
     @torch.no_grad()
+    def tokenize(self, features_btvnd: torch.Tensor) -> torch.Tensor:
+        """(B, T, V, D): token t = g(map t-1, map t), token 0 = g(black, map 0) (DeltaWorld's clip convention)."""
+        return self.tokenizer.tokenize(features_btvnd, self.backbone.black(self.resolution, self.resolution))
+
+    @torch.no_grad()
     def forecast(
         self,
         features_btvnd: torch.Tensor,
@@ -76,21 +81,23 @@ class WorldModel:
         num_samples: int,
         instructions: list[str] | None = None,
         noise_blkh: torch.Tensor | None = None,
+        tokens_btvd: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Sampled future tokens (B, K, L, V, D) and their decoded DINO maps (B, K, L, V, N, D) after context maps
-        (B, T, V, N, D) at times (B, T) in seconds; the queries `noise_blkh`, or drawn here."""
-        black = self.backbone.black(self.resolution, self.resolution)
-        tokens = self.tokenizer.tokenize(features_btvnd, black)
+        (B, T, V, N, D) at times (B, T) in seconds; the queries `noise_blkh`, or drawn here; the context's tokens
+        `tokens_btvd` (`tokenize`) where the caller has them."""
+        tokens = self.tokenize(features_btvnd) if tokens_btvd is None else tokens_btvd
         text = self.encode_text(instructions) if instructions is not None else None
         times, future_times = times_bt.to(self.device), future_times_bl.to(self.device)
         future = rollout(self.world, tokens, times, future_times, num_samples, text, noise_blkh)
         return future, decode_rollout(self.tokenizer, future, features_btvnd[:, -1])
 
     @torch.no_grad()
-    def decode_truth(self, features_btvnd: torch.Tensor, context: int, shift: int = 0) -> torch.Tensor:
+    def decode_truth(self, features_btvnd: torch.Tensor, context: int, shift: int = 0,
+                     tokens_btvd: torch.Tensor | None = None) -> torch.Tensor:  # fmt: skip
         """The true future tokens decoded recurrently from the last context map, (B, L, V, N, D): what a perfect
         token-space predictor would give through this tokenizer. `shift` > 0 decodes clip (b + shift) mod B's tokens
-        from clip b's map instead: what the decoder gives without knowing this clip's future."""
-        black = self.backbone.black(self.resolution, self.resolution)
-        tokens = self.tokenizer.tokenize(features_btvnd, black)[:, context:]
+        from clip b's map instead: what the decoder gives without knowing this clip's future. `tokens_btvd`: the
+        whole clip's tokens (`tokenize`) where the caller has them."""
+        tokens = (self.tokenize(features_btvnd) if tokens_btvd is None else tokens_btvd)[:, context:]
         return self.tokenizer.detokenize(tokens.roll(-shift, dims=0), features_btvnd[:, context - 1])
