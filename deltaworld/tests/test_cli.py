@@ -97,8 +97,10 @@ def test_eval_tells_a_model_that_reads_the_instruction_from_one_that_ignores_it(
                                    num_clips=6, batch_size=6, out=str(tmp_path / name / "eval")))  # fmt: skip
 
     reading = randomise(DeltaWorld(DeltaWorldConfig.tiny()))
-    read = score(reading, "reads")["mse"]
-    assert all(abs(w - m) > 1e-7 for w, m in zip(read["mean_of_k_other_instruction"], read["mean_of_k"], strict=True))
+    scores = score(reading, "reads")
+    for metric in ("mse", "token_mse"):  # in the maps, and in the tokens themselves
+        own, wrong = scores[metric]["mean_of_k"], scores[metric]["mean_of_k_other_instruction"]
+        assert all(abs(w - m) > 1e-7 for w, m in zip(wrong, own, strict=True)), metric
     # the evaluation tokenizes each clip once and hands the tokens on: the same forecast and truth as from the maps
     from deltaworld.data import ClipDataset
     from deltaworld.world import WorldModel
@@ -117,8 +119,9 @@ def test_eval_tells_a_model_that_reads_the_instruction_from_one_that_ignores_it(
         reading.language.fc2.weight.zero_()
         reading.language.fc2.bias.zero_()
     deaf = score(reading, "deaf")
-    assert deaf["mse"]["mean_of_k_other_instruction"] == deaf["mse"]["mean_of_k"]
-    assert deaf["reads_instruction"] is False
+    for metric in ("mse", "token_mse"):
+        assert deaf[metric]["mean_of_k_other_instruction"] == deaf[metric]["mean_of_k"]
+    assert deaf["reads_instruction"] is False and deaf["reads_instruction_in_tokens"] is False
 
 
 def test_predict_bad_input_says_what_to_change(world_dir, tmp_path, capsys):

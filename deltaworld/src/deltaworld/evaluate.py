@@ -35,13 +35,14 @@ def evaluate(config: EvalConfig) -> dict:
         noise = wm.world.sample_noise(len(features), config.horizon, config.samples, device=wm.device)
         tokens = wm.tokenize(features)  # once: the context's are the first of the clip's
         clip = (features[:, :c], times[:, :c], times[:, c:], config.samples)
-        _, maps = wm.forecast(*clip, instructions, noise, tokens[:, :c])
+        future, maps = wm.forecast(*clip, instructions, noise, tokens[:, :c])
         truth = wm.decode_truth(features, c, tokens_btvd=tokens)
         other = wm.decode_truth(features, c, 1, tokens) if len(features) > 1 else None  # another clip's tokens
-        wrong = None  # the same noise, another clip's instruction
+        wrong_future = wrong = None  # the same noise, another clip's instruction
         if instructions is not None and (swapped := other_instructions(instructions)) is not None:
-            _, wrong = wm.forecast(*clip, swapped, noise, tokens[:, :c])
+            wrong_future, wrong = wm.forecast(*clip, swapped, noise, tokens[:, :c])
         metrics.update(maps, features[:, c:], features[:, c - 1], truth, other, wrong)
+        metrics.update_tokens(future, tokens[:, c:], wrong_future)
         if pictures is not None:
             pictures.update(maps, features[:, c:], batch["frames"], c)
     summary = metrics.summary() | {"skipped_unreadable": len(data.skipped), "world": config.world}
@@ -102,7 +103,7 @@ def table(summary: dict) -> str:
     """Markdown: one row per method and metric, one column per horizon."""
     head = "| metric | method | " + " | ".join(f"h{h}" for h in summary["horizon"]) + " |"
     lines = [head, "|---" * (len(summary["horizon"]) + 2) + "|"]
-    for metric in ("mse", "cosine"):
-        for method, values in summary[metric].items():
+    for metric in ("mse", "cosine", "token_mse"):
+        for method, values in summary.get(metric, {}).items():
             lines.append(f"| {metric} | {method} | " + " | ".join(f"{v:.4f}" for v in values) + " |")
     return "\n".join(lines)

@@ -5,7 +5,9 @@ that the tokenizer sets for any token-space predictor), and of another clip's tr
 last frame: what the decoder alone gives from the last map, without knowing this clip's future (its regression to the
 mean). A forecast that beats the latter carries information about this clip's future. For a language-conditioned
 model, also the mean of K forecast under another clip's instruction (the same noise): a model that reads the
-instruction forecasts worse with the wrong one; one that ignores it, exactly as well."""
+instruction forecasts worse with the wrong one; one that ignores it, exactly as well. The same two also in token space
+(`update_tokens`, against the true future tokens): a decoder that barely uses its token (DeltaTok's other-pair
+control near 1) hides in the maps what the forecast tokens, which the policy reads, carry."""
 
 import json
 from pathlib import Path
@@ -30,7 +32,7 @@ class ForecastMetrics:
 
     def __init__(self):
         self.sums: dict[str, dict[str, torch.Tensor]] = {}
-        self.counts: dict[str, int] = {}  # clips per method (the optional ones may skip a batch)
+        self.counts: dict[tuple[str, str], int] = {}  # clips per (metric, method): the optional ones may skip one
         self.count = 0
         self.num_samples = 0
 
@@ -46,7 +48,7 @@ class ForecastMetrics:
         """Predicted maps (B, K, L, V, N, D) vs the truth (B, L, V, N, D); `last` is the last context map;
         `oracle` the ground-truth future tokens decoded recurrently from it; `other` another clip's true future
         tokens decoded from it; `other_instruction` the maps forecast under another clip's instruction."""
-        b, k, length = pred_bklvnd.shape[:3]
+        b, k = pred_bklvnd.shape[:2]
         assert target_blvnd.shape == (b, *pred_bklvnd.shape[2:]), (
             f"target {tuple(target_blvnd.shape)} vs prediction {tuple(pred_bklvnd.shape)}"
         )
@@ -72,15 +74,31 @@ class ForecastMetrics:
             wrong = other_instruction_bklvnd.float().mean(dim=1)
             values["mse"]["mean_of_k_other_instruction"] = mse(wrong, target)
             values["cosine"]["mean_of_k_other_instruction"] = cosine(wrong, target)
+        self._add(values)
+        self.count += b
+        self.num_samples = k
+
+    def update_tokens(self, pred_bklvd: torch.Tensor, target_blvd: torch.Tensor,
+                      other_instruction_bklvd: torch.Tensor | None = None) -> None:  # fmt: skip
+        """The forecast tokens (B, K, L, V, D), and those under another clip's instruction, against the true future
+        tokens (B, L, V, D): MSE of the mean of K, for the clips `update` scored."""
+        assert target_blvd.shape == (pred_bklvd.shape[0], *pred_bklvd.shape[2:]), (
+            f"target {tuple(target_blvd.shape)} vs prediction {tuple(pred_bklvd.shape)}"
+        )
+        values = {"mean_of_k": pred_bklvd}
+        if other_instruction_bklvd is not None:
+            values["mean_of_k_other_instruction"] = other_instruction_bklvd
+        target = target_blvd.float()
+        self._add({"token_mse": {m: (v.float().mean(1) - target).pow(2).mean(-1) for m, v in values.items()}})
+
+    def _add(self, values: dict[str, dict[str, torch.Tensor]]) -> None:
+        """Per metric and method, errors (B, L, V) averaged over views and summed over clips."""
         for metric, per_method in values.items():
             for method, v_blv in per_method.items():
                 s = v_blv.mean(-1).sum(0).cpu()  # (L,)
                 slot = self.sums.setdefault(metric, {})
-                slot[method] = slot.get(method, torch.zeros(length)) + s
-        for method in values["mse"]:
-            self.counts[method] = self.counts.get(method, 0) + b
-        self.count += b
-        self.num_samples = k
+                slot[method] = slot.get(method, torch.zeros(len(s))) + s
+                self.counts[metric, method] = self.counts.get((metric, method), 0) + v_blv.shape[0]
 
     def summary(self) -> dict:
         if not self.count:
@@ -88,7 +106,7 @@ class ForecastMetrics:
         length = len(next(iter(self.sums["mse"].values())))
         out: dict = {"horizon": list(range(1, length + 1)), "num_clips": self.count, "num_samples": self.num_samples}
         for metric, per_method in self.sums.items():
-            out[metric] = {m: (per_method[m] / self.counts[m]).tolist() for m in METHODS if m in per_method}
+            out[metric] = {m: (per_method[m] / self.counts[metric, m]).tolist() for m in METHODS if m in per_method}
         out["beats_copy_last"] = {
             "mse_best_of_k": all(a < c for a, c in zip(out["mse"]["best_of_k"], out["mse"]["copy_last"], strict=True)),
             "mse_mean_of_k": all(a < c for a, c in zip(out["mse"]["mean_of_k"], out["mse"]["copy_last"], strict=True)),
@@ -102,6 +120,9 @@ class ForecastMetrics:
         if "mean_of_k_other_instruction" in out["mse"]:
             wrong = out["mse"]["mean_of_k_other_instruction"]
             out["reads_instruction"] = all(a < w for a, w in zip(out["mse"]["mean_of_k"], wrong, strict=True))
+        if "mean_of_k_other_instruction" in out.get("token_mse", {}):
+            own, wrong = out["token_mse"]["mean_of_k"], out["token_mse"]["mean_of_k_other_instruction"]
+            out["reads_instruction_in_tokens"] = all(a < w for a, w in zip(own, wrong, strict=True))
         return out
 
 

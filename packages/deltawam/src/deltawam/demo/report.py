@@ -150,8 +150,8 @@ def prediction_table(summary: dict) -> list[str]:
              "decoded_gt_tokens": "true tokens, decoded",
              "decoded_other_clip_tokens": "another clip's tokens, decoded",
              "mean_of_k_other_instruction": f"mean of {summary['num_samples']}, another instruction"}  # fmt: skip
-    for metric in ("mse", "cosine"):
-        for method, values in summary[metric].items():
+    for metric in ("mse", "cosine", "token_mse"):
+        for method, values in summary.get(metric, {}).items():
             lines.append(f"| {metric} | {names.get(method, method)} | " + " | ".join(f"{v:.4f}" for v in values) + " |")
     return lines
 
@@ -194,6 +194,11 @@ def facts(policies: dict[str, dict], pred: dict, tokenizer_eval: dict) -> list[s
         out.append(f"- DeltaWorld given another clip's instruction: its mean of {pred['num_samples']} errs by "
                    + ", ".join(f"+{h}: {c:+.2%}" for h, c in zip(pred["horizon"], cost, strict=True))
                    + " (0: the forecast ignores the instruction).")  # fmt: skip
+    tokens = pred.get("token_mse", {})
+    if "mean_of_k_other_instruction" in tokens:  # what the policy reads, before the decoder
+        cost = [w / m - 1 for w, m in zip(tokens["mean_of_k_other_instruction"], tokens["mean_of_k"], strict=True)]
+        out.append("- The same, in token space (against the true future tokens, what the DiT reads): "
+                   + ", ".join(f"+{h}: {c:+.2%}" for h, c in zip(pred["horizon"], cost, strict=True)) + ".")  # fmt: skip
     return out
 
 
