@@ -197,8 +197,8 @@ def facts(policies: dict[str, dict], pred: dict, tokenizer_eval: dict) -> list[s
     tokens = pred.get("token_mse", {})
     if "mean_of_k_other_instruction" in tokens:  # what the policy reads, before the decoder
         cost = [w / m - 1 for w, m in zip(tokens["mean_of_k_other_instruction"], tokens["mean_of_k"], strict=True)]
-        out.append("- The same, in token space (against the true future tokens, what the DiT reads): "
-                   + ", ".join(f"+{h}: {c:+.2%}" for h, c in zip(pred["horizon"], cost, strict=True)) + ".")  # fmt: skip
+        per_horizon = ", ".join(f"+{h}: {c:+.2%}" for h, c in zip(pred["horizon"], cost, strict=True))
+        out.append(f"- The same, in token space (against the true future tokens, what the DiT reads): {per_horizon}.")
     return out
 
 
