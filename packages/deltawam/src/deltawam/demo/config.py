@@ -173,8 +173,8 @@ class DemoConfig:
 
     @classmethod
     def paper(cls) -> Self:
-        """The default demo (the README's first command): about 100 minutes on 2 CPU cores, three quarters
-        of them the policies' training."""
+        """The default demo (the README's first command): about 100 minutes on 2 CPU cores (run v7: 105), more
+        than half of them the two policies' training side by side."""
         return cls()
 
     @classmethod
