@@ -37,7 +37,7 @@ def evaluate(config: EvalConfig) -> dict:
         clip = (features[:, :c], times[:, :c], times[:, c:], config.samples)
         future, maps = wm.forecast(*clip, instructions, noise, tokens[:, :c])
         truth = wm.decode_truth(features, c, tokens_btvd=tokens)
-        other = wm.decode_truth(features, c, 1, tokens) if len(features) > 1 else None  # another clip's tokens
+        other = wm.decode_truth(features, c, shift=1, tokens_btvd=tokens) if len(features) > 1 else None
         wrong_future = wrong = None  # the same noise, another clip's instruction
         if instructions is not None and (swapped := other_instructions(instructions)) is not None:
             wrong_future, wrong = wm.forecast(*clip, swapped, noise, tokens[:, :c])

@@ -117,12 +117,11 @@ class ForecastMetrics:
                 "mse_best_of_k": all(a < c for a, c in zip(out["mse"]["best_of_k"], other, strict=True)),
                 "mse_mean_of_k": all(a < c for a, c in zip(out["mse"]["mean_of_k"], other, strict=True)),
             }
-        if "mean_of_k_other_instruction" in out["mse"]:
-            wrong = out["mse"]["mean_of_k_other_instruction"]
-            out["reads_instruction"] = all(a < w for a, w in zip(out["mse"]["mean_of_k"], wrong, strict=True))
-        if "mean_of_k_other_instruction" in out.get("token_mse", {}):
-            own, wrong = out["token_mse"]["mean_of_k"], out["token_mse"]["mean_of_k_other_instruction"]
-            out["reads_instruction_in_tokens"] = all(a < w for a, w in zip(own, wrong, strict=True))
+        for metric, key in (("mse", "reads_instruction"), ("token_mse", "reads_instruction_in_tokens")):
+            errors = out.get(metric, {})
+            if "mean_of_k_other_instruction" in errors:
+                wrong = errors["mean_of_k_other_instruction"]
+                out[key] = all(a < w for a, w in zip(errors["mean_of_k"], wrong, strict=True))
         return out
 
 

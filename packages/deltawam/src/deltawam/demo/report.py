@@ -189,16 +189,15 @@ def facts(policies: dict[str, dict], pred: dict, tokenizer_eval: dict) -> list[s
         other = 1 - mse["decoded_other_clip_tokens"][-1] / mse["copy_last"][-1]
         line += f"; another clip's true tokens, decoded from this clip's last map, reach {other:+.1%}"
     out.append(line + ".")
-    if "mean_of_k_other_instruction" in mse:  # the same noise, another clip's instruction
-        cost = [w / m - 1 for w, m in zip(mse["mean_of_k_other_instruction"], mse["mean_of_k"], strict=True)]
-        out.append(f"- DeltaWorld given another clip's instruction: its mean of {pred['num_samples']} errs by "
-                   + ", ".join(f"+{h}: {c:+.2%}" for h, c in zip(pred["horizon"], cost, strict=True))
-                   + " (0: the forecast ignores the instruction).")  # fmt: skip
-    tokens = pred.get("token_mse", {})
-    if "mean_of_k_other_instruction" in tokens:  # what the policy reads, before the decoder
-        cost = [w / m - 1 for w, m in zip(tokens["mean_of_k_other_instruction"], tokens["mean_of_k"], strict=True)]
-        per_horizon = ", ".join(f"+{h}: {c:+.2%}" for h, c in zip(pred["horizon"], cost, strict=True))
-        out.append(f"- The same, in token space (against the true future tokens, what the DiT reads): {per_horizon}.")
+    # the same noise, another clip's instruction: in the maps, and in the tokens the DiT reads (before the decoder)
+    for metric, space in (("mse", "feature"), ("token_mse", "token")):
+        errors = pred.get(metric, {})
+        if "mean_of_k_other_instruction" in errors:
+            cost = [w / m - 1 for w, m in zip(errors["mean_of_k_other_instruction"], errors["mean_of_k"], strict=True)]
+            out.append(f"- DeltaWorld given another clip's instruction: the {space} error of its mean of "
+                       f"{pred['num_samples']} changes by "
+                       + ", ".join(f"+{h}: {c:+.2%}" for h, c in zip(pred["horizon"], cost, strict=True))
+                       + " (0: the forecast ignores the instruction).")  # fmt: skip
     return out
 
 

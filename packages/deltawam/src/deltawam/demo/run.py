@@ -428,8 +428,10 @@ def run_demo(cfg: DemoConfig) -> Path:
     record_stage(cfg, paths, heldout=False)
     record_stage(cfg, paths, heldout=True)
     # The RGB head needs only the frames and the backbone: with a second worker it trains beside DeltaTok and
-    # DeltaWorld, which each keep one core busy (run v5: 496 s of a 102-min run, on an otherwise idle core).
-    with spare_worker(cfg) as pool:
+    # DeltaWorld, which each keep one core busy (run v5: 496 s of a 102-min run, on an otherwise idle core). A head
+    # already trained (or none) is left to the call below: a spawned process costs seconds of imports.
+    beside = cfg.rgb_head_steps > 0 and finished(paths.rgb_head) is None
+    with spare_worker(cfg) if beside else contextlib.nullcontext() as pool:
         rgb_head = pool.submit(rgb_head_stage, cfg, paths) if pool else None
         tokenizer = tokenizer_stage(cfg, paths)
         tokenizer_eval = tokenizer_eval_stage(cfg, paths, tokenizer)["result"]
