@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import shutil
 
 import pytest
 from deltawam.demo.config import DemoConfig
@@ -68,6 +69,7 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
     settings = {n: json.loads((tmp_path / "demo" / n / "stage.json").read_text())["settings"]
                 for n in ("policy", "policy-current-dino")}  # fmt: skip
     assert settings["policy"]["p_oracle"] == 0.0 and "p_oracle" not in settings["policy-current-dino"]
+    assert "world_trained" in settings["policy"] and "world_trained" not in settings["policy-current-dino"]
     videos = {p.name for p in (report / "videos").glob("*.mp4")}
     assert {"expert-0.mp4", "deltawam-0.mp4", "current-dino-0.mp4"} <= videos
     page = (report / "index.md").read_text()
@@ -154,6 +156,23 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
         demo(dataclasses.replace(cfg, model=acting))
     out = capsys.readouterr().out
     assert "policy (deltawam, cycle-2): done before" in out and ": running" not in out
+
+    # a stage redone upstream is never read through the stale work below it: the forecast-reading policy records
+    # when its world was trained, the world when its tokenizer was (the current-DINO policy reads neither)
+    def retrained(stage: str) -> str:
+        marker = tmp_path / "demo" / stage / MARKER
+        record = json.loads(marker.read_text())
+        marker.write_text(json.dumps(record | {"finished": "later"}))
+        return json.dumps(record)
+
+    before = retrained("world")
+    with pytest.raises(StageMismatch, match=r"'policy \(deltawam\)' stage with other settings \(world_trained\)"):
+        demo(cfg)
+    (tmp_path / "demo" / "world" / MARKER).write_text(before)
+    retrained("tokenizer")
+    shutil.rmtree(tmp_path / "demo" / "tokenizer-eval")  # its own check would refuse first
+    with pytest.raises(StageMismatch, match=r"'world' stage with other settings \(tokenizer_trained\)"):
+        demo(cfg)
 
 
 def test_with_several_training_seeds_the_goals_read_their_mean():

@@ -98,6 +98,11 @@ class DemoConfig:
     pair's token decoded as well as the pair's own), at 3000 it does (docs/experiments/, 2026-12-17)"""
     tokenizer_batch: int = 16
     tokenizer_lr: float = 1e-3
+    tokenizer_max_gap_s: float = 1.0
+    """the longest gap between a training pair's two frames (`PairConfig.gap_max_s`); the held-out pairs keep 1/3 s.
+    Pairs up to 1 s apart hold changes the decoder cannot guess from the previous frame, so the token learns to carry
+    them: on run v7's frames another pair's token costs 1.90 x the pair's own error, against 1.03 x at 1/3 s, and
+    2.62 x once no pairs start from black (3000 steps; docs/experiments/, 2026-12-22)"""
     world_steps: int = 300
     """DeltaWorld training steps (`deltawam train world`, from scratch)"""
     world_batch: int = 16

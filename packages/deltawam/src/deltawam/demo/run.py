@@ -111,10 +111,10 @@ def tokenizer_stage(cfg: DemoConfig, paths: Paths) -> Path:
     from deltatok.train import train as train_tokenizer
 
     m = cfg.model
+    pairs = PairConfig(source=str(paths.data), resolution=m.resolution, gap_max_s=cfg.tokenizer_max_gap_s,
+                       crop_scale=(0.8, 1.0), flip=False, seed=cfg.seed)  # fmt: skip
     tc = TrainConfig(
-        data=PairConfig(
-            source=str(paths.data), resolution=m.resolution, crop_scale=(0.8, 1.0), flip=False, seed=cfg.seed
-        ),  # fmt: skip
+        data=pairs,
         backbone=m.backbone,
         model=m.tokenizer_config,
         out=str(paths.tokenizer),
@@ -122,11 +122,12 @@ def tokenizer_stage(cfg: DemoConfig, paths: Paths) -> Path:
         batch_size=cfg.tokenizer_batch,
         lr=cfg.tokenizer_lr,
         grad_clip=1.0,
-        black_pair_prob=0.1,
+        black_pair_prob=0.0,  # nothing decodes from black here, and black pairs teach the token appearance, not change
         **loop_fields(cfg, cfg.tokenizer_steps, paths.tokenizer),
     )
     settings = {"steps": tc.steps, "batch": tc.batch_size, "lr": tc.lr, "backbone": dataclasses.asdict(m.backbone),
-                "tokenizer": m.tokenizer_config.to_dict(), "data": str(paths.data)}  # fmt: skip
+                "tokenizer": m.tokenizer_config.to_dict(), "max_gap_s": tc.data.gap_max_s,
+                "black_pairs": tc.black_pair_prob, "data": str(paths.data)}  # fmt: skip
     run_stage("tokenizer", paths.tokenizer, settings, lambda: str(train_tokenizer(tc)))
     return paths.tokenizer / "model"
 
@@ -205,7 +206,8 @@ def world_stage(cfg: DemoConfig, paths: Paths, model) -> Path:
         **loop_fields(cfg, cfg.world_steps, paths.world),
     )
     settings = {"steps": wc.steps, "batch": wc.batch_size, "lr": wc.lr, "candidates": wc.num_candidates,
-                "model": trained_fields(model), "data": str(paths.data)}  # fmt: skip
+                "model": trained_fields(model), "tokenizer_trained": finished(paths.tokenizer)["finished"],
+                "data": str(paths.data)}  # fmt: skip
     run_stage("world", paths.world, settings, lambda: str(train_world(wc)))
     return paths.world / "model"
 
@@ -250,8 +252,8 @@ def policy_cycle(cfg: DemoConfig, paths: Paths, folder: Path, model, world: Path
     settings = {"steps": pc.steps, "batch": pc.batch_size, "lr": pc.lr, "cooldown": pc.cooldown_steps,
                 "rollouts": pc.num_rollouts, "model": trained_fields(model), "world": str(world),
                 "data": str(paths.data)}  # fmt: skip
-    if model.uses_future:  # the branch choice only reaches a policy that sees the forecast
-        settings["p_oracle"] = pc.p_oracle
+    if model.uses_future:  # the branch choice and the world's weights only reach a policy that sees the forecast
+        settings |= {"p_oracle": pc.p_oracle, "world_trained": finished(world.parent)["finished"]}
     name = eval_name(variant, replica)
     if init:  # a restart (the first cycle's settings are those of a one-cycle run: its folder stays valid)
         settings["init"], name = init, f"{name}, {folder.name}"
