@@ -104,3 +104,31 @@ def test_decoded_rollout_and_metrics_against_copy_last(tmp_path):
     json_path, png_path = write_metrics(summary, tmp_path)
     assert json.loads(json_path.read_text())["horizon"] == [1, 2, 3]
     assert png_path.stat().st_size > 10_000
+
+
+def test_a_margin_inside_the_noise_beats_nothing():
+    """The beats/reads flags need the paired difference beyond two standard errors at every horizon; the
+    difference is taken over the clips both methods were scored on."""
+    g = torch.Generator().manual_seed(0)
+    n, n_feat = 64, (V, 4, 8)
+    target = torch.randn(n, L, *n_feat, generator=g)
+    last = torch.randn(n, *n_feat, generator=g)
+    # near a tie: the truth mirrored about another clip's last map, 2% closer, errs 4% less than copying it would
+    ties = (target + 0.98 * (target - last.roll(1, 0)[:, None]))[:, None]
+    close = target[:, None] + 0.1 * torch.randn(n, 1, L, *n_feat, generator=g)
+
+    def scored(pred_bklvnd: torch.Tensor) -> dict:
+        metrics = ForecastMetrics()
+        for i, clips in enumerate(torch.arange(n).chunk(2)):
+            other = target[clips] + 0.5 if i == 0 else None  # this control scored on the first batch only
+            metrics.update(pred_bklvnd[clips], target[clips], last[clips], other_blvnd=other)
+        return metrics.summary()
+
+    tie, good = scored(ties), scored(close)  # the tie: ahead at every horizon, at one inside its error bar
+    d = tie["differences"]["mse: copy_last - mean_of_k"]
+    assert all(m > 0 for m in d["mean"]) and any(m < 2 * s for m, s in zip(d["mean"], d["se"], strict=True))
+    assert not tie["beats_copy_last"]["mse_mean_of_k"] and good["beats_copy_last"]["mse_mean_of_k"]
+    # another clip's tokens, decoded: 0.5 off everywhere (0.25) against the forecast's 0.01, on the first 32 clips
+    d = good["differences"]["mse: decoded_other_clip_tokens - best_of_k"]
+    assert d["clips"] == n // 2 and good["beats_other_clip_tokens"]["mse_best_of_k"]
+    torch.testing.assert_close(torch.tensor(d["mean"]), torch.full((L,), 0.24), atol=2e-3, rtol=0)

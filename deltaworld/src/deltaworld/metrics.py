@@ -28,11 +28,26 @@ def mse(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
 
 class ForecastMetrics:
-    """Accumulates sums over clips; `summary()` gives per-horizon means (averaged over views)."""
+    """Keeps each clip's error per horizon (averaged over views). `summary()` gives the per-horizon means and, for
+    each control a forecast must beat, the paired difference over the clips both were scored on, with its standard
+    error (`differences`). A forecast beats a control when that difference exceeds `Z` standard errors at every
+    horizon: over a few hundred clips a bare `<` flips with the draw (run v7's `reads_instruction` held by 0.0002%).
+    Clips cut from the same episode are not independent, so the error bar is a lower bound."""
+
+    Z = 2.0
+
+    # {summary key: {flag: (metric, control, forecast)}}: the forecast must err less than the control
+    COMPARISONS = {
+        "beats_copy_last": {"mse_best_of_k": ("mse", "copy_last", "best_of_k"),
+                            "mse_mean_of_k": ("mse", "copy_last", "mean_of_k")},
+        "beats_other_clip_tokens": {"mse_best_of_k": ("mse", "decoded_other_clip_tokens", "best_of_k"),
+                                    "mse_mean_of_k": ("mse", "decoded_other_clip_tokens", "mean_of_k")},
+        "reads_instruction": {"": ("mse", "mean_of_k_other_instruction", "mean_of_k")},
+        "reads_instruction_in_tokens": {"": ("token_mse", "mean_of_k_other_instruction", "mean_of_k")},
+    }  # fmt: skip
 
     def __init__(self):
-        self.sums: dict[str, dict[str, torch.Tensor]] = {}
-        self.counts: dict[tuple[str, str], int] = {}  # clips per (metric, method): the optional ones may skip one
+        self.rows: dict[tuple[str, str], list[tuple[int, torch.Tensor]]] = {}  # (metric, method): [(clip, (B, L))]
         self.count = 0
         self.num_samples = 0
 
@@ -74,54 +89,67 @@ class ForecastMetrics:
             wrong = other_instruction_bklvnd.float().mean(dim=1)
             values["mse"]["mean_of_k_other_instruction"] = mse(wrong, target)
             values["cosine"]["mean_of_k_other_instruction"] = cosine(wrong, target)
-        self._add(values)
+        self._add(values, self.count)
         self.count += b
         self.num_samples = k
 
     def update_tokens(self, pred_bklvd: torch.Tensor, target_blvd: torch.Tensor,
                       other_instruction_bklvd: torch.Tensor | None = None) -> None:  # fmt: skip
         """The forecast tokens (B, K, L, V, D), and those under another clip's instruction, against the true future
-        tokens (B, L, V, D): MSE of the mean of K, for the clips `update` scored."""
-        assert target_blvd.shape == (pred_bklvd.shape[0], *pred_bklvd.shape[2:]), (
+        tokens (B, L, V, D): MSE of the mean of K, for the clips the last `update` scored."""
+        b = pred_bklvd.shape[0]
+        assert target_blvd.shape == (b, *pred_bklvd.shape[2:]), (
             f"target {tuple(target_blvd.shape)} vs prediction {tuple(pred_bklvd.shape)}"
         )
+        assert b <= self.count, "update_tokens scores the clips of the `update` before it"
         values = {"mean_of_k": pred_bklvd}
         if other_instruction_bklvd is not None:
             values["mean_of_k_other_instruction"] = other_instruction_bklvd
         target = target_blvd.float()
-        self._add({"token_mse": {m: (v.float().mean(1) - target).pow(2).mean(-1) for m, v in values.items()}})
+        self._add({"token_mse": {m: (v.float().mean(1) - target).pow(2).mean(-1) for m, v in values.items()}},
+                  self.count - b)  # fmt: skip
 
-    def _add(self, values: dict[str, dict[str, torch.Tensor]]) -> None:
-        """Per metric and method, errors (B, L, V) averaged over views and summed over clips."""
+    def _add(self, values: dict[str, dict[str, torch.Tensor]], first: int) -> None:
+        """Per metric and method, errors (B, L, V) of the clips `first`.. averaged over views."""
         for metric, per_method in values.items():
             for method, v_blv in per_method.items():
-                s = v_blv.mean(-1).sum(0).cpu()  # (L,)
-                slot = self.sums.setdefault(metric, {})
-                slot[method] = slot.get(method, torch.zeros(len(s))) + s
-                self.counts[metric, method] = self.counts.get((metric, method), 0) + v_blv.shape[0]
+                self.rows.setdefault((metric, method), []).append((first, v_blv.float().mean(-1).cpu()))
+
+    def errors(self, metric: str, method: str) -> torch.Tensor:
+        """(clips, L): each clip's error per horizon, NaN where the method was not scored (a control may skip a
+        batch, e.g. one holding a single instruction)."""
+        rows = self.rows[metric, method]
+        out = torch.full((self.count, rows[0][1].shape[-1]), float("nan"))
+        for first, v_bl in rows:
+            out[first : first + len(v_bl)] = v_bl
+        return out
+
+    def difference(self, metric: str, control: str, forecast: str) -> dict:
+        """Control's error minus the forecast's over the clips both were scored on: per horizon, its mean and
+        standard error (infinite from one clip)."""
+        d = self.errors(metric, control) - self.errors(metric, forecast)
+        d = d[~d.isnan().any(-1)]
+        se = d.std(0) / len(d) ** 0.5 if len(d) > 1 else torch.full(d.shape[-1:], float("inf"))
+        return {"mean": d.mean(0).tolist(), "se": se.tolist(), "clips": len(d)}
 
     def summary(self) -> dict:
         if not self.count:
             raise ValueError("no clips were evaluated")
-        length = len(next(iter(self.sums["mse"].values())))
+        length = self.errors("mse", "copy_last").shape[-1]
         out: dict = {"horizon": list(range(1, length + 1)), "num_clips": self.count, "num_samples": self.num_samples}
-        for metric, per_method in self.sums.items():
-            out[metric] = {m: (per_method[m] / self.counts[metric, m]).tolist() for m in METHODS if m in per_method}
-        out["beats_copy_last"] = {
-            "mse_best_of_k": all(a < c for a, c in zip(out["mse"]["best_of_k"], out["mse"]["copy_last"], strict=True)),
-            "mse_mean_of_k": all(a < c for a, c in zip(out["mse"]["mean_of_k"], out["mse"]["copy_last"], strict=True)),
-        }
-        if "decoded_other_clip_tokens" in out["mse"]:
-            other = out["mse"]["decoded_other_clip_tokens"]
-            out["beats_other_clip_tokens"] = {
-                "mse_best_of_k": all(a < c for a, c in zip(out["mse"]["best_of_k"], other, strict=True)),
-                "mse_mean_of_k": all(a < c for a, c in zip(out["mse"]["mean_of_k"], other, strict=True)),
-            }
-        for metric, key in (("mse", "reads_instruction"), ("token_mse", "reads_instruction_in_tokens")):
-            errors = out.get(metric, {})
-            if "mean_of_k_other_instruction" in errors:
-                wrong = errors["mean_of_k_other_instruction"]
-                out[key] = all(a < w for a, w in zip(errors["mean_of_k"], wrong, strict=True))
+        for metric in dict.fromkeys(m for m, _ in self.rows):
+            out[metric] = {m: self.errors(metric, m).nanmean(0).tolist() for m in METHODS if (metric, m) in self.rows}
+        out["differences"] = {}
+        for key, flags in self.COMPARISONS.items():
+            for flag, (metric, control, forecast) in flags.items():
+                if (metric, control) not in self.rows:
+                    continue
+                d = out["differences"][f"{metric}: {control} - {forecast}"] = self.difference(metric, control, forecast)
+                beats = all(m > self.Z * s for m, s in zip(d["mean"], d["se"], strict=True))
+                if flag:
+                    out.setdefault(key, {})[flag] = beats
+                else:
+                    out[key] = beats
         return out
 
 

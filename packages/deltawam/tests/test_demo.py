@@ -6,7 +6,7 @@ import shutil
 
 import pytest
 from deltawam.demo.config import DemoConfig
-from deltawam.demo.report import wilson
+from deltawam.demo.report import difference_interval, wilson
 from deltawam.demo.run import demo
 from deltawam.demo.stages import MARKER, StageMismatch, run_stage
 
@@ -38,6 +38,8 @@ def test_wilson_interval():
     lo, hi = wilson(40, 50)
     assert 0.66 < lo < 0.8 < hi < 0.9
     assert wilson(0, 10)[0] == 0.0 and wilson(10, 10)[1] == 1.0
+    # Newcombe (1998), table II, example (a), method 10: 56/70 - 48/80
+    assert difference_interval((56, 70), (48, 80)) == pytest.approx((0.0524, 0.3339), abs=1e-4)
 
 
 @pytest.mark.slow
@@ -182,7 +184,8 @@ def test_with_several_training_seeds_the_goals_read_their_mean():
     runs = {"deltawam": run(48), "deltawam-seed1": run(20), "deltawam-seed2": run(50),
             "current-dino": run(30), "current-dino-seed1": run(45), "current-dino-seed2": run(45)}  # fmt: skip
     policies = {k: v for k, v in runs.items() if "-seed" not in k}
-    pred = {"mse": {"mean_of_k": [0.5], "best_of_k": [0.4], "copy_last": [1.0]}}
+    pred = {"mse": {"mean_of_k": [0.5], "best_of_k": [0.4], "copy_last": [1.0]},
+            "beats_copy_last": {"mse_best_of_k": True, "mse_mean_of_k": True}}  # fmt: skip
     one = goals(policies, {}, pred, {}, {"wall_s": 60.0}, fresh=True)
     assert one["deltawam_success"]["reached"] and one["deltawam_minus_current_dino"]["reached"]  # seed 0: 96% vs 60%
     three = goals(policies, seed_table(runs, 3), pred, {}, {"wall_s": 60.0}, fresh=True)
@@ -190,6 +193,11 @@ def test_with_several_training_seeds_the_goals_read_their_mean():
     assert abs(success["measured"] - 118 / 150) < 1e-12 and not success["reached"]
     assert "the mean of 3 training seeds" in success["goal"]
     assert abs(gap["measured"] - (118 - 120) / 150) < 1e-12 and not gap["reached"]  # the ordering fails on the means
+    assert gap["interval95"] == difference_interval((118, 150), (120, 150))  # pooled: well inside the draw
+    assert "| DeltaWAM - current DINO only | -1.3% (95%: -10.5% to +7.8%) |" in "\n".join(goal_lines(three, True))
+    assert three["world_vs_copy_last"]["reached"]  # by two standard errors, as deltaworld's flags say
+    pred["beats_copy_last"]["mse_mean_of_k"] = False  # ahead of copy-last, but inside the noise at some horizon
+    assert not goals(policies, {}, pred, {}, {"wall_s": 60.0}, fresh=True)["world_vs_copy_last"]["reached"]
     assert "| DeltaWAM success rate | 78.7% |" in "\n".join(goal_lines(three, fresh=True))
     page_line = verdict(policies, seed_table(runs, 3), success, object_state=False)
     assert "not reached" in page_line and "(96%, 40%, 100%) = 79%, pooled 118/150" in page_line

@@ -33,6 +33,14 @@ def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
+def difference_interval(a: tuple[int, int], b: tuple[int, int], z: float = 1.96) -> tuple[float, float]:
+    """95% interval of rate a - rate b from two (successes, episodes), Newcombe's hybrid of their Wilson intervals:
+    whether an ordering of two success rates is more than the episodes' draw."""
+    (pa, (la, ua)), (pb, (lb, ub)) = ((k / n, wilson(k, n, z)) for k, n in (a, b))
+    d = pa - pb
+    return (d - math.hypot(pa - la, ub - pb), d + math.hypot(ua - pa, pb - lb))
+
+
 def read_jsonl(path: Path) -> list[dict]:
     if not path.is_file():
         return []
@@ -190,14 +198,17 @@ def facts(policies: dict[str, dict], pred: dict, tokenizer_eval: dict) -> list[s
         line += f"; another clip's true tokens, decoded from this clip's last map, reach {other:+.1%}"
     out.append(line + ".")
     # the same noise, another clip's instruction: in the maps, and in the tokens the DiT reads (before the decoder)
-    for metric, space in (("mse", "feature"), ("token_mse", "token")):
+    for metric, space, flag in (("mse", "feature", "reads_instruction"),
+                                ("token_mse", "token", "reads_instruction_in_tokens")):  # fmt: skip
         errors = pred.get(metric, {})
         if "mean_of_k_other_instruction" in errors:
             cost = [w / m - 1 for w, m in zip(errors["mean_of_k_other_instruction"], errors["mean_of_k"], strict=True)]
+            beyond = "beyond" if pred.get(flag) else "not beyond"
             out.append(f"- DeltaWorld given another clip's instruction: the {space} error of its mean of "
                        f"{pred['num_samples']} changes by "
                        + ", ".join(f"+{h}: {c:+.2%}" for h, c in zip(pred["horizon"], cost, strict=True))
-                       + " (0: the forecast ignores the instruction).")  # fmt: skip
+                       + f" (0: the forecast ignores the instruction; {beyond} two paired standard errors at every "
+                       "horizon).")  # fmt: skip
     return out
 
 
@@ -222,9 +233,11 @@ def verdict(policies: dict[str, dict], seeds: dict, success_goal: dict, object_s
 
 def goals(policies: dict, seeds: dict, pred: dict, tokenizer_eval: dict, run: dict, fresh: bool) -> dict[str, dict]:
     """Each of the demo's goals as this run measured it: {name: {"measured", "goal", "reached"}}. With several
-    training seeds (`--seeds`) the success goals read their mean: one seed's rate says little of the recipe. The
-    world model's margin is the smallest relative one over the horizons, mean and best of K; the wall time is a goal
-    only of an invocation that ran every stage (`fresh`)."""
+    training seeds (`--seeds`) the success goals read their mean: one seed's rate says little of the recipe; the
+    ordering also carries the 95% interval of the difference (pooled episodes). The world model's margin is the
+    smallest relative one over the horizons, mean and best of K, reached when the forecast beats the control by two
+    paired standard errors at every horizon (`deltaworld eval`'s flags); the wall time is a goal only of an
+    invocation that ran every stage (`fresh`)."""
 
     def goal(measured: float, text: str, reached: bool) -> dict:
         return {"measured": measured, "goal": text, "reached": bool(reached)}
@@ -232,23 +245,30 @@ def goals(policies: dict, seeds: dict, pred: dict, tokenizer_eval: dict, run: di
     def success(variant: str) -> float:
         return seeds[variant]["mean"] if variant in seeds else policies[variant]["success_rate"]
 
+    def counts(variant: str) -> tuple[int, int]:
+        pooled = seeds.get(variant, policies[variant])
+        return pooled["successes"], pooled["episodes"]
+
     over = f", the mean of {len(seeds['deltawam']['rates'])} training seeds" if "deltawam" in seeds else ""
     ours = success("deltawam")  # a mean of k / n: 0.8 may come out a rounding error below it
     out = {"deltawam_success": goal(ours, f">= {GOAL:.0%}{over}", ours >= GOAL - 1e-9)}
     if "current-dino" in policies:
         gap = ours - success("current-dino")
+        interval = difference_interval(counts("deltawam"), counts("current-dino"))
         out["deltawam_minus_current_dino"] = goal(gap, f">= 0 (the paper's ordering){over}", gap >= -1e-9)
+        out["deltawam_minus_current_dino"]["interval95"] = interval
     if tokenizer_eval:
         own, copy, other = (tokenizer_eval[k]["mse"] for k in ("deltatok", "copy_previous", "other_pair_token"))
         out["deltatok_vs_copy_previous"] = goal(own / copy, f"<= {TOKEN_VS_COPY:g}", own / copy <= TOKEN_VS_COPY)
         out["other_pair_token_vs_own"] = goal(other / own, f">= {OTHER_VS_OWN:g}", other / own >= OTHER_VS_OWN)
     mse = pred["mse"]
-    for control in ("copy_last", "decoded_other_clip_tokens"):
+    for control, flags in (("copy_last", "beats_copy_last"), ("decoded_other_clip_tokens", "beats_other_clip_tokens")):
         if control in mse:
             margin = min(
                 1 - f / c for k in ("mean_of_k", "best_of_k") for f, c in zip(mse[k], mse[control], strict=True)
             )
-            out[f"world_vs_{control}"] = goal(margin, "> 0 at every horizon", margin > 0)
+            out[f"world_vs_{control}"] = goal(margin, "> 0 at every horizon, by 2 paired standard errors",
+                                              all(pred[flags].values()))  # fmt: skip
     minutes = run["wall_s"] / 60
     out["wall_minutes"] = goal(minutes, f"<= {BUDGET_MIN:g}, one invocation that ran every stage",
                                fresh and minutes <= BUDGET_MIN)  # fmt: skip
@@ -273,7 +293,10 @@ def goal_lines(table: dict[str, dict], fresh: bool) -> list[str]:
         if name == "wall_minutes" and not fresh:
             verdict = "not measured: this invocation skipped or resumed stages"
         label, value = GOAL_ROWS[name]
-        lines.append(f"| {label} | {value.format(g['measured'])} | {g['goal']} | {verdict} |")
+        measured = value.format(g["measured"])
+        if "interval95" in g:
+            measured += " (95%: {:+.1%} to {:+.1%})".format(*g["interval95"])
+        lines.append(f"| {label} | {measured} | {g['goal']} | {verdict} |")
     return [*lines, ""]
 
 
