@@ -5,8 +5,10 @@ import json
 import pytest
 import torch
 from conftest import randomise
+from deltatok.configuration_deltatok import RGBHeadConfig
+from deltatok.modeling_rgb_head import RGBHead
 from deltaworld.configuration_deltaworld import DeltaWorldConfig
-from deltaworld.metrics import ForecastMetrics, write_metrics
+from deltaworld.metrics import ForecastMetrics, RGBMetrics, write_metrics
 from deltaworld.modeling_deltaworld import DeltaWorld
 from deltaworld.predictor import Predictor
 from deltaworld.rollout import decode_rollout, rollout
@@ -132,3 +134,34 @@ def test_a_margin_inside_the_noise_beats_nothing():
     d = good["differences"]["mse: decoded_other_clip_tokens - best_of_k"]
     assert d["clips"] == n // 2 and good["beats_other_clip_tokens"]["mse_best_of_k"]
     torch.testing.assert_close(torch.tensor(d["mean"]), torch.full((L,), 0.24), atol=2e-3, rtol=0)
+
+
+def test_pictures_beat_copy_last_by_more_psnr_beyond_the_noise():
+    """PSNR is higher for better: a forecast drawn as the truth is drawn beats copying the last frame (about 3 dB:
+    one draw of noise against two), not copying a last frame that is the scene itself, and one clip proves
+    nothing."""
+    g = torch.Generator().manual_seed(0)
+    head = RGBHead(RGBHeadConfig.tiny()).use_backbone_norm(torch.ones(64), torch.zeros(64)).eval()
+    n = 24
+    target = torch.randn(n, 1, 1, 16, 64, generator=g).expand(n, L, 1, 16, 64)  # a still scene, one view
+    with torch.no_grad():
+        drawn = head.decode(target)  # (n, L, 1, 3, 64, 64)
+
+    def noisy(pictures: torch.Tensor) -> torch.Tensor:
+        return (pictures.int() + torch.randint(-20, 21, pictures.shape, generator=g)).clamp(0, 255).to(torch.uint8)
+
+    frames = noisy(drawn[:, :1]).expand_as(drawn)  # what the camera saw, the same at every step
+
+    def scored(pred_bklvnd: torch.Tensor, last: torch.Tensor, clips: int = n) -> dict:
+        metrics = RGBMetrics(head)
+        metrics.update(pred_bklvnd[:clips], target[:clips], frames[:clips], last[:clips], (4, 4))
+        return metrics.summary()
+
+    good = torch.stack([target, torch.randn(n, L, 1, 16, 64, generator=g)], dim=1)  # the truth among 2 samples
+    summary = scored(good, last=noisy(drawn[:, 0]))
+    d = summary["differences"]["psnr: best_of_k - copy_last"]
+    assert summary["beats_copy_last"]["best_of_k"] and all(2 < m < 4 for m in d["mean"]), d
+    assert not scored(good, last=noisy(drawn[:, 0]), clips=1)["beats_copy_last"]["best_of_k"]
+    behind = scored(good, last=frames[:, 0])  # copying the still scene's own frame: exact
+    assert not behind["beats_copy_last"]["best_of_k"] and not behind["beats_copy_last"]["mean_of_k"]
+    assert all(m < 0 for m in behind["differences"]["psnr: best_of_k - copy_last"]["mean"])

@@ -27,16 +27,68 @@ def mse(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return (a.float() - b.float()).pow(2).mean(dim=(-2, -1))
 
 
-class ForecastMetrics:
-    """Keeps each clip's error per horizon (averaged over views). `summary()` gives the per-horizon means and, for
-    each control a forecast must beat, the paired difference over the clips both were scored on, with its standard
-    error (`differences`). A forecast beats a control when that difference exceeds `Z` standard errors at every
-    horizon: over a few hundred clips a bare `<` flips with the draw (run v7's `reads_instruction` held by 0.0002%).
-    Clips cut from the same episode are not independent, so the error bar is a lower bound."""
+class PerClipScores:
+    """Each clip's score per horizon (averaged over views), per metric and method, and the flags a forecast earns
+    against its controls: for each `COMPARISONS` entry the paired difference over the clips both methods were scored
+    on, with its standard error (`differences`); the flag holds when that difference exceeds `Z` standard errors at
+    every horizon: over a few hundred clips a bare `<` flips with the draw (run v7's `reads_instruction` held by
+    0.0002%). Clips cut from the same episode are not independent, so the error bar is a lower bound."""
 
     Z = 2.0
+    # {summary key: {flag: (metric, minuend, subtrahend)}}: the flag holds when minuend - subtrahend is beyond Z SE
+    COMPARISONS: dict[str, dict[str, tuple[str, str, str]]] = {}
 
-    # {summary key: {flag: (metric, control, forecast)}}: the forecast must err less than the control
+    def __init__(self):
+        self.rows: dict[tuple[str, str], list[tuple[int, torch.Tensor]]] = {}  # (metric, method): [(clip, (B, L))]
+        self.count = 0
+
+    def _add(self, values: dict[str, dict[str, torch.Tensor]], first: int) -> None:
+        """Per metric and method, scores (B, L, V) of the clips `first`.. averaged over views."""
+        for metric, per_method in values.items():
+            for method, v_blv in per_method.items():
+                self.rows.setdefault((metric, method), []).append((first, v_blv.float().mean(-1).cpu()))
+
+    def scores(self, metric: str, method: str) -> torch.Tensor:
+        """(clips, L): each clip's score per horizon, NaN where the method was not scored (a control may skip a
+        batch, e.g. one holding a single instruction)."""
+        rows = self.rows[metric, method]
+        out = torch.full((self.count, rows[0][1].shape[-1]), float("nan"))
+        for first, v_bl in rows:
+            out[first : first + len(v_bl)] = v_bl
+        return out
+
+    def difference(self, metric: str, minuend: str, subtrahend: str) -> dict:
+        """One method's score minus another's over the clips both were scored on: per horizon, its mean and
+        standard error (infinite from one clip)."""
+        d = self.scores(metric, minuend) - self.scores(metric, subtrahend)
+        d = d[~d.isnan().any(-1)]
+        se = d.std(0) / len(d) ** 0.5 if len(d) > 1 else torch.full(d.shape[-1:], float("inf"))
+        return {"mean": d.mean(0).tolist(), "se": se.tolist(), "clips": len(d)}
+
+    def means(self, metric: str, methods: tuple[str, ...]) -> dict[str, list[float]]:
+        return {m: self.scores(metric, m).nanmean(0).tolist() for m in methods if (metric, m) in self.rows}
+
+    def flags(self) -> dict:
+        """`differences` and each `COMPARISONS` flag whose methods were scored."""
+        out: dict = {"differences": {}}
+        for key, flags in self.COMPARISONS.items():
+            for flag, (metric, minuend, subtrahend) in flags.items():
+                if (metric, minuend) not in self.rows or (metric, subtrahend) not in self.rows:
+                    continue
+                d = out["differences"][f"{metric}: {minuend} - {subtrahend}"] = self.difference(metric, minuend,
+                                                                                                subtrahend)  # fmt: skip
+                beats = all(m > self.Z * s for m, s in zip(d["mean"], d["se"], strict=True))
+                if flag:
+                    out.setdefault(key, {})[flag] = beats
+                else:
+                    out[key] = beats
+        return out
+
+
+class ForecastMetrics(PerClipScores):
+    """Feature-space forecast quality per horizon (the module's docstring); `summary()` gives the per-horizon means
+    and the flags (`PerClipScores`): the forecast must err less than each control."""
+
     COMPARISONS = {
         "beats_copy_last": {"mse_best_of_k": ("mse", "copy_last", "best_of_k"),
                             "mse_mean_of_k": ("mse", "copy_last", "mean_of_k")},
@@ -47,8 +99,7 @@ class ForecastMetrics:
     }  # fmt: skip
 
     def __init__(self):
-        self.rows: dict[tuple[str, str], list[tuple[int, torch.Tensor]]] = {}  # (metric, method): [(clip, (B, L))]
-        self.count = 0
+        super().__init__()
         self.num_samples = 0
 
     def update(
@@ -109,63 +160,32 @@ class ForecastMetrics:
         self._add({"token_mse": {m: (v.float().mean(1) - target).pow(2).mean(-1) for m, v in values.items()}},
                   self.count - b)  # fmt: skip
 
-    def _add(self, values: dict[str, dict[str, torch.Tensor]], first: int) -> None:
-        """Per metric and method, errors (B, L, V) of the clips `first`.. averaged over views."""
-        for metric, per_method in values.items():
-            for method, v_blv in per_method.items():
-                self.rows.setdefault((metric, method), []).append((first, v_blv.float().mean(-1).cpu()))
-
-    def errors(self, metric: str, method: str) -> torch.Tensor:
-        """(clips, L): each clip's error per horizon, NaN where the method was not scored (a control may skip a
-        batch, e.g. one holding a single instruction)."""
-        rows = self.rows[metric, method]
-        out = torch.full((self.count, rows[0][1].shape[-1]), float("nan"))
-        for first, v_bl in rows:
-            out[first : first + len(v_bl)] = v_bl
-        return out
-
-    def difference(self, metric: str, control: str, forecast: str) -> dict:
-        """Control's error minus the forecast's over the clips both were scored on: per horizon, its mean and
-        standard error (infinite from one clip)."""
-        d = self.errors(metric, control) - self.errors(metric, forecast)
-        d = d[~d.isnan().any(-1)]
-        se = d.std(0) / len(d) ** 0.5 if len(d) > 1 else torch.full(d.shape[-1:], float("inf"))
-        return {"mean": d.mean(0).tolist(), "se": se.tolist(), "clips": len(d)}
-
     def summary(self) -> dict:
         if not self.count:
             raise ValueError("no clips were evaluated")
-        length = self.errors("mse", "copy_last").shape[-1]
+        length = self.scores("mse", "copy_last").shape[-1]
         out: dict = {"horizon": list(range(1, length + 1)), "num_clips": self.count, "num_samples": self.num_samples}
         for metric in dict.fromkeys(m for m, _ in self.rows):
-            out[metric] = {m: self.errors(metric, m).nanmean(0).tolist() for m in METHODS if (metric, m) in self.rows}
-        out["differences"] = {}
-        for key, flags in self.COMPARISONS.items():
-            for flag, (metric, control, forecast) in flags.items():
-                if (metric, control) not in self.rows:
-                    continue
-                d = out["differences"][f"{metric}: {control} - {forecast}"] = self.difference(metric, control, forecast)
-                beats = all(m > self.Z * s for m, s in zip(d["mean"], d["se"], strict=True))
-                if flag:
-                    out.setdefault(key, {})[flag] = beats
-                else:
-                    out[key] = beats
-        return out
+            out[metric] = self.means(metric, METHODS)
+        return out | self.flags()
 
 
 RGB_METHODS = ("copy_last", "best_of_k", "mean_of_k", "per_sample", "truth_via_head")
 
 
-class RGBMetrics:
+class RGBMetrics(PerClipScores):
     """Forecasts as pictures: each map drawn by a DINO-to-RGB head and scored by PSNR (dB, per-frame mean) against
     the true frame, per horizon. `best_of_k` is the sample `ForecastMetrics` picks (lowest feature MSE at the last
     step); `mean_of_k` draws the mean map; `truth_via_head` draws the true future's features: the head's own ceiling,
-    which no forecast drawn through it can pass."""
+    which no forecast drawn through it can pass. A forecast beats copy-last by more PSNR, beyond `Z` paired standard
+    errors at every horizon (never from one clip)."""
+
+    COMPARISONS = {"beats_copy_last": {"best_of_k": ("psnr", "best_of_k", "copy_last"),
+                                       "mean_of_k": ("psnr", "mean_of_k", "copy_last")}}  # fmt: skip
 
     def __init__(self, head):
+        super().__init__()
         self.head = head
-        self.sums: dict[str, torch.Tensor] = {}
-        self.count = 0
 
     @torch.no_grad()
     def update(self, pred_bklvnd, target_blvnd, frames_blv3hw, last_bv3hw, grid_hw) -> dict[str, torch.Tensor]:
@@ -187,19 +207,14 @@ class RGBMetrics:
             "per_sample": per_sample.mean(1),
             "truth_via_head": psnr(via_head, frames),
         }
-        for method, v_blv in values.items():
-            self.sums[method] = self.sums.get(method, 0) + v_blv.mean(-1).sum(0)
+        self._add({"psnr": values}, self.count)
         self.count += b
         return {"samples": samples, "truth_via_head": via_head, "best": best}
 
     def summary(self) -> dict:
         if not self.count:
             raise ValueError("no clips were evaluated")
-        out = {m: (self.sums[m] / self.count).tolist() for m in RGB_METHODS}
-        out["beats_copy_last"] = {
-            m: all(a > c for a, c in zip(out[m], out["copy_last"], strict=True)) for m in ("best_of_k", "mean_of_k")
-        }
-        return out
+        return self.means("psnr", RGB_METHODS) | self.flags()
 
 
 def write_metrics(summary: dict, out_dir: str | Path, name: str = "metrics") -> tuple[Path, Path]:
