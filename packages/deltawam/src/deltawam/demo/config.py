@@ -80,8 +80,11 @@ class DemoConfig:
     episodes are recorded without it"""
     turn: bool = False
     """the expert turns the gripper to the block's yaw (`deltawam data record --turn`)"""
-    heldout_episodes: int = 10
+    heldout_episodes: int = 40
     """expert episodes for the prediction metrics, seeds from `heldout_seed` on"""
+    prediction_clips: int = 256
+    """held-out clips DeltaWorld forecasts are scored on (`deltaworld eval`); its flags need the paired difference
+    beyond two standard errors at every horizon, which 32 clips of 10 episodes could not show for a 19% margin"""
     heldout_seed: int = 100_000
     object_state: bool = False
     """an ablation: the policy's state also holds the true object state (block pose and target pad, `deltawam_envs`'
@@ -190,6 +193,7 @@ class DemoConfig:
             model=dataclasses.replace(demo_model(32, BackboneConfig.tiny()), dit_width=32, dit_depth=1, dit_heads=2),
             episodes=3,
             heldout_episodes=2,
+            prediction_clips=4,
             tokenizer_steps=4,
             tokenizer_batch=4,
             world_steps=4,

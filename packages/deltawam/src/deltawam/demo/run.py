@@ -346,7 +346,7 @@ def prediction_stage(cfg: DemoConfig, paths: Paths, world: Path, rgb_head: Path 
         context=m.context,
         horizon=m.max_future_steps,
         samples=8,
-        num_clips=32 if cfg.trials >= 10 else 4,
+        num_clips=cfg.prediction_clips,
         batch_size=8,
         out=str(paths.prediction),
         rgb_head=str(rgb_head or ""),
