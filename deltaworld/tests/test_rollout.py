@@ -161,7 +161,9 @@ def test_pictures_beat_copy_last_by_more_psnr_beyond_the_noise():
     summary = scored(good, last=noisy(drawn[:, 0]))
     d = summary["differences"]["psnr: best_of_k - copy_last"]
     assert summary["beats_copy_last"]["best_of_k"] and all(2 < m < 4 for m in d["mean"]), d
-    assert not scored(good, last=noisy(drawn[:, 0]), clips=1)["beats_copy_last"]["best_of_k"]
+    one = scored(good, last=noisy(drawn[:, 0]), clips=1)
+    assert not one["beats_copy_last"]["best_of_k"] and one["differences"]["psnr: best_of_k - copy_last"]["se"] is None
+    json.loads(json.dumps(one), parse_constant=lambda c: pytest.fail(f"{c} is not JSON"))
     behind = scored(good, last=frames[:, 0])  # copying the still scene's own frame: exact
     assert not behind["beats_copy_last"]["best_of_k"] and not behind["beats_copy_last"]["mean_of_k"]
     assert all(m < 0 for m in behind["differences"]["psnr: best_of_k - copy_last"]["mean"])

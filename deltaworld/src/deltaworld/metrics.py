@@ -59,11 +59,11 @@ class PerClipScores:
 
     def difference(self, metric: str, minuend: str, subtrahend: str) -> dict:
         """One method's score minus another's over the clips both were scored on: per horizon, its mean and
-        standard error (infinite from one clip)."""
+        standard error (None from one clip, which can earn no flag; JSON has no infinity)."""
         d = self.scores(metric, minuend) - self.scores(metric, subtrahend)
         d = d[~d.isnan().any(-1)]
-        se = d.std(0) / len(d) ** 0.5 if len(d) > 1 else torch.full(d.shape[-1:], float("inf"))
-        return {"mean": d.mean(0).tolist(), "se": se.tolist(), "clips": len(d)}
+        se = (d.std(0) / len(d) ** 0.5).tolist() if len(d) > 1 else None
+        return {"mean": d.mean(0).tolist(), "se": se, "clips": len(d)}
 
     def means(self, metric: str, methods: tuple[str, ...]) -> dict[str, list[float]]:
         return {m: self.scores(metric, m).nanmean(0).tolist() for m in methods if (metric, m) in self.rows}
@@ -77,7 +77,7 @@ class PerClipScores:
                     continue
                 d = out["differences"][f"{metric}: {minuend} - {subtrahend}"] = self.difference(metric, minuend,
                                                                                                 subtrahend)  # fmt: skip
-                beats = all(m > self.Z * s for m, s in zip(d["mean"], d["se"], strict=True))
+                beats = d["se"] is not None and all(m > self.Z * s for m, s in zip(d["mean"], d["se"], strict=True))
                 if flag:
                     out.setdefault(key, {})[flag] = beats
                 else:
