@@ -106,6 +106,8 @@ class DemoConfig:
     Pairs up to 1 s apart hold changes the decoder cannot guess from the previous frame, so the token learns to carry
     them: on run v7's frames another pair's token costs 1.90 x the pair's own error, against 1.03 x at 1/3 s, and
     2.62 x once no pairs start from black (3000 steps; docs/experiments/, 2026-12-22)"""
+    tokenizer_eval_pairs: int = 256
+    """held-out pairs DeltaTok is scored on (`deltatok eval`) against copy-previous and another pair's token"""
     world_steps: int = 300
     """DeltaWorld training steps (`deltawam train world`, from scratch)"""
     world_batch: int = 16
@@ -116,6 +118,8 @@ class DemoConfig:
     """DINO-to-RGB head training steps (`deltatok train-rgb` on the recorded frames), to show DeltaWorld's forecasts
     as pictures; 0: no head, feature metrics only"""
     rgb_head_batch: int = 8
+    rgb_head_eval_frames: int = 64
+    """held-out frames the head's PSNR is measured on"""
     policy_steps: int = 6000
     """Action DiT training steps per policy and cycle (`deltawam train policy`, DeltaWorld frozen)"""
     policy_cycles: int = 2
@@ -181,8 +185,8 @@ class DemoConfig:
 
     @classmethod
     def paper(cls) -> Self:
-        """The default demo (the README's first command): about 100 minutes on 2 CPU cores (run v7: 105), more
-        than half of them the two policies' training side by side."""
+        """The default demo (the README's first command): about 80 minutes on 2 CPU cores (run v9: 81), half
+        of them the two policies' training side by side."""
         return cls()
 
     @classmethod
@@ -195,12 +199,14 @@ class DemoConfig:
             heldout_episodes=2,
             prediction_clips=4,
             tokenizer_steps=4,
+            tokenizer_eval_pairs=16,
             tokenizer_batch=4,
             world_steps=4,
             world_batch=2,
             world_candidates=2,
             rgb_head_steps=4,
             rgb_head_batch=2,
+            rgb_head_eval_frames=4,
             policy_steps=4,
             policy_batch=4,
             policy_rollouts=2,

@@ -138,7 +138,7 @@ def tokenizer_eval_stage(cfg: DemoConfig, paths: Paths, tokenizer: Path) -> dict
     from deltatok.evaluate import evaluate
 
     m = cfg.model
-    ec = EvalConfig(tokenizer=str(tokenizer), backbone=m.backbone, num_pairs=256 if cfg.trials >= 10 else 16,
+    ec = EvalConfig(tokenizer=str(tokenizer), backbone=m.backbone, num_pairs=cfg.tokenizer_eval_pairs,
                     data=PairConfig(source=str(paths.heldout), resolution=m.resolution, crop_scale=(1.0, 1.0),
                                     flip=False, seed=12345),
                     out=str(paths.out / "tokenizer-eval"), device=cfg.device)  # fmt: skip
@@ -165,7 +165,7 @@ def rgb_head_stage(cfg: DemoConfig, paths: Paths) -> Path | None:
         batch_size=cfg.rgb_head_batch,
         lr=1e-3,
         eval_source=str(paths.heldout),
-        eval_frames=64 if cfg.trials >= 10 else 4,
+        eval_frames=cfg.rgb_head_eval_frames,
         **loop_fields(cfg, cfg.rgb_head_steps, paths.rgb_head),
     )
     settings = {"steps": tc.steps, "batch": tc.batch_size, "lr": tc.lr, "head": tc.model.to_dict(),
