@@ -3,6 +3,7 @@
 import dataclasses
 import json
 import shutil
+from pathlib import Path
 
 import pytest
 from deltawam.demo.config import DemoConfig
@@ -20,6 +21,20 @@ def test_a_finished_stage_is_skipped_and_other_settings_are_refused(tmp_path):
     with pytest.raises(StageMismatch, match="steps"):
         run_stage("s", tmp_path / "s", {"steps": 4, "sizes": [1, 2]}, lambda: calls.append(3))
     assert calls == [1]
+
+
+def test_a_stage_made_from_a_stage_redone_since_is_refused(tmp_path):
+    up = tmp_path / "up"
+    with pytest.raises(RuntimeError, match="not a finished stage"):
+        run_stage("down", tmp_path / "down", {}, lambda: "x", [up])
+    run_stage("up", up, {}, lambda: "first")
+    made = run_stage("down", tmp_path / "down", {}, lambda: "x", [up])
+    assert made["upstream"] == {str(up): json.loads((up / MARKER).read_text())["finished"]}
+    assert run_stage("down", tmp_path / "down", {}, lambda: "y", [up])["skipped"]
+    record = json.loads((up / MARKER).read_text())
+    (up / MARKER).write_text(json.dumps(record | {"finished": "later"}))  # redone
+    with pytest.raises(StageMismatch, match=f"made from {up} as it was before"):
+        run_stage("down", tmp_path / "down", {}, lambda: "z", [up])
 
 
 def test_a_stage_that_fails_leaves_no_marker_and_runs_again(tmp_path):
@@ -68,10 +83,17 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
     assert len(results["prediction"]["mse"]["copy_last"]) == cfg.model.max_future_steps
     trained = json.loads((tmp_path / "demo" / "policy" / "cycle-2" / "config.json").read_text())
     assert trained["p_oracle"] == cfg.policy_p_oracle == 0.0  # the DiT trains on random branches, as it acts
-    settings = {n: json.loads((tmp_path / "demo" / n / "stage.json").read_text())["settings"]
-                for n in ("policy", "policy-current-dino")}  # fmt: skip
+    stages = {n: json.loads((tmp_path / "demo" / n / "stage.json").read_text())
+              for n in ("policy", "policy-current-dino", "policy/cycle-2", "prediction")}  # fmt: skip
+    settings = {n: s["settings"] for n, s in stages.items()}
     assert settings["policy"]["p_oracle"] == 0.0 and "p_oracle" not in settings["policy-current-dino"]
-    assert "world_trained" in settings["policy"] and "world_trained" not in settings["policy-current-dino"]
+    # each records the stages it reads as they finished: the forecast-reading policy its world, a restart its cycle
+    made_from = {n: {Path(f).relative_to(tmp_path / "demo").as_posix() for f in s["upstream"]}
+                 for n, s in stages.items()}  # fmt: skip
+    assert made_from == {"policy": {"data/train", "backbone", "world"},
+                         "policy-current-dino": {"data/train", "backbone"},
+                         "policy/cycle-2": {"data/train", "backbone", "world", "policy"},
+                         "prediction": {"world", "data/heldout", "rgb-head"}}  # fmt: skip
     videos = {p.name for p in (report / "videos").glob("*.mp4")}
     assert {"expert-0.mp4", "deltawam-0.mp4", "current-dino-0.mp4"} <= videos
     page = (report / "index.md").read_text()
@@ -160,7 +182,7 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
     assert "policy (deltawam, cycle-2): done before" in out and ": running" not in out
 
     # a stage redone upstream is never read through the stale work below it: the forecast-reading policy records
-    # when its world was trained, the world when its tokenizer was (the current-DINO policy reads neither)
+    # when its world finished, the world when its tokenizer did (the current-DINO policy reads neither)
     def retrained(stage: str) -> str:
         marker = tmp_path / "demo" / stage / MARKER
         record = json.loads(marker.read_text())
@@ -168,12 +190,12 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
         return json.dumps(record)
 
     before = retrained("world")
-    with pytest.raises(StageMismatch, match=r"'policy \(deltawam\)' stage with other settings \(world_trained\)"):
+    with pytest.raises(StageMismatch, match=r"'policy \(deltawam\)' stage made from \S+/world as it was before"):
         demo(cfg)
     (tmp_path / "demo" / "world" / MARKER).write_text(before)
     retrained("tokenizer")
     shutil.rmtree(tmp_path / "demo" / "tokenizer-eval")  # its own check would refuse first
-    with pytest.raises(StageMismatch, match=r"'world' stage with other settings \(tokenizer_trained\)"):
+    with pytest.raises(StageMismatch, match=r"'world' stage made from \S+/tokenizer as it was before"):
         demo(cfg)
 
 

@@ -71,6 +71,11 @@ def loop_fields(cfg: DemoConfig, steps: int, folder: Path, max_warmup: int = 50)
 
 
 # -- stages ------------------------------------------------------------------------------------------------------
+def backbone_made(cfg: DemoConfig, paths: Paths) -> list[Path]:
+    """The backbone stage, as an upstream of the stages that read its weights, when this run pretrains it."""
+    return [paths.backbone] if cfg.pretrain_backbone else []
+
+
 def backbone_stage(cfg: DemoConfig, paths: Paths) -> Path:
     """`deltawam pretrain-backbone` into the demo's folder; returns the DINOv3 folder it writes."""
     from deltawam.backbone import pretrain_backbone
@@ -89,7 +94,8 @@ def probe_stage(cfg: DemoConfig, paths: Paths, name: str, backbone) -> dict:
 
     pc = dataclasses.replace(cfg.probe_stage, backbone=backbone, resolution=cfg.model.resolution,
                              out=str(paths.probe(name)), device=cfg.device)  # fmt: skip
-    return run_stage(f"probe {name}", paths.probe(name), dataclasses.asdict(pc), lambda: probe(pc))
+    upstream = backbone_made(cfg, paths) if name == "backbone" else []  # random init reads the architecture only
+    return run_stage(f"probe {name}", paths.probe(name), dataclasses.asdict(pc), lambda: probe(pc), upstream)
 
 
 def record_stage(cfg: DemoConfig, paths: Paths, heldout: bool) -> dict:
@@ -128,7 +134,8 @@ def tokenizer_stage(cfg: DemoConfig, paths: Paths) -> Path:
     settings = {"steps": tc.steps, "batch": tc.batch_size, "lr": tc.lr, "backbone": dataclasses.asdict(m.backbone),
                 "tokenizer": m.tokenizer_config.to_dict(), "max_gap_s": tc.data.gap_max_s,
                 "black_pairs": tc.black_pair_prob, "data": str(paths.data)}  # fmt: skip
-    run_stage("tokenizer", paths.tokenizer, settings, lambda: str(train_tokenizer(tc)))
+    run_stage("tokenizer", paths.tokenizer, settings, lambda: str(train_tokenizer(tc)),
+              [paths.data, *backbone_made(cfg, paths)])  # fmt: skip
     return paths.tokenizer / "model"
 
 
@@ -142,8 +149,9 @@ def tokenizer_eval_stage(cfg: DemoConfig, paths: Paths, tokenizer: Path) -> dict
                     data=PairConfig(source=str(paths.heldout), resolution=m.resolution, crop_scale=(1.0, 1.0),
                                     flip=False, seed=12345),
                     out=str(paths.out / "tokenizer-eval"), device=cfg.device)  # fmt: skip
-    settings = {"tokenizer": str(tokenizer), "trained": finished(paths.tokenizer)["finished"], "pairs": ec.num_pairs}
-    return run_stage("tokenizer eval", paths.out / "tokenizer-eval", settings, lambda: evaluate(ec))
+    settings = {"tokenizer": str(tokenizer), "pairs": ec.num_pairs}
+    return run_stage("tokenizer eval", paths.out / "tokenizer-eval", settings, lambda: evaluate(ec),
+                     [paths.tokenizer, paths.heldout])  # fmt: skip
 
 
 def rgb_head_stage(cfg: DemoConfig, paths: Paths) -> Path | None:
@@ -175,7 +183,7 @@ def rgb_head_stage(cfg: DemoConfig, paths: Paths) -> Path | None:
         train_rgb(tc)
         return read_json(paths.rgb_head / "results.json")
 
-    run_stage("rgb head", paths.rgb_head, settings, work)
+    run_stage("rgb head", paths.rgb_head, settings, work, [paths.data, paths.heldout, *backbone_made(cfg, paths)])
     return paths.rgb_head / "model"
 
 
@@ -206,9 +214,8 @@ def world_stage(cfg: DemoConfig, paths: Paths, model) -> Path:
         **loop_fields(cfg, cfg.world_steps, paths.world),
     )
     settings = {"steps": wc.steps, "batch": wc.batch_size, "lr": wc.lr, "candidates": wc.num_candidates,
-                "model": trained_fields(model), "tokenizer_trained": finished(paths.tokenizer)["finished"],
-                "data": str(paths.data)}  # fmt: skip
-    run_stage("world", paths.world, settings, lambda: str(train_world(wc)))
+                "model": trained_fields(model), "data": str(paths.data)}  # fmt: skip
+    run_stage("world", paths.world, settings, lambda: str(train_world(wc)), [paths.data, paths.tokenizer])
     return paths.world / "model"
 
 
@@ -252,12 +259,15 @@ def policy_cycle(cfg: DemoConfig, paths: Paths, folder: Path, model, world: Path
     settings = {"steps": pc.steps, "batch": pc.batch_size, "lr": pc.lr, "cooldown": pc.cooldown_steps,
                 "rollouts": pc.num_rollouts, "model": trained_fields(model), "world": str(world),
                 "data": str(paths.data)}  # fmt: skip
+    upstream = [paths.data, *backbone_made(cfg, paths)]
     if model.uses_future:  # the branch choice and the world's weights only reach a policy that sees the forecast
-        settings |= {"p_oracle": pc.p_oracle, "world_trained": finished(world.parent)["finished"]}
+        settings["p_oracle"] = pc.p_oracle
+        upstream.append(world.parent)
     name = eval_name(variant, replica)
     if init:  # a restart (the first cycle's settings are those of a one-cycle run: its folder stays valid)
         settings["init"], name = init, f"{name}, {folder.name}"
-    run_stage(f"policy ({name})", folder, settings, lambda: str(train_policy(pc)))
+        upstream.append(Path(init).parent)
+    run_stage(f"policy ({name})", folder, settings, lambda: str(train_policy(pc)), upstream)
     return str(folder / "model")
 
 
@@ -317,11 +327,10 @@ def policy_eval_stage(cfg: DemoConfig, paths: Paths, name: str, checkpoint: Path
         evaluate(ec)
         return summary_success(folder)
 
-    settings = eval_settings(cfg, trials) | acting | {"checkpoint": str(checkpoint), "future_steps": future_steps,
-                                              "trained": finished(checkpoint.parent)["finished"]}  # fmt: skip
+    settings = eval_settings(cfg, trials) | acting | {"checkpoint": str(checkpoint), "future_steps": future_steps}
     if perturbation:
         settings |= {"perturbation": perturbation, "severity": cfg.severity}
-    return run_stage(f"eval {name}", folder, settings, work)
+    return run_stage(f"eval {name}", folder, settings, work, [checkpoint.parent])
 
 
 def prediction_stage(cfg: DemoConfig, paths: Paths, world: Path, rgb_head: Path | None) -> dict:
@@ -351,9 +360,9 @@ def prediction_stage(cfg: DemoConfig, paths: Paths, world: Path, rgb_head: Path 
         out=str(paths.prediction),
         rgb_head=str(rgb_head or ""),
     )
-    settings = {"world": str(world), "trained": finished(paths.world)["finished"], "clips": ec.num_clips,
-                "samples": ec.samples, "rgb_head": ec.rgb_head}  # fmt: skip
-    return run_stage("prediction", paths.prediction, settings, lambda: evaluate(ec))
+    settings = {"world": str(world), "clips": ec.num_clips, "samples": ec.samples, "rgb_head": ec.rgb_head}
+    upstream = [world.parent, paths.heldout] + ([rgb_head.parent] if rgb_head else [])
+    return run_stage("prediction", paths.prediction, settings, lambda: evaluate(ec), upstream)
 
 
 def summary_success(folder: Path) -> dict:

@@ -1,14 +1,15 @@
 """Resumable stages: each stage owns one output folder and is skipped when that folder holds a finished stage.
 
-A stage is finished when its folder holds `stage.json` (written atomically, last) with the stage's settings. A rerun
-with the same settings skips it; a folder finished with other settings is refused (it would mix two runs); a folder
-without `stage.json` is an interrupted stage, and its command resumes itself (training from its latest checkpoint,
-recording and evaluation after their last finished episode).
+A stage is finished when its folder holds `stage.json` (written atomically, last) with the stage's settings and the
+finish times of the stages it was made from. A rerun with the same settings skips it; a folder finished with other
+settings, or made from a stage redone since, is refused (it would mix two runs); a folder without `stage.json` is an
+interrupted stage, and its command resumes itself (training from its latest checkpoint, recording and evaluation after
+their last finished episode).
 """
 
 import json
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -31,11 +32,24 @@ def finished(folder: Path) -> dict | None:
     return json.loads(path.read_text()) if path.is_file() else None
 
 
-def run_stage(name: str, folder: Path, settings: dict, work: Callable[[], Any], log: Callable[[str], None] = print):
-    """Run `work()` unless `folder` holds this stage finished with the same `settings`; returns the stage record
-    ({"stage", "settings", "wall_s", "result", "skipped"})."""
+def finish_times(upstream: Sequence[Path]) -> dict[str, str]:
+    """{folder: when its stage finished} of the stages a stage reads; each must be finished."""
+    times = {}
+    for up in map(Path, upstream):
+        done = finished(up)
+        if done is None:
+            raise RuntimeError(f"{up} is not a finished stage: run it first")
+        times[str(up)] = done["finished"]
+    return times
+
+
+def run_stage(name: str, folder: Path, settings: dict, work: Callable[[], Any], upstream: Sequence[Path] = (),
+              log: Callable[[str], None] = print):  # fmt: skip
+    """Run `work()` unless `folder` holds this stage finished with the same `settings` from the same `upstream`
+    stages (the folders whose output it reads, as they finished); returns the stage record ({"stage", "settings",
+    "upstream", "wall_s", "result", "skipped"})."""
     folder = Path(folder)
-    settings = _plain(settings)
+    settings, made_from = _plain(settings), finish_times(upstream)
     done = finished(folder)
     if done is not None:
         if done.get("settings") != settings:
@@ -45,6 +59,12 @@ def run_stage(name: str, folder: Path, settings: dict, work: Callable[[], Any], 
                 f"{folder} holds a finished '{name}' stage with other settings ({', '.join(changed)}): "
                 f"use another --out, or delete {folder} to redo this stage"
             )
+        redone = [up for up, t in made_from.items() if done.get("upstream", {}).get(up) != t]
+        if redone:
+            raise StageMismatch(
+                f"{folder} holds a finished '{name}' stage made from {', '.join(redone)} as it was before being "
+                f"redone: delete {folder} to redo this stage from it, or use another --out"
+            )
         log(f"[demo] {name}: done before ({done['wall_s']:.0f} s), skipped")
         return {**done, "skipped": True}
     resumed = folder.exists() and any(folder.iterdir())
@@ -52,8 +72,8 @@ def run_stage(name: str, folder: Path, settings: dict, work: Callable[[], Any], 
     folder.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     result = work()
-    record = {"stage": name, "settings": settings, "wall_s": time.perf_counter() - start, "resumed": resumed,
-              "result": _plain(result), "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    record = {"stage": name, "settings": settings, "upstream": made_from, "wall_s": time.perf_counter() - start,
+              "resumed": resumed, "result": _plain(result), "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
               "finished_unix": time.time()}  # fmt: skip
     atomic_write(folder / MARKER, lambda p: Path(p).write_text(json.dumps(record, indent=2) + "\n"))
     log(f"[demo] {name}: finished in {record['wall_s']:.0f} s")
