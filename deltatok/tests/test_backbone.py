@@ -82,6 +82,11 @@ def test_offline_hub_id_explains_gating_and_local_folders():
     assert "gated" in message and "licence" in message and "local folder" in message
 
 
+def test_a_missing_local_folder_is_named_not_sent_to_the_hub(tmp_path):
+    with pytest.raises(FileNotFoundError, match=f"no DINOv3 folder at '{tmp_path}/dino'"):
+        DinoBackbone.from_config(BackboneConfig(model=str(tmp_path / "dino")))
+
+
 def test_local_folder(tmp_path, backbone):
     backbone.vit.save_pretrained(tmp_path / "dino")
     loaded = DinoBackbone.from_config(BackboneConfig(model=str(tmp_path / "dino")))

@@ -114,10 +114,19 @@ class DinoBackbone(nn.Module):
         return self._black[key]
 
 
+def require_folder(model: str) -> None:
+    """Refuse a `model` that names a local path (not a hub id, 'org/name') where no folder is."""
+    local = model.startswith(("/", ".", "~")) or model.count("/") > 1
+    if local and not Path(model).expanduser().is_dir():
+        raise FileNotFoundError(f"no DINOv3 folder at '{model}': pass a folder holding config.json and "
+                                "model.safetensors, or a hub id (org/name)")  # fmt: skip
+
+
 def load_vit(model: str) -> DINOv3ViTModel:
     """DINOv3 weights from a local folder, the local hub cache, or the hub; a clear error when none can be had."""
     from transformers import DINOv3ViTModel
 
+    require_folder(model)
     try:
         return DINOv3ViTModel.from_pretrained(model)
     except OSError as err:

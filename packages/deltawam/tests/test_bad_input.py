@@ -39,6 +39,9 @@ ROWS = [  # argv ({root} is the folder of bad inputs), exit code, what the line 
     ("data record --episodes 1 --out {root}/a-file", 1, "{root}/a-file"),
     ("data convert-libero --sources {root}/demo.hdf5 --out {root}/../libero-out", 1, "{root}/demo.hdf5: not an HDF5"),
     ("train policy --preset nonesuch", 2, "unknown preset 'nonesuch'"),
+    ("demo --episodes -5 --out {root}/../demo-out", 2, "--episodes must be >= 1, got -5"),
+    ("demo --model.tokenizer {root}/good --out {root}/../demo-out", 2, "leave --model.tokenizer"),
+    ("demo --model.backbone.model {root}/missing --out {root}/../demo-out", 1, "no DINOv3 folder at '{root}/missing'"),
 ]  # fmt: skip
 
 

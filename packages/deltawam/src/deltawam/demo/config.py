@@ -16,6 +16,11 @@ from deltawam.configuration_deltawam import TINY_TEXT, WAMConfig
 
 # The built-in task's pretrained backbone (`deltawam pretrain-backbone`; PROVENANCE.md beside it says how it was made).
 SHIPPED_BACKBONE = Path(__file__).parent / "assets" / "backbone"
+# DemoConfig's counts that must be at least 1 (rgb_head_steps may be 0: no head)
+COUNTS = ("episodes", "heldout_episodes", "prediction_clips", "tokenizer_steps", "tokenizer_batch",
+          "tokenizer_eval_pairs", "world_steps", "world_batch", "world_candidates", "rgb_head_batch",
+          "rgb_head_eval_frames", "policy_steps", "policy_cycles", "policy_batch", "policy_rollouts", "trials", "seeds",
+          "robustness_trials")  # fmt: skip
 
 
 def shipped_backbone() -> BackboneConfig:
@@ -174,10 +179,12 @@ class DemoConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if self.seeds < 1:
-            raise ValueError(f"seeds must be >= 1, got {self.seeds}")
-        if self.policy_cycles < 1:
-            raise ValueError(f"policy_cycles must be >= 1, got {self.policy_cycles}")
+        for name in COUNTS:
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+        if self.model.tokenizer or self.model.world:
+            raise ValueError("the demo trains its own tokenizer and world model: leave --model.tokenizer and "
+                             "--model.world empty")  # fmt: skip
         if not 0 <= self.policy_cooldown <= 1:
             raise ValueError(f"policy_cooldown is a share of policy_steps, in [0, 1]; got {self.policy_cooldown}")
         # The state's width is the simulator's, never a choice: the robot's 9 values, then the object state if asked.

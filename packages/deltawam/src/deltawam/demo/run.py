@@ -411,11 +411,12 @@ def demo(cfg: DemoConfig) -> Path:
 
 
 def run_demo(cfg: DemoConfig) -> Path:
+    from deltatok.backbone import require_folder
+
     from deltawam.demo.report import write_report
 
-    if cfg.model.tokenizer or cfg.model.world:
-        raise ValueError("the demo trains its own tokenizer and world model: leave --model.tokenizer and "
-                         "--model.world empty")  # fmt: skip
+    if not cfg.model.backbone.random_init:
+        require_folder(cfg.model.backbone.model)  # before any stage, not when the first one loads it
     paths = Paths(cfg.out)
     paths.out.mkdir(parents=True, exist_ok=True)
     (paths.out / "demo_config.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=2, default=str) + "\n")
