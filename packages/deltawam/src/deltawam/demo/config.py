@@ -113,8 +113,11 @@ class DemoConfig:
     2.62 x once no pairs start from black (3000 steps; docs/experiments/, 2026-12-22)"""
     tokenizer_eval_pairs: int = 256
     """held-out pairs DeltaTok is scored on (`deltatok eval`) against copy-previous and another pair's token"""
-    world_steps: int = 300
-    """DeltaWorld training steps (`deltawam train world`, from scratch)"""
+    world_steps: int = 1500
+    """DeltaWorld training steps (`deltawam train world`, from scratch). At 300 it ignored the instruction (another
+    clip's moved its forecast tokens 0.1% at +6), at 1500 it reads it (+19%) and its margin over copy-last grows at
+    every horizon (mean of 8, +2: 13.4 -> 25.6%); 3000 adds nothing (256 held-out clips; docs/experiments/,
+    2026-12-25). The world trains on cached tokens: 1500 steps cost about a minute more than 300"""
     world_batch: int = 16
     world_candidates: int = 16
     """Best-of-Many K"""
