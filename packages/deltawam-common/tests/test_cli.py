@@ -84,3 +84,29 @@ def test_checks_refuse_what_is_not_a_finite_positive_number():
         require_positive(Config(hz=-2.0), "hz", label=lambda f: f"safety: {f}")
     with pytest.raises(ValueError, match=r"--duration-s must be >= 0 \(0: forever\), got -1"):
         require_non_negative(Config(duration_s=-1), "duration_s", "forever")
+
+
+@pytest.mark.parametrize("argv, code, shown", [
+    (["data", "--help"], 0, "{data record, data bench}"),
+    (["data"], 0, "{data record, data bench}"),
+    (["data", "nonesuch"], 2, "{data record, data bench}"),
+    (["nonesuch"], 2, "{demo, data record, data bench}"),
+    (["--help"], 0, "{demo, data record, data bench}"),
+])  # fmt: skip
+def test_a_command_group_alone_shows_its_own_commands(capsys, argv, code, shown):
+    from dataclasses import dataclass
+
+    from deltawam_common.commands import parse_command
+
+    @dataclass
+    class Config:
+        steps: int = 1
+
+    commands = {name: (Config, print) for name in ("demo", "data record", "data bench")}
+    try:
+        exit_code = run_cli("prog", lambda args: parse_command("prog", commands, args), argv)
+    except SystemExit as done:  # help: printed, exit 0
+        exit_code = done.code
+    assert exit_code == code
+    printed = capsys.readouterr()
+    assert f"usage: prog {shown}" in (printed.out if code == 0 else printed.err)

@@ -21,6 +21,17 @@ def usage(prog: str, commands: Commands | Lazy) -> str:
     return f"usage: {prog} {{{', '.join(commands)}}} [--preset NAME] [--FIELD VALUE ...]   ({prog} COMMAND --help)"
 
 
+def no_command(prog: str, commands: Commands | Lazy, argv: list[str]):
+    """`argv` names no command: the usage of the commands its first word begins (a group, `train` or `data`), else
+    of all; printed when that is all it holds or asks for help (exit 0), else refused (exit 2)."""
+    group = {n: c for n, c in commands.items() if argv[:1] == n.split()[:1] and len(n.split()) > 1}
+    shown, rest = (group, argv[1:]) if group else (commands, argv)
+    if rest in ([], ["-h"], ["--help"]):
+        print(usage(prog, shown))
+        raise SystemExit(0)
+    raise UsageError(usage(prog, shown))
+
+
 def pop_preset(args: list[str]) -> tuple[str | None, list[str]]:
     for i, arg in enumerate(args):
         if arg == "--preset" and i + 1 < len(args):
@@ -37,10 +48,7 @@ def parse_command(prog: str, commands: Commands, argv: list[str]) -> tuple[Any, 
     words = {name: name.split() for name in commands}
     name = next((n for n in sorted(commands, key=len, reverse=True) if argv[: len(words[n])] == words[n]), None)
     if name is None:
-        if argv[:1] in ([], ["-h"], ["--help"]):
-            print(usage(prog, commands))
-            raise SystemExit(0)
-        raise UsageError(usage(prog, commands))
+        no_command(prog, commands, argv)
     config_class, run = commands[name]
     preset, rest = pop_preset(argv[len(words[name]) :])
     declared = getattr(config_class, "PRESETS", None)
@@ -77,10 +85,7 @@ def resolve(prog: str, commands: Lazy, argv: list[str]) -> Commands:
         if argv[: len(name.split())] == name.split():
             module, config, target = commands[name]
             return {name: (getattr(importlib.import_module(module), config), deferred(target))}
-    if argv[:1] in ([], ["-h"], ["--help"]):
-        print(usage(prog, commands))
-        raise SystemExit(0)
-    raise UsageError(usage(prog, commands))
+    no_command(prog, commands, argv)
 
 
 def deferred(target: str) -> Callable[[Any], Any]:
