@@ -61,9 +61,10 @@ def run_stage(name: str, folder: Path, settings: dict, work: Callable[[], Any], 
             )
         redone = [up for up, t in made_from.items() if done.get("upstream", {}).get(up) != t]
         if redone:
+            how = "as it was before being redone" if "upstream" in done else "by a version that did not record it"
             raise StageMismatch(
-                f"{folder} holds a finished '{name}' stage made from {', '.join(redone)} as it was before being "
-                f"redone: delete {folder} to redo this stage from it, or use another --out"
+                f"{folder} holds a finished '{name}' stage made from {', '.join(redone)} {how}: delete {folder} to "
+                f"redo this stage from it, or use another --out"
             )
         log(f"[demo] {name}: done before ({done['wall_s']:.0f} s), skipped")
         return {**done, "skipped": True}
