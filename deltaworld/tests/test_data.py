@@ -1,15 +1,16 @@
 """Clips from videos and LeRobot datasets, the token cache, and bad input."""
 
 import dataclasses
+from types import SimpleNamespace
 
 import pytest
 import torch
 from deltaworld.cache import CachedClipDataset, TokenCache, build_cache, fingerprint
-from deltaworld.configs import ClipConfig
+from deltaworld.configs import ClipConfig, PretrainConfig
 from deltaworld.data import ClipDataset, draw_clip, index_sources
 from deltaworld.pipeline import frozen_tokenizer
 from deltaworld.synthetic import TASKS
-from deltaworld.train import batch_tokens
+from deltaworld.train import batch_tokens, make_dataset
 
 from deltatok import DinoBackbone
 
@@ -47,6 +48,21 @@ def test_cached_batches_equal_on_the_fly_batches(assets, tmp_path, kind):
         cache.check(dataclasses.replace(config, resolution=64), expected | {"resolution": 64})
     with pytest.raises(ValueError, match="strides"):
         cache.check(dataclasses.replace(config, gap_s=(1 / 20, 1 / 2)), expected)
+
+
+def test_the_cache_knows_the_tokenizer_by_its_weights_not_its_folder(assets, tmp_path):
+    """A tokenizer retrained into the same folder never reads the old tokens; the same one from elsewhere does."""
+    data = ClipConfig(sources=[assets["videos"]], num_frames=4, resolution=32, augment=False)
+    c = dataclasses.replace(PretrainConfig.tiny(), data=data, backbone=assets["backbone"],
+                            tokenizer=assets["tokenizer"], cache=str(tmp_path / "cache"))  # fmt: skip
+    backbone, tokenizer = frozen(assets)
+    main = SimpleNamespace(is_main=True, world_size=1)
+    make_dataset(c, backbone, tokenizer, main, 2)
+    make_dataset(dataclasses.replace(c, tokenizer=str(tmp_path / "a-copy")), backbone, tokenizer, main, 2)
+    with torch.no_grad():
+        next(tokenizer.parameters()).add_(0.1)  # retrained, same folder
+    with pytest.raises(ValueError, match="does not match this run .*tokenizer"):
+        make_dataset(c, backbone, tokenizer, main, 2)
 
 
 def test_suite_balanced_sampling_across_sources(assets):

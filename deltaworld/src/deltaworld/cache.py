@@ -3,9 +3,11 @@
 For every sequence and view it stores `first[t]` = g(black, frame t) and, for every stride s a clip can use,
 `stride_s[t]` = g(frame t - s, frame t). Any clip (start a, gaps s_1..s_{T-1}) is then read, never encoded:
 tokens = first[a], stride_{s_1}[a + s_1], ... . Files are written atomically and `index.json` last, so an interrupted
-build resumes and a cache without its index is never read.
+build resumes and a cache without its index is never read. The backbone and the tokenizer are known by their weights
+(`weights_digest`), so a tokenizer retrained into the same folder never reads the tokens of the one before.
 """
 
+import hashlib
 import json
 from dataclasses import asdict
 from pathlib import Path
@@ -31,8 +33,31 @@ from deltaworld.data import (
 INDEX = "index.json"
 
 
+def weights_digest(module: torch.nn.Module) -> str:
+    """sha256 of a module's parameters and buffers (names, shapes, values): which weights produced the cache."""
+    h = hashlib.sha256()
+    for name, t in sorted(module.state_dict().items()):
+        h.update(f"{name}{tuple(t.shape)}{t.dtype}".encode())
+        h.update(t.detach().cpu().contiguous().view(torch.uint8).numpy().tobytes())
+    return h.hexdigest()[:20]
+
+
+def named(name: str, module: torch.nn.Module) -> str:
+    """A frozen part as a fingerprint knows it: "name@digest"."""
+    return f"{name}@{weights_digest(module)}"
+
+
+def same(key: str, cached, wanted) -> bool:
+    """Whether a fingerprint entry matches; the tokenizer's ("name@digest") by its digest alone, so the same
+    tokenizer found through another folder (a checkpoint's copy of it, a moved run) reads the cache it built."""
+    if key == "tokenizer" and isinstance(cached, str) and isinstance(wanted, str):
+        return cached.rsplit("@", 1)[-1] == wanted.rsplit("@", 1)[-1]
+    return cached == wanted
+
+
 def fingerprint(config: ClipConfig, views: list[str], tokenizer: str, backbone: str) -> dict:
-    """What the cached tokens depend on; a cache built with anything else is refused."""
+    """What the cached tokens depend on (the parts as `named` gives them); a cache built with anything else is
+    refused."""
     return {"sources": list(config.sources), "views": views, "resolution": config.resolution,
             "tokenizer": tokenizer, "backbone": backbone}  # fmt: skip
 
@@ -108,7 +133,7 @@ class TokenCache:
 
     def check(self, config: ClipConfig, expected: dict) -> None:
         """Fail, saying what differs, unless this cache holds the tokens `config` would compute."""
-        diff = {k: (self.fingerprint.get(k), v) for k, v in expected.items() if self.fingerprint.get(k) != v}
+        diff = {k: (self.fingerprint.get(k), v) for k, v in expected.items() if not same(k, self.fingerprint.get(k), v)}
         for i, seq in enumerate(self.sequences):
             missing = sorted(set(strides_of(config, seq.fps)) - set(self.strides[i]))
             if missing:

@@ -12,7 +12,7 @@ import torch.distributed as dist
 from deltawam_common.engine import TrainingRun, begin_run
 
 from deltaworld.bom import bom_loss
-from deltaworld.cache import CachedClipDataset, TokenCache, build_cache, fingerprint
+from deltaworld.cache import CachedClipDataset, TokenCache, build_cache, fingerprint, named
 from deltaworld.configs import TrainConfig
 from deltaworld.data import ClipDataset, index_sources
 from deltaworld.pipeline import (
@@ -32,9 +32,10 @@ def make_dataset(config: TrainConfig, backbone, tokenizer, procs, length: int):
         raise ValueError("a token cache holds un-augmented clips: set --data.no-augment with --cache")
     folder = Path(config.cache)
     sources, _, _ = index_sources(config.data)
-    expected = fingerprint(config.data, sources[0].views, config.tokenizer, config.backbone.model)
+    tokenizer_name, backbone_name = named(config.tokenizer, tokenizer), named(config.backbone.model, backbone)
+    expected = fingerprint(config.data, sources[0].views, tokenizer_name, backbone_name)
     if procs.is_main and not (folder / "index.json").is_file():
-        build_cache(config.data, folder, backbone, tokenizer, config.tokenizer, config.backbone.model)
+        build_cache(config.data, folder, backbone, tokenizer, tokenizer_name, backbone_name)
     if procs.world_size > 1:
         dist.barrier()
     cache = TokenCache(folder)

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from deltawam.demo.config import DemoConfig
 from deltawam.demo.report import difference_interval, wilson
-from deltawam.demo.run import demo
+from deltawam.demo.run import Paths, cache_of, demo
 from deltawam.demo.stages import MARKER, StageMismatch, run_stage
 
 
@@ -35,6 +35,17 @@ def test_a_stage_made_from_a_stage_redone_since_is_refused(tmp_path):
     (up / MARKER).write_text(json.dumps(record | {"finished": "later"}))  # redone
     with pytest.raises(StageMismatch, match=f"made from {up} as it was before"):
         run_stage("down", tmp_path / "down", {}, lambda: "z", [up])
+
+
+def test_a_cache_is_named_after_when_its_stages_finished(tmp_path):
+    """A redone tokenizer gets a fresh token cache instead of the old one's refusal."""
+    up = tmp_path / "tokenizer"
+    run_stage("tokenizer", up, {}, lambda: "first")
+    first = cache_of(Paths(tmp_path), "world-tokens", [up])
+    assert cache_of(Paths(tmp_path), "world-tokens", [up]) == first and Path(first).parent == tmp_path / "cache"
+    record = json.loads((up / MARKER).read_text())
+    (up / MARKER).write_text(json.dumps(record | {"finished": "later"}))  # redone
+    assert cache_of(Paths(tmp_path), "world-tokens", [up]) != first
 
 
 def test_a_stage_that_fails_leaves_no_marker_and_runs_again(tmp_path):

@@ -13,14 +13,13 @@ frame. Files are written atomically and `index.json` (the fingerprint: dataset, 
 and tokenizer weights) last; an interrupted build resumes, and a cache built with anything else is refused.
 """
 
-import hashlib
 import json
 from pathlib import Path
 
 import numpy as np
 import torch
 from deltawam_common.files import atomic_write
-from deltaworld.cache import encode_sequence, fingerprint
+from deltaworld.cache import encode_sequence, fingerprint, named, same
 from deltaworld.configs import ClipConfig
 from safetensors import safe_open
 from safetensors.torch import load_file, save_file
@@ -33,27 +32,10 @@ INDEX = "index.json"
 DTYPES = {"float16": torch.float16, "bfloat16": torch.bfloat16, "float32": torch.float32}
 
 
-def weights_digest(module: torch.nn.Module) -> str:
-    """sha256 of a module's parameters and buffers (names, shapes, values): which weights produced the cache."""
-    h = hashlib.sha256()
-    for name, t in sorted(module.state_dict().items()):
-        h.update(f"{name}{tuple(t.shape)}{t.dtype}".encode())
-        h.update(t.detach().cpu().contiguous().view(torch.uint8).numpy().tobytes())
-    return h.hexdigest()[:20]
-
-
-def same(key: str, cached, wanted) -> bool:
-    """Whether a fingerprint entry matches; the tokenizer's ("name@digest") by its digest alone."""
-    if key == "tokenizer" and isinstance(cached, str) and isinstance(wanted, str):
-        return cached.rsplit("@", 1)[-1] == wanted.rsplit("@", 1)[-1]
-    return cached == wanted
-
-
 def expected_fingerprint(dataset_root: Path, layout: SampleLayout, resolution: int, backbone, tokenizer,
                          backbone_name: str, tokenizer_name: str) -> dict:  # fmt: skip
     config = ClipConfig(sources=[str(Path(dataset_root).resolve())], resolution=resolution)
-    out = fingerprint(config, list(layout.cameras), f"{tokenizer_name}@{weights_digest(tokenizer)}",
-                      f"{backbone_name}@{weights_digest(backbone)}")  # fmt: skip
+    out = fingerprint(config, list(layout.cameras), named(tokenizer_name, tokenizer), named(backbone_name, backbone))
     return out | {"stride": layout.stride}
 
 

@@ -14,6 +14,7 @@ analysis (section 4): the decoded-future-DINO policy and the main policy at the 
 
 import contextlib
 import dataclasses
+import hashlib
 import json
 import multiprocessing
 import os
@@ -27,7 +28,7 @@ from deltawam_common.files import read_json
 
 from deltawam.configuration_deltawam import ACTING_FIELDS
 from deltawam.demo.config import DemoConfig, demo_rgb_head
-from deltawam.demo.stages import finished, run_stage
+from deltawam.demo.stages import finish_times, finished, run_stage
 
 VARIANTS = {"deltawam": "delta_tokens", "current-dino": "current_dino", "decoded-future-dino": "decoded_future_dino"}
 
@@ -71,6 +72,13 @@ def loop_fields(cfg: DemoConfig, steps: int, folder: Path, max_warmup: int = 50)
 
 
 # -- stages ------------------------------------------------------------------------------------------------------
+def cache_of(paths: Paths, name: str, upstream: list[Path]) -> str:
+    """A cache folder of frozen work named after when the stages it is made from finished: a redone stage gets a
+    fresh cache, not a refusal to read the old one."""
+    key = hashlib.sha256(json.dumps(finish_times(upstream), sort_keys=True).encode()).hexdigest()[:10]
+    return str(paths.out / "cache" / f"{name}-{key}")
+
+
 def backbone_made(cfg: DemoConfig, paths: Paths) -> list[Path]:
     """The backbone stage, as an upstream of the stages that read its weights, when this run pretrains it."""
     return [paths.backbone] if cfg.pretrain_backbone else []
@@ -210,7 +218,7 @@ def world_stage(cfg: DemoConfig, paths: Paths, model) -> Path:
         candidate_chunk=cfg.world_candidates,
         fixed_stride=model.stride,  # the policy's clip spacing: context and future 0.1 s apart
         augment=False,
-        cache=str(paths.out / "cache" / "world-tokens"),
+        cache=cache_of(paths, "world-tokens", [paths.data, paths.tokenizer]),
         **loop_fields(cfg, cfg.world_steps, paths.world),
     )
     settings = {"steps": wc.steps, "batch": wc.batch_size, "lr": wc.lr, "candidates": wc.num_candidates,
@@ -253,7 +261,7 @@ def policy_cycle(cfg: DemoConfig, paths: Paths, folder: Path, model, world: Path
         cooldown_steps=round(cfg.policy_cooldown * cfg.policy_steps),
         num_rollouts=cfg.policy_rollouts,
         p_oracle=cfg.policy_p_oracle,
-        cache=str(paths.out / "cache" / "policy-frames"),
+        cache=cache_of(paths, "policy-frames", [paths.data, paths.tokenizer, *backbone_made(cfg, paths)]),
         **loop_fields(cfg, cfg.policy_steps, folder, max_warmup=200),
     )
     settings = {"steps": pc.steps, "batch": pc.batch_size, "lr": pc.lr, "cooldown": pc.cooldown_steps,
