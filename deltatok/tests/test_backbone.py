@@ -87,8 +87,10 @@ def test_a_missing_local_folder_is_named_not_sent_to_the_hub(tmp_path):
         DinoBackbone.from_config(BackboneConfig(model=str(tmp_path / "dino")))
 
 
-def test_local_folder(tmp_path, backbone):
+def test_local_folder(tmp_path, backbone, monkeypatch):
     backbone.vit.save_pretrained(tmp_path / "dino")
-    loaded = DinoBackbone.from_config(BackboneConfig(model=str(tmp_path / "dino")))
     images = torch.randint(0, 256, (1, 3, 32, 32), dtype=torch.uint8)
-    assert torch.allclose(loaded(images), backbone(images))
+    monkeypatch.setenv("HOME", str(tmp_path))
+    for model in (str(tmp_path / "dino"), "~/dino"):  # the shell leaves ~ unexpanded after --model=
+        loaded = DinoBackbone.from_config(BackboneConfig(model=model))
+        assert torch.allclose(loaded(images), backbone(images)), model

@@ -127,10 +127,11 @@ def load_vit(model: str) -> DINOv3ViTModel:
     from transformers import DINOv3ViTModel
 
     require_folder(model)
+    folder = Path(model).expanduser()  # transformers does not expand ~
     try:
-        return DINOv3ViTModel.from_pretrained(model)
+        return DINOv3ViTModel.from_pretrained(str(folder) if folder.is_dir() else model)
     except OSError as err:
-        if Path(model).is_dir():
+        if folder.is_dir():
             raise
         raise OSError(
             f"could not load DINOv3 '{model}' ({err.__class__.__name__}). " + GATED_HELP.format(model=model)
