@@ -83,7 +83,8 @@ def plot_success(policies: dict[str, dict], path: Path) -> None:
         ax.text(i, top + 0.02, f"{policies[n]['successes']}/{policies[n]['episodes']}", ha="center", fontsize=8)
     ax.axhline(GOAL, color="k", ls=":", lw=1, label=f"goal {GOAL:.0%}")
     ax.set_xticks(range(len(names)), [LABELS.get(n, n).replace(" (", "\n(") for n in names], fontsize=8)
-    ax.set_ylim(0, 1.12)
+    ax.set_ylim(0, 1.25)  # room above the counts for the legend
+    ax.set_yticks([0, 0.2, 0.4, 0.6, 0.8, 1.0])
     ax.set_ylabel("success rate (95% Wilson interval)")
     ax.set_title("built-in pick-and-place, closed loop", fontsize=10)
     ax.legend(fontsize=8, loc="upper right")
