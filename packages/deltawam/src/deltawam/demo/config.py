@@ -195,8 +195,8 @@ class DemoConfig:
 
     @classmethod
     def paper(cls) -> Self:
-        """The default demo (the README's first command): about 80 minutes on 2 CPU cores (run v9: 81), half
-        of them the two policies' training side by side."""
+        """The default demo (the README's first command): about 65 minutes on 2 CPU cores (run v10: 64),
+        half of them the two policies' training side by side."""
         return cls()
 
     @classmethod
