@@ -1,7 +1,9 @@
 import json
+from dataclasses import dataclass
 
 import pytest
 from deltawam_common.cli import run_cli
+from deltawam_common.commands import parse_command
 from deltawam_common.files import BadInput, read_json
 
 
@@ -94,10 +96,6 @@ def test_checks_refuse_what_is_not_a_finite_positive_number():
     (["--help"], 0, "{demo, data record, data bench}"),
 ])  # fmt: skip
 def test_a_command_group_alone_shows_its_own_commands(capsys, argv, code, shown):
-    from dataclasses import dataclass
-
-    from deltawam_common.commands import parse_command
-
     @dataclass
     class Config:
         steps: int = 1
