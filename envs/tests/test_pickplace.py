@@ -113,8 +113,8 @@ def test_the_outcome_names_how_the_episode_ended(env):
         seen.append(env.outcome())
         if terminated or truncated:
             break
-    assert "held at the end" in seen and seen[-1] == "success"  # carried, then placed and released
-    assert seen.index("held at the end") > 0 and "wrong pad" not in seen
+    assert seen[-1] == "success" and "wrong pad" not in seen  # carried, brought over the pad, placed and released
+    assert 0 < seen.index("held elsewhere") < seen.index("held over the target") < seen.index("success")
 
     def place(xy, height, steps=1):
         env.data.qpos[env._block_q : env._block_q + 3] = [*xy, height]

@@ -33,8 +33,9 @@ PHRASES = (
 )
 _COLORS = tuple(PAD_COLORS)
 # How an episode ended (`PickPlaceEnv.outcome`): the ways of failing say which skill a policy lacks, e.g. a policy that
-# ignores the instruction fails on the wrong pad, one that cannot localise the block never lifts it.
-OUTCOMES = ("success", "wrong pad", "held at the end", "dropped off the pads", "never lifted")
+# ignores the instruction fails on the wrong pad or holds the block elsewhere, one that cannot localise the block never
+# lifts it, one that cannot let go holds it over the target.
+OUTCOMES = ("success", "wrong pad", "held over the target", "held elsewhere", "dropped off the pads", "never lifted")
 LIFTED = 0.02  # m above the block's resting height: it was in the air, not pushed
 RESTING = 0.005  # m above it: the block lies on the table or a pad
 # As robosuite's object-state: the objects' poses, and the same relative to the gripper (what a grasp servoes on).
@@ -203,21 +204,24 @@ class PickPlaceEnv(DeltaWAMEnv):
 
     def _resting_on(self) -> int | None:
         """The pad the block lies on, if any."""
-        block = self.block_pos()
-        if block[2] >= BLOCK_HALF + RESTING:
+        if self.block_pos()[2] >= BLOCK_HALF + RESTING:
             return None
-        on = np.all(np.abs(block[:2] - self.layout.pads) < PAD_HALF - 0.01, axis=1)
+        on = self._over_pads()
         return int(np.argmax(on)) if on.any() else None
+
+    def _over_pads(self) -> np.ndarray:
+        """(pads,) bool: the block's centre is within each pad's square, at whatever height."""
+        return np.all(np.abs(self.block_pos()[:2] - self.layout.pads) < PAD_HALF - 0.01, axis=1)
 
     def outcome(self) -> str:
         """One of `OUTCOMES`; "wrong pad" whether or not the fingers still touch the block there."""
         pad = self._resting_on()
         if pad == self.layout.target:
-            return "held at the end" if self._fingers_touch_block() else "success"
+            return "held over the target" if self._fingers_touch_block() else "success"
         if pad is not None:
             return "wrong pad"
         if self._fingers_touch_block():
-            return "held at the end"
+            return "held over the target" if self._over_pads()[self.layout.target] else "held elsewhere"
         return "dropped off the pads" if self._lifted else "never lifted"
 
     def _fingers_touch_block(self) -> bool:
