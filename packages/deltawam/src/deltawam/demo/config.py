@@ -191,7 +191,11 @@ class DemoConfig:
         if not 0 <= self.policy_cooldown <= 1:
             raise ValueError(f"policy_cooldown is a share of policy_steps, in [0, 1]; got {self.policy_cooldown}")
         # The state's width is the simulator's, never a choice: the robot's 9 values, then the object state if asked.
-        self.model = dataclasses.replace(self.model, state_dim=PickPlaceEnv.state_width(self.object_state))
+        width = PickPlaceEnv.state_width(self.object_state)
+        if self.model.state_dim not in (WAMConfig.state_dim, width):
+            raise ValueError(f"the state width is the simulator's ({width} values here): leave --model.state-dim "
+                             f"unset, got {self.model.state_dim}")  # fmt: skip
+        self.model = dataclasses.replace(self.model, state_dim=width)
 
     @classmethod
     def paper(cls) -> Self:
