@@ -82,6 +82,12 @@ def test_offline_hub_id_explains_gating_and_local_folders():
     assert "gated" in message and "licence" in message and "local folder" in message
 
 
+def test_a_relative_path_that_reads_as_a_hub_id_says_no_such_folder_here(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(OSError, match=f"from the hub, and {tmp_path} holds no folder 'runs/backbone'"):
+        DinoBackbone.from_config(BackboneConfig(model="runs/backbone"))
+
+
 def test_a_missing_local_folder_is_named_not_sent_to_the_hub(tmp_path):
     with pytest.raises(FileNotFoundError, match=f"no DINOv3 folder at '{tmp_path}/dino'"):
         DinoBackbone.from_config(BackboneConfig(model=str(tmp_path / "dino")))

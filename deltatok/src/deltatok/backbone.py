@@ -133,6 +133,8 @@ def load_vit(model: str) -> DINOv3ViTModel:
     except OSError as err:
         if folder.is_dir():
             raise
+        # 'runs/backbone' reads as a hub id too: say that it is not a folder here either, for a mistyped path
         raise OSError(
-            f"could not load DINOv3 '{model}' ({err.__class__.__name__}). " + GATED_HELP.format(model=model)
+            f"could not load DINOv3 '{model}' ({err.__class__.__name__}) from the hub, and {Path.cwd()} holds no "
+            f"folder '{model}'. " + GATED_HELP.format(model=model)
         ) from err
