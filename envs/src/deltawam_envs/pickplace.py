@@ -216,12 +216,12 @@ class PickPlaceEnv(DeltaWAMEnv):
     def outcome(self) -> str:
         """One of `OUTCOMES`; "wrong pad" whether or not the fingers still touch the block there."""
         pad = self._resting_on()
-        if pad == self.layout.target:
-            return "held over the target" if self._fingers_touch_block() else "success"
-        if pad is not None:
+        if pad is not None and pad != self.layout.target:
             return "wrong pad"
-        if self._fingers_touch_block():
+        if self._fingers_touch_block():  # resting on the named pad counts as over it
             return "held over the target" if self._over_pads()[self.layout.target] else "held elsewhere"
+        if pad is not None:
+            return "success"
         return "dropped off the pads" if self._lifted else "never lifted"
 
     def _fingers_touch_block(self) -> bool:
