@@ -94,6 +94,8 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
     assert len(results["prediction"]["mse"]["copy_last"]) == cfg.model.max_future_steps
     trained = json.loads((tmp_path / "demo" / "policy" / "cycle-2" / "config.json").read_text())
     assert trained["p_oracle"] == cfg.policy_p_oracle == 0.0  # the DiT trains on random branches, as it acts
+    first = json.loads((tmp_path / "demo" / "policy" / "config.json").read_text())
+    assert trained["seed"] != first["seed"]  # the restart draws fresh batches, not the first cycle's again
     stages = {n: json.loads((tmp_path / "demo" / n / "stage.json").read_text())
               for n in ("policy", "policy-current-dino", "policy/cycle-2", "prediction")}  # fmt: skip
     settings = {n: s["settings"] for n, s in stages.items()}

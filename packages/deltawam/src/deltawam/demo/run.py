@@ -30,6 +30,7 @@ from deltawam.configuration_deltawam import ACTING_FIELDS
 from deltawam.demo.config import DemoConfig, demo_rgb_head
 from deltawam.demo.stages import finish_times, finished, run_stage
 
+CYCLE_SEED_STEP = 1000  # training seeds of cycle c > 1 start here, clear of the replicas' seed + r
 VARIANTS = {"deltawam": "delta_tokens", "current-dino": "current_dino", "decoded-future-dino": "decoded_future_dino"}
 
 
@@ -237,16 +238,18 @@ def policy_stage(cfg: DemoConfig, paths: Paths, model, world: Path, variant: str
     Returns the last cycle's model."""
     init = ""
     for cycle in range(1, cfg.policy_cycles + 1):
-        init = policy_cycle(cfg, paths, paths.policy(variant, replica, cycle), model, world, variant, replica, init)
+        init = policy_cycle(cfg, paths, model, world, variant, replica, cycle, init)
     return Path(init)
 
 
-def policy_cycle(cfg: DemoConfig, paths: Paths, folder: Path, model, world: Path, variant: str, replica: int,
+def policy_cycle(cfg: DemoConfig, paths: Paths, model, world: Path, variant: str, replica: int, cycle: int,
                  init: str) -> str:  # fmt: skip
     from deltawam.configs import PolicyStageConfig
     from deltawam.train.policy import train as train_policy
 
-    cfg = dataclasses.replace(cfg, seed=cfg.seed + replica)
+    folder = paths.policy(variant, replica, cycle)
+    # a restart draws fresh batches and world noise: on the cycle before's seed it would replay them exactly
+    cfg = dataclasses.replace(cfg, seed=cfg.seed + replica + CYCLE_SEED_STEP * (cycle - 1))
     model = dataclasses.replace(model, conditioning=VARIANTS[variant])
     pc = PolicyStageConfig(
         sources=[str(paths.data)],
@@ -273,7 +276,7 @@ def policy_cycle(cfg: DemoConfig, paths: Paths, folder: Path, model, world: Path
         upstream.append(world.parent)
     name = eval_name(variant, replica)
     if init:  # a restart (the first cycle's settings are those of a one-cycle run: its folder stays valid)
-        settings["init"], name = init, f"{name}, {folder.name}"
+        settings["init"], settings["seed"], name = init, pc.seed, f"{name}, {folder.name}"
         upstream.append(Path(init).parent)
     run_stage(f"policy ({name})", folder, settings, lambda: str(train_policy(pc)), upstream)
     return str(folder / "model")
