@@ -136,6 +136,7 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
     assert goals["deltawam_success"]["measured"] == results["success"]["deltawam"]["success_rate"]
     tok = results["tokenizer_heldout"]
     assert goals["other_pair_token_vs_own"]["measured"] == tok["other_pair_token"]["mse"] / tok["deltatok"]["mse"]
+    assert goals["wall_minutes"]["whole_run"]
     assert goals["wall_minutes"]["reached"] == (results["this_run"]["wall_s"] <= 20 * 60)
     assert "## Goals" in page and "not measured" not in page
 
@@ -158,7 +159,8 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
                           "policy-current-dino-seed1", "eval/deltawam-seed1",
                           "eval/current-dino-seed1"} <= set(results["stage_wall_s"])  # fmt: skip
     page = (report / "index.md").read_text()
-    assert not results["goals"]["wall_minutes"]["reached"] and "not measured: this invocation skipped" in page
+    assert not results["goals"]["wall_minutes"]["whole_run"] and "not measured: this invocation skipped" in page
+    assert not results["goals"]["wall_minutes"]["reached"]
     assert set(results["seeds"]) == {"deltawam", "current-dino", "decoded-future-dino"}  # the ablation has replicas too
     assert len(results["seeds"]["deltawam"]["rates"]) == 2
     assert results["seeds"]["deltawam"]["episodes"] == 2 * cfg.trials and "## Training seeds" in page

@@ -273,6 +273,7 @@ def goals(policies: dict, seeds: dict, pred: dict, tokenizer_eval: dict, run: di
     minutes = run["wall_s"] / 60
     out["wall_minutes"] = goal(minutes, f"<= {BUDGET_MIN:g}, one invocation that ran every stage",
                                fresh and minutes <= BUDGET_MIN)  # fmt: skip
+    out["wall_minutes"]["whole_run"] = fresh  # a resumed invocation's wall is not the run's
     return out
 
 
