@@ -132,8 +132,8 @@ class DemoConfig:
     """Action DiT training steps per policy and cycle (`deltawam train policy`, DeltaWorld frozen)"""
     policy_cycles: int = 2
     """training cycles per policy: each one `policy_steps` that warm up and cool down, each after the first from the
-    weights of the one before (a warm restart, SGDR). Measured on run v4: DeltaWAM 34/50 after one cycle, 47/50 after
-    two (held-out seed 7, 8 futures per query)"""
+    weights of the one before (a warm restart, SGDR) on fresh batches and world noise. Measured on run v4: DeltaWAM
+    34/50 after one cycle, 47/50 after two (held-out seed 7, 8 futures per query)"""
     policy_batch: int = 32
     policy_lr: float = 1e-3
     policy_cooldown: float = 0.5
