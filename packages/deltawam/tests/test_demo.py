@@ -3,6 +3,7 @@
 import dataclasses
 import json
 import shutil
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -58,6 +59,17 @@ def test_a_stage_that_fails_leaves_no_marker_and_runs_again(tmp_path):
     assert not (tmp_path / "s" / MARKER).exists()
     record = run_stage("s", tmp_path / "s", {}, lambda: "ok")
     assert record["resumed"] and record["result"] == "ok"
+
+
+def test_a_stage_records_the_commit_that_ran_it(tmp_path):
+    """A resumed run mixes stages made by several commits; each stage.json names its own."""
+    record = run_stage("s", tmp_path / "s", {}, lambda: "ok")
+    here = str(Path(__file__).parent)
+    head = subprocess.run(["git", "-C", here, "rev-parse", "HEAD"], capture_output=True, text=True, check=True)
+    changed = subprocess.run(["git", "-C", here, "status", "--porcelain", "--untracked-files=no"],
+                             capture_output=True, text=True, check=True).stdout.strip()  # fmt: skip
+    assert record["commit"] == head.stdout.strip()[:12] + ("+" if changed else "")
+    assert json.loads((tmp_path / "s" / MARKER).read_text())["commit"] == record["commit"]
 
 
 def test_wilson_interval():
@@ -116,7 +128,8 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
                    "tokenizer-eval", "world", "policy", "policy/cycle-2", "policy-current-dino",
                    "policy-current-dino/cycle-2", "eval/expert", "eval/deltawam", "eval/current-dino", "rgb-head",
                    "prediction"}  # fmt: skip
-    assert main_stages == set(results["stage_wall_s"])
+    assert main_stages == set(results["stage_wall_s"]) == set(results["stage_commits"])
+    assert len(set(results["stage_commits"].values())) == 1 and None not in results["stage_commits"].values()
     # the policies ran on the backbone this run pretrained, loaded as released DINOv3 weights are
     backbone = json.loads((tmp_path / "demo" / "policy" / "model" / "config.json").read_text())["backbone"]
     assert backbone["model"] == str(tmp_path / "demo" / "backbone" / "model") and not backbone["random_init"]

@@ -315,6 +315,7 @@ def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: 
     records = [(p, json.loads(p.read_text())) for p in paths.out.rglob("stage.json") if report not in p.parents]
     records.sort(key=lambda pr: pr[1].get("finished_unix", 0.0))  # in the order they ran
     stages = {str(p.parent.relative_to(paths.out)): round(r["wall_s"], 1) for p, r in records}
+    commits = {str(p.parent.relative_to(paths.out)): r.get("commit") for p, r in records}  # None: not recorded
     fresh = all(r.get("finished_unix", 0.0) >= run["started_unix"] and not r.get("resumed") for _, r in records)
 
     curves = {"tokenizer": read_jsonl(paths.tokenizer / "metrics.jsonl"),
@@ -349,6 +350,7 @@ def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: 
         "tokenizer_heldout": tokenizer_eval,
         "rgb_head_heldout": rgb_head,
         "stage_wall_s": stages,
+        "stage_commits": commits,
         "this_run": run,
         "videos": videos,
         "config": json.loads(json.dumps(cfg, default=lambda o: o.__dict__)),
@@ -356,8 +358,8 @@ def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: 
     atomic_write(report / "results.json", lambda p: Path(p).write_text(json.dumps(summary, indent=2) + "\n"))
     if "policies' backbone" in probes:
         shutil.copyfile(paths.probe("backbone") / "probe.png", report / "probe.png")
-    page = render_page(cfg, policies, sweep_results, results.get("sweep_trained_steps"), pred, stages, run, videos,
-                       probes, tokenizer_eval, seeds, robustness, rgb_head, table, fresh)  # fmt: skip
+    page = render_page(cfg, policies, sweep_results, results.get("sweep_trained_steps"), pred, stages, commits, run,
+                       videos, probes, tokenizer_eval, seeds, robustness, rgb_head, table, fresh)  # fmt: skip
     atomic_write(report / "index.md", lambda p: Path(p).write_text(page))
     return report
 
@@ -475,8 +477,8 @@ def rgb_lines(cfg, pred: dict, head: dict | None) -> list[str]:  # head: the rgb
     ]
 
 
-def render_page(cfg, policies, sweep, trained, pred, stages, run, videos, probes, tokenizer_eval, seeds, robustness,
-                rgb_head, goal_table: dict, fresh: bool) -> str:  # fmt: skip
+def render_page(cfg, policies, sweep, trained, pred, stages, commits, run, videos, probes, tokenizer_eval, seeds,
+                robustness, rgb_head, goal_table: dict, fresh: bool) -> str:  # fmt: skip
     m = cfg.model
     lines = ["# DeltaWAM demo: the built-in pick-and-place task", "",
              verdict(policies, seeds, goal_table["deltawam_success"], cfg.object_state), "",
@@ -558,7 +560,7 @@ def render_page(cfg, policies, sweep, trained, pred, stages, run, videos, probes
               "(user + system, child processes included; finished stages are skipped on a rerun). Machine: "
               f"{ms['cpu']}, {ms['cores']} cores, torch threads {ms['torch_threads']}; load average "
               f"{ms['load_average'][0]:.1f} at the start, {me['load_average'][0]:.1f} at the end.", "",
-              "| stage folder | wall s (when it ran) |", "|---|---|"]  # fmt: skip
-    lines += [f"| {k} | {v:.0f} |" for k, v in stages.items()]
-    lines.append(f"| total | {sum(stages.values()):.0f} |")
+              "| stage folder | wall s (when it ran) | commit |", "|---|---|---|"]  # fmt: skip
+    lines += [f"| {k} | {v:.0f} | {commits[k] or 'not recorded'} |" for k, v in stages.items()]
+    lines.append(f"| total | {sum(stages.values()):.0f} | |")
     return "\n".join(lines) + "\n"

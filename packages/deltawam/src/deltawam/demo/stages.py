@@ -7,7 +7,9 @@ interrupted stage, and its command resumes itself (training from its latest chec
 their last finished episode).
 """
 
+import functools
 import json
+import subprocess
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -25,6 +27,22 @@ class StageMismatch(ValueError):
 def _plain(value: Any) -> Any:
     """JSON round trip, so that tuples and lists compare equal."""
     return json.loads(json.dumps(value, default=str))
+
+
+@functools.cache
+def code_commit() -> str | None:
+    """The git commit this code runs from, with "+" when tracked files differ from it; None outside a checkout. A
+    resumed run holds stages made by several commits: each stage records its own."""
+    git = ["git", "-C", str(Path(__file__).parent)]
+    try:
+        head = subprocess.run([*git, "rev-parse", "--short=12", "HEAD"], capture_output=True, text=True, timeout=30)
+        changed = subprocess.run([*git, "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+                                 text=True, timeout=30)  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if head.returncode or changed.returncode:
+        return None
+    return head.stdout.strip() + ("+" if changed.stdout.strip() else "")
 
 
 def finished(folder: Path) -> dict | None:
@@ -75,7 +93,7 @@ def run_stage(name: str, folder: Path, settings: dict, work: Callable[[], Any], 
     result = work()
     record = {"stage": name, "settings": settings, "upstream": made_from, "wall_s": time.perf_counter() - start,
               "resumed": resumed, "result": _plain(result), "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-              "finished_unix": time.time()}  # fmt: skip
+              "finished_unix": time.time(), "commit": code_commit()}  # fmt: skip
     atomic_write(folder / MARKER, lambda p: Path(p).write_text(json.dumps(record, indent=2) + "\n"))
     log(f"[demo] {name}: finished in {record['wall_s']:.0f} s")
     return {**record, "skipped": False}
