@@ -1,6 +1,7 @@
 """`deltawam demo`: the stage bookkeeping (skip, refuse, resume) and one very small end-to-end run of every stage."""
 
 import dataclasses
+import importlib.util
 import json
 import shutil
 import subprocess
@@ -70,6 +71,22 @@ def test_a_stage_records_the_commit_that_ran_it(tmp_path):
                              capture_output=True, text=True, check=True).stdout.strip()  # fmt: skip
     assert record["commit"] == head.stdout.strip()[:12] + ("+" if changed else "")
     assert json.loads((tmp_path / "s" / MARKER).read_text())["commit"] == record["commit"]
+
+
+def test_an_installed_copy_inside_another_checkout_names_no_commit(tmp_path):
+    """A package installed into a project's .venv sits inside that project's checkout: its commit is not ours."""
+    import deltawam.demo.stages as stages
+
+    subprocess.run(["git", "init", "-q", str(tmp_path)], check=True)
+    subprocess.run(["git", "-C", str(tmp_path), "-c", "user.name=u", "-c", "user.email=u@x", "commit", "-q",
+                    "--allow-empty", "-m", "theirs"], check=True)  # fmt: skip
+    installed = tmp_path / ".venv" / "deltawam" / "demo"
+    installed.mkdir(parents=True)
+    shutil.copy(stages.__file__, installed / "stages.py")
+    spec = importlib.util.spec_from_file_location("installed_stages", installed / "stages.py")
+    copy = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(copy)
+    assert copy.code_commit() is None
 
 
 def test_wilson_interval():
@@ -244,11 +261,11 @@ def test_with_several_training_seeds_the_goals_read_their_mean():
     assert "the mean of 3 training seeds" in success["goal"]
     assert abs(gap["measured"] - (118 - 120) / 150) < 1e-12 and not gap["reached"]  # the ordering fails on the means
     assert gap["interval95"] == difference_interval((118, 150), (120, 150))  # pooled: well inside the draw
-    assert "| DeltaWAM - current DINO only | -1.3% (95%: -10.5% to +7.8%) |" in "\n".join(goal_lines(three, True))
+    assert "| DeltaWAM - current DINO only | -1.3% (95%: -10.5% to +7.8%) |" in "\n".join(goal_lines(three))
     assert three["world_vs_copy_last"]["reached"]  # by two standard errors, as deltaworld's flags say
     pred["beats_copy_last"]["mse_mean_of_k"] = False  # ahead of copy-last, but inside the noise at some horizon
     assert not goals(policies, {}, pred, {}, {"wall_s": 60.0}, fresh=True)["world_vs_copy_last"]["reached"]
-    assert "| DeltaWAM success rate | 78.7% |" in "\n".join(goal_lines(three, fresh=True))
+    assert "| DeltaWAM success rate | 78.7% |" in "\n".join(goal_lines(three))
     page_line = verdict(policies, seed_table(runs, 3), success, object_state=False)
     assert "not reached" in page_line and "(96%, 40%, 100%) = 79%, pooled 118/150" in page_line
     assert "reached: 48/50 = 96%" in verdict(policies, {}, one["deltawam_success"], object_state=False)

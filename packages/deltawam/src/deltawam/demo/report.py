@@ -240,8 +240,8 @@ def goals(policies: dict, seeds: dict, pred: dict, tokenizer_eval: dict, run: di
     paired standard errors at every horizon (`deltaworld eval`'s flags); the wall time is a goal only of an
     invocation that ran every stage (`fresh`)."""
 
-    def goal(measured: float, text: str, reached: bool) -> dict:
-        return {"measured": measured, "goal": text, "reached": bool(reached)}
+    def goal(measured: float, text: str, reached: bool, **more) -> dict:
+        return {"measured": measured, "goal": text, "reached": bool(reached), **more}
 
     def success(variant: str) -> float:
         return seeds[variant]["mean"] if variant in seeds else policies[variant]["success_rate"]
@@ -272,8 +272,7 @@ def goals(policies: dict, seeds: dict, pred: dict, tokenizer_eval: dict, run: di
                                               all(pred[flags].values()))  # fmt: skip
     minutes = run["wall_s"] / 60
     out["wall_minutes"] = goal(minutes, f"<= {BUDGET_MIN:g}, one invocation that ran every stage",
-                               fresh and minutes <= BUDGET_MIN)  # fmt: skip
-    out["wall_minutes"]["whole_run"] = fresh  # a resumed invocation's wall is not the run's
+                               fresh and minutes <= BUDGET_MIN, whole_run=fresh)  # fmt: skip
     return out
 
 
@@ -288,11 +287,11 @@ GOAL_ROWS = {"deltawam_success": ("DeltaWAM success rate", "{:.1%}"),
              "wall_minutes": ("wall time", "{:.0f} min")}  # fmt: skip
 
 
-def goal_lines(table: dict[str, dict], fresh: bool) -> list[str]:
+def goal_lines(table: dict[str, dict]) -> list[str]:
     lines = ["## Goals", "", "| goal | measured | target | verdict |", "|---|---|---|---|"]
     for name, g in table.items():
         verdict = "reached" if g["reached"] else "**not reached**"
-        if name == "wall_minutes" and not fresh:
+        if name == "wall_minutes" and not g["whole_run"]:  # a resumed invocation's wall is not the run's
             verdict = "not measured: this invocation skipped or resumed stages"
         label, value = GOAL_ROWS[name]
         measured = value.format(g["measured"])
@@ -359,7 +358,7 @@ def write_report(cfg, paths, results: dict, sweep: dict, prediction: dict, run: 
     if "policies' backbone" in probes:
         shutil.copyfile(paths.probe("backbone") / "probe.png", report / "probe.png")
     page = render_page(cfg, policies, sweep_results, results.get("sweep_trained_steps"), pred, stages, commits, run,
-                       videos, probes, tokenizer_eval, seeds, robustness, rgb_head, table, fresh)  # fmt: skip
+                       videos, probes, tokenizer_eval, seeds, robustness, rgb_head, table)  # fmt: skip
     atomic_write(report / "index.md", lambda p: Path(p).write_text(page))
     return report
 
@@ -478,7 +477,7 @@ def rgb_lines(cfg, pred: dict, head: dict | None) -> list[str]:  # head: the rgb
 
 
 def render_page(cfg, policies, sweep, trained, pred, stages, commits, run, videos, probes, tokenizer_eval, seeds,
-                robustness, rgb_head, goal_table: dict, fresh: bool) -> str:  # fmt: skip
+                robustness, rgb_head, goal_table: dict) -> str:  # fmt: skip
     m = cfg.model
     lines = ["# DeltaWAM demo: the built-in pick-and-place task", "",
              verdict(policies, seeds, goal_table["deltawam_success"], cfg.object_state), "",
@@ -490,7 +489,7 @@ def render_page(cfg, policies, sweep, trained, pred, stages, commits, run, video
         steps = f"{r['mean_steps']:.0f}" if r.get("mean_steps") is not None else "-"
         lines.append(f"| {LABELS.get(name, name)} | {r['success_rate']:.0%} | {r['episodes']} | {lo:.0%}-{hi:.0%} "
                      f"| {steps} |")  # fmt: skip
-    lines += ["", "![success rates](success.png)", "", *goal_lines(goal_table, fresh), *outcome_lines(policies),
+    lines += ["", "![success rates](success.png)", "", *goal_lines(goal_table), *outcome_lines(policies),
               *seed_lines(seeds), *robustness_lines(cfg, policies, robustness)]  # fmt: skip
     lines += ["## Reading the numbers", "", *facts(policies, pred, tokenizer_eval), ""]
     lines += [

@@ -31,18 +31,22 @@ def _plain(value: Any) -> Any:
 
 @functools.cache
 def code_commit() -> str | None:
-    """The git commit this code runs from, with "+" when tracked files differ from it; None outside a checkout. A
-    resumed run holds stages made by several commits: each stage records its own."""
-    git = ["git", "-C", str(Path(__file__).parent)]
+    """The git commit this code runs from, with "+" when tracked files differ from it; None where this file is not
+    tracked (an installed package, even inside another project's checkout). A resumed run holds stages made by
+    several commits: each stage records its own."""
+    here = Path(__file__)
+
+    def git(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run(["git", "-C", str(here.parent), *args], capture_output=True, text=True, timeout=30)
+
     try:
-        head = subprocess.run([*git, "rev-parse", "--short=12", "HEAD"], capture_output=True, text=True, timeout=30)
-        changed = subprocess.run([*git, "status", "--porcelain", "--untracked-files=no"], capture_output=True,
-                                 text=True, timeout=30)  # fmt: skip
+        answers = [git("ls-files", "--error-unmatch", here.name), git("rev-parse", "--short=12", "HEAD"),
+                   git("status", "--porcelain", "--untracked-files=no")]  # fmt: skip
     except (OSError, subprocess.SubprocessError):
         return None
-    if head.returncode or changed.returncode:
+    if any(a.returncode for a in answers):
         return None
-    return head.stdout.strip() + ("+" if changed.stdout.strip() else "")
+    return answers[1].stdout.strip() + ("+" if answers[2].stdout.strip() else "")
 
 
 def finished(folder: Path) -> dict | None:
