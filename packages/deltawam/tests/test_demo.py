@@ -11,7 +11,7 @@ import pytest
 from deltawam.demo.config import DemoConfig
 from deltawam.demo.report import difference_interval, wilson
 from deltawam.demo.run import Paths, cache_of, demo
-from deltawam.demo.stages import MARKER, StageMismatch, run_stage
+from deltawam.demo.stages import MARKER, StageMismatch, run_stage, started_marker
 
 
 def test_a_finished_stage_is_skipped_and_other_settings_are_refused(tmp_path):
@@ -60,6 +60,29 @@ def test_a_stage_that_fails_leaves_no_marker_and_runs_again(tmp_path):
     assert not (tmp_path / "s" / MARKER).exists()
     record = run_stage("s", tmp_path / "s", {}, lambda: "ok")
     assert record["resumed"] and record["result"] == "ok"
+
+
+def test_an_interrupted_stage_resumes_only_as_it_began(tmp_path):
+    up, folder = tmp_path / "up", tmp_path / "eval"
+    run_stage("up", up, {}, lambda: "first")
+
+    def killed():
+        (folder / "episodes.jsonl").write_text('{"trial": 0}\n')  # 1 of 50 episodes, then the process dies
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_stage("eval", folder, {"trials": 50}, killed, [up])
+    with pytest.raises(StageMismatch, match="interrupted under other settings \\(trials\\)"):
+        run_stage("eval", folder, {"trials": 20}, lambda: "mixed", [up])  # would count the old run's episode
+    marker = json.loads((up / MARKER).read_text())
+    (up / MARKER).write_text(json.dumps(marker | {"finished": "later"}))
+    with pytest.raises(StageMismatch, match=f"interrupted while made from {up}"):
+        run_stage("eval", folder, {"trials": 50}, lambda: "stale", [up])
+    (up / MARKER).write_text(json.dumps(marker))
+    assert run_stage("eval", folder, {"trials": 50}, lambda: "ok", [up])["resumed"]
+    assert not started_marker(folder).exists()  # a finished stage is judged by its stage.json alone
+    shutil.rmtree(folder)  # deleted to start afresh: what it began with no longer binds
+    assert run_stage("eval", folder, {"trials": 20}, lambda: "ok", [up])["result"] == "ok"
 
 
 def test_a_stage_records_the_commit_that_ran_it(tmp_path):
@@ -129,6 +152,9 @@ def test_tiny_demo_writes_the_report_resumes_and_adds_the_ablations(tmp_path, ca
               for n in ("policy", "policy-current-dino", "policy/cycle-2", "prediction")}  # fmt: skip
     settings = {n: s["settings"] for n, s in stages.items()}
     assert settings["policy"]["p_oracle"] == 0.0 and "p_oracle" not in settings["policy-current-dino"]
+    expert = json.loads((tmp_path / "demo" / "eval" / "expert" / MARKER).read_text())
+    assert expert["settings"]["turn"] == cfg.turn  # the expert scored is the one that recorded the data
+    assert not list((tmp_path / "demo").rglob("*.started.json"))  # every stage finished, none left half-begun
     # each records the stages it reads as they finished: the forecast-reading policy its world, a restart its cycle
     made_from = {n: {Path(f).relative_to(tmp_path / "demo").as_posix() for f in s["upstream"]}
                  for n, s in stages.items()}  # fmt: skip

@@ -170,8 +170,8 @@ def facts(policies: dict[str, dict], pred: dict, tokenizer_eval: dict) -> list[s
     out = []
     if "expert" in policies:
         e = policies["expert"]
-        out.append(f"- The task is solvable from these layouts: the scripted expert (true state) succeeds in "
-                   f"{e['successes']}/{e['episodes']}.")  # fmt: skip
+        out.append(f"- The task is solvable from these layouts: the scripted expert that recorded the demonstrations "
+                   f"(it reads the true state) succeeds in {e['successes']}/{e['episodes']}.")  # fmt: skip
     if "current-dino" in policies:
         ours, base = policies["deltawam"], policies["current-dino"]
         diff = ours["success_rate"] - base["success_rate"]

@@ -314,13 +314,14 @@ def expert_eval_stage(cfg: DemoConfig, paths: Paths) -> dict:
     folder = paths.evaluation("expert")
 
     def work():
-        envs_evaluate(PickPlaceExpert(), "builtin", trials=cfg.trials, seeds=(cfg.eval_seed,),
+        envs_evaluate(PickPlaceExpert(turn=cfg.turn), "builtin", trials=cfg.trials, seeds=(cfg.eval_seed,),
                                 workers=cfg.workers, resolution=cfg.model.resolution, max_steps=cfg.max_steps,
                                 object_state=cfg.object_state, videos_per_task=cfg.videos,
                                 out_dir=str(folder))  # fmt: skip
         return summary_success(folder)
 
-    return run_stage("eval expert", folder, eval_settings(cfg), work)
+    # the expert that recorded the demonstrations (`turn`): its success says the task, as recorded, is solvable
+    return run_stage("eval expert", folder, eval_settings(cfg) | {"turn": cfg.turn}, work)
 
 
 def policy_eval_stage(cfg: DemoConfig, paths: Paths, name: str, checkpoint: Path, future_steps: int | None,

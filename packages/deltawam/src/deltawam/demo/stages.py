@@ -4,7 +4,9 @@ A stage is finished when its folder holds `stage.json` (written atomically, last
 finish times of the stages it was made from. A rerun with the same settings skips it; a folder finished with other
 settings, or made from a stage redone since, is refused (it would mix two runs); a folder without `stage.json` is an
 interrupted stage, and its command resumes itself (training from its latest checkpoint, recording and evaluation after
-their last finished episode).
+their last finished episode). What an unfinished stage began with is kept beside its folder (`<folder>.started.json`;
+the folder is its command's, and a dataset writer removes files it did not write), so that a resume under other
+settings, or after a stage it reads was redone, is refused too.
 """
 
 import functools
@@ -65,6 +67,14 @@ def finish_times(upstream: Sequence[Path]) -> dict[str, str]:
     return times
 
 
+def started_marker(folder: Path) -> Path:
+    return folder.parent / f"{folder.name}.started.json"
+
+
+def changed_keys(before: dict, now: dict) -> str:
+    return ", ".join(sorted(k for k in set(before) | set(now) if before.get(k) != now.get(k)))
+
+
 def run_stage(name: str, folder: Path, settings: dict, work: Callable[[], Any], upstream: Sequence[Path] = (),
               log: Callable[[str], None] = print):  # fmt: skip
     """Run `work()` unless `folder` holds this stage finished with the same `settings` from the same `upstream`
@@ -75,10 +85,9 @@ def run_stage(name: str, folder: Path, settings: dict, work: Callable[[], Any], 
     done = finished(folder)
     if done is not None:
         if done.get("settings") != settings:
-            changed = sorted(k for k in set(done["settings"]) | set(settings)
-                             if done["settings"].get(k) != settings.get(k))  # fmt: skip
+            changed = changed_keys(done["settings"], settings)
             raise StageMismatch(
-                f"{folder} holds a finished '{name}' stage with other settings ({', '.join(changed)}): "
+                f"{folder} holds a finished '{name}' stage with other settings ({changed}): "
                 f"use another --out, or delete {folder} to redo this stage"
             )
         redone = [up for up, t in made_from.items() if done.get("upstream", {}).get(up) != t]
@@ -91,13 +100,31 @@ def run_stage(name: str, folder: Path, settings: dict, work: Callable[[], Any], 
         log(f"[demo] {name}: done before ({done['wall_s']:.0f} s), skipped")
         return {**done, "skipped": True}
     resumed = folder.exists() and any(folder.iterdir())
+    began = started_marker(folder)
+    if resumed and began.is_file():  # (an interrupted folder of a version that kept no marker resumes unchecked)
+        before = json.loads(began.read_text())
+        if before["settings"] != settings:
+            raise StageMismatch(
+                f"{folder} holds a '{name}' stage interrupted under other settings "
+                f"({changed_keys(before['settings'], settings)}): rerun with those to finish it, or delete {folder} "
+                f"to start it afresh"
+            )
+        if before["upstream"] != made_from:
+            redone = changed_keys(before["upstream"], made_from)
+            raise StageMismatch(
+                f"{folder} holds a '{name}' stage interrupted while made from {redone} as it was before being "
+                f"redone: delete {folder} to start it afresh"
+            )
     log(f"[demo] {name}: {'resuming' if resumed else 'running'} -> {folder}")
     folder.mkdir(parents=True, exist_ok=True)
+    intent = {"stage": name, "settings": settings, "upstream": made_from}
+    atomic_write(began, lambda p: Path(p).write_text(json.dumps(intent, indent=2) + "\n"))
     start = time.perf_counter()
     result = work()
     record = {"stage": name, "settings": settings, "upstream": made_from, "wall_s": time.perf_counter() - start,
               "resumed": resumed, "result": _plain(result), "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
               "finished_unix": time.time(), "commit": code_commit()}  # fmt: skip
     atomic_write(folder / MARKER, lambda p: Path(p).write_text(json.dumps(record, indent=2) + "\n"))
+    began.unlink(missing_ok=True)
     log(f"[demo] {name}: finished in {record['wall_s']:.0f} s")
     return {**record, "skipped": False}
