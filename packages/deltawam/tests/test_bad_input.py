@@ -42,6 +42,7 @@ ROWS = [  # argv ({root} is the folder of bad inputs), exit code, what the line 
     ("demo --episodes -5 --out {root}/../demo-out", 2, "--episodes must be >= 1, got -5"),
     ("demo --model.tokenizer {root}/good --out {root}/../demo-out", 2, "leave --model.tokenizer"),
     ("demo --model.state-dim 12 --out {root}/../demo-out", 2, "leave --model.state-dim unset, got 12"),
+    ("demo --ablations --sweep 0 8 --out {root}/../demo-out", 2, "--sweep steps are 0..6 (the trained future steps)"),
     ("demo --model.backbone.model {root}/missing --out {root}/../demo-out", 1, "no DINOv3 folder at '{root}/missing'"),
 ]  # fmt: skip
 

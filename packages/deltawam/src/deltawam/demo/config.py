@@ -190,6 +190,9 @@ class DemoConfig:
                              "--model.world empty")  # fmt: skip
         if not 0 <= self.policy_cooldown <= 1:
             raise ValueError(f"policy_cooldown is a share of policy_steps, in [0, 1]; got {self.policy_cooldown}")
+        bad = [s for s in self.sweep if not 0 <= s <= self.model.future_steps]
+        if self.ablations and bad:  # before the policies train, not after
+            raise ValueError(f"--sweep steps are 0..{self.model.future_steps} (the trained future steps); got {bad}")
         # The state's width is the simulator's, never a choice: the robot's 9 values, then the object state if asked.
         width = PickPlaceEnv.state_width(self.object_state)
         if self.model.state_dim not in (WAMConfig.state_dim, width):

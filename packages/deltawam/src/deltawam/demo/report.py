@@ -419,8 +419,9 @@ def seed_lines(seeds: dict) -> list[str]:
 def tokenizer_lines(cfg, metrics: dict) -> list[str]:
     ours, copy, other = (metrics[k]["mse"] for k in ("deltatok", "copy_previous", "other_pair_token"))
     lines = ["## DeltaTok on held-out pairs", "",
-             f"Pairs of frames of the held-out episodes (seeds from {cfg.heldout_seed}) at the training gaps, the "
-             "current frame's DINO map reconstructed through the one-token bottleneck (`deltatok eval`):", "",
+             f"Pairs of frames of the held-out episodes (seeds from {cfg.heldout_seed}), 1/25-1/3 s apart (training "
+             f"pairs reach {cfg.tokenizer_max_gap_s:g} s), the current frame's DINO map reconstructed through the "
+             "one-token bottleneck (`deltatok eval`):", "",
              "| reconstruction | MSE | cosine |", "|---|---|---|"]  # fmt: skip
     names = {"deltatok": "DeltaTok (its own token)", "copy_previous": "copy previous",
              "other_pair_token": "another pair's token, decoded"}  # fmt: skip
@@ -495,7 +496,7 @@ def render_page(cfg, policies, sweep, trained, pred, stages, commits, run, video
     lines += [
         "## What ran",
         "",
-        f"- {cfg.episodes} expert demonstrations (seeds {cfg.seed}..{cfg.seed + cfg.episodes - 1}) recorded as a "
+        f"- {cfg.episodes} expert demonstrations (seeds from {cfg.seed} on, failed ones left out) recorded as a "
         f"LeRobot v3 dataset at {m.resolution} px, views {', '.join(m.cameras)}; evaluation episodes are seeded from "
         f"{cfg.eval_seed} (other layouts than the training ones). "
         + (

@@ -477,7 +477,7 @@ def run_demo(cfg: DemoConfig) -> Path:
             robustness[name] = policy_eval_stage(cfg, paths, name, policies[v], None, cfg.robustness_trials, family)
     sweep = {}
     if cfg.ablations:
-        trained = model.max_future_steps
+        trained = model.future_steps  # the DiT's memory holds the first future_steps of the rollout
         for steps in cfg.sweep:
             name = "deltawam" if steps == model.future_steps else f"deltawam-f{steps}"
             sweep[steps] = (
