@@ -371,6 +371,7 @@ def prediction_stage(cfg: DemoConfig, paths: Paths, world: Path, rgb_head: Path 
         batch_size=8,
         out=str(paths.prediction),
         rgb_head=str(rgb_head or ""),
+        device=cfg.device,
     )
     settings = {"world": str(world), "clips": ec.num_clips, "samples": ec.samples, "rgb_head": ec.rgb_head}
     upstream = [world.parent, paths.heldout] + ([rgb_head.parent] if rgb_head else [])
