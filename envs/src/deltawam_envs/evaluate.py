@@ -24,6 +24,7 @@ from dataclasses import asdict, dataclass, field
 from multiprocessing.connection import wait
 from pathlib import Path
 
+from deltawam_common.files import atomic_write
 from tqdm import tqdm
 
 from .base import EnvConfig
@@ -136,7 +137,8 @@ def run_evaluation(policy, cfg: EvalConfig) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     log = out / "episodes.jsonl"
     _check_resumable(out / "config.json", cfg)
-    (out / "config.json").write_text(json.dumps({"config": asdict(cfg), "versions": versions()}, indent=2))
+    resolved = json.dumps({"config": asdict(cfg), "versions": versions()}, indent=2)
+    atomic_write(out / "config.json", lambda p: Path(p).write_text(resolved))  # a resume reads it first
     done = latest_by_key(read_records(log))
     finished = {k for k, r in done.items() if r["status"] == "ok" or not cfg.retry_errors}
     specs = plan(cfg)

@@ -30,7 +30,7 @@ from typing import Annotated, Any, Literal
 
 import numpy as np
 import tyro
-from deltawam_common.files import WEIGHTS_NAME, resolve_file
+from deltawam_common.files import WEIGHTS_NAME, atomic_write, resolve_file
 from deltawam_envs.perturb import Family
 
 from deltawam.choices import Conditioning, Precision
@@ -377,7 +377,7 @@ def evaluate(cfg: EvalConfig) -> dict:
         "deltawam": __version__,
     }
     _check_same_policy(out_dir / "deltawam_eval.json", run)
-    (out_dir / "deltawam_eval.json").write_text(json.dumps(run, indent=2))
+    atomic_write(out_dir / "deltawam_eval.json", lambda p: Path(p).write_text(json.dumps(run, indent=2)))
     envs_cfg = EnvsEvalConfig(
         tasks=tasks,
         trials=trials,
