@@ -72,11 +72,11 @@ def test_an_interrupted_stage_resumes_only_as_it_began(tmp_path):
 
     with pytest.raises(KeyboardInterrupt):
         run_stage("eval", folder, {"trials": 50}, killed, [up])
-    with pytest.raises(StageMismatch, match="interrupted under other settings \\(trials\\)"):
+    with pytest.raises(StageMismatch, match="an interrupted 'eval' stage with other settings \\(trials\\)"):
         run_stage("eval", folder, {"trials": 20}, lambda: "mixed", [up])  # would count the old run's episode
     marker = json.loads((up / MARKER).read_text())
     (up / MARKER).write_text(json.dumps(marker | {"finished": "later"}))
-    with pytest.raises(StageMismatch, match=f"interrupted while made from {up}"):
+    with pytest.raises(StageMismatch, match=f"an interrupted 'eval' stage made from {up} as it was before"):
         run_stage("eval", folder, {"trials": 50}, lambda: "stale", [up])
     (up / MARKER).write_text(json.dumps(marker))
     assert run_stage("eval", folder, {"trials": 50}, lambda: "ok", [up])["resumed"]

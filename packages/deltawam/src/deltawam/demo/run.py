@@ -480,7 +480,7 @@ def run_demo(cfg: DemoConfig) -> Path:
     if cfg.ablations:
         trained = model.future_steps  # the DiT's memory holds the first future_steps of the rollout
         for steps in cfg.sweep:
-            name = "deltawam" if steps == model.future_steps else f"deltawam-f{steps}"
+            name = "deltawam" if steps == trained else f"deltawam-f{steps}"
             sweep[steps] = (
                 results[name]
                 if name in results

@@ -71,8 +71,24 @@ def started_marker(folder: Path) -> Path:
     return folder.parent / f"{folder.name}.started.json"
 
 
-def changed_keys(before: dict, now: dict) -> str:
-    return ", ".join(sorted(k for k in set(before) | set(now) if before.get(k) != now.get(k)))
+def check_made_alike(folder: Path, name: str, state: str, record: dict, settings: dict, made_from: dict) -> None:
+    """A stage folder is skipped or continued only as it was made: with `settings`, from the upstream stages as they
+    finished (`made_from`); `record` is its stage.json (`state` "a finished") or what it began with ("an
+    interrupted")."""
+    if record["settings"] != settings:
+        before = record["settings"]
+        changed = ", ".join(sorted(k for k in set(before) | set(settings) if before.get(k) != settings.get(k)))
+        raise StageMismatch(
+            f"{folder} holds {state} '{name}' stage with other settings ({changed}): use another --out, or delete "
+            f"{folder} to redo this stage"
+        )
+    redone = [up for up, t in made_from.items() if record.get("upstream", {}).get(up) != t]
+    if redone:
+        how = "as it was before being redone" if "upstream" in record else "by a version that did not record it"
+        raise StageMismatch(
+            f"{folder} holds {state} '{name}' stage made from {', '.join(redone)} {how}: delete {folder} to "
+            f"redo this stage from it, or use another --out"
+        )
 
 
 def run_stage(name: str, folder: Path, settings: dict, work: Callable[[], Any], upstream: Sequence[Path] = (),
@@ -84,37 +100,13 @@ def run_stage(name: str, folder: Path, settings: dict, work: Callable[[], Any], 
     settings, made_from = _plain(settings), finish_times(upstream)
     done = finished(folder)
     if done is not None:
-        if done.get("settings") != settings:
-            changed = changed_keys(done["settings"], settings)
-            raise StageMismatch(
-                f"{folder} holds a finished '{name}' stage with other settings ({changed}): "
-                f"use another --out, or delete {folder} to redo this stage"
-            )
-        redone = [up for up, t in made_from.items() if done.get("upstream", {}).get(up) != t]
-        if redone:
-            how = "as it was before being redone" if "upstream" in done else "by a version that did not record it"
-            raise StageMismatch(
-                f"{folder} holds a finished '{name}' stage made from {', '.join(redone)} {how}: delete {folder} to "
-                f"redo this stage from it, or use another --out"
-            )
+        check_made_alike(folder, name, "a finished", done, settings, made_from)
         log(f"[demo] {name}: done before ({done['wall_s']:.0f} s), skipped")
         return {**done, "skipped": True}
     resumed = folder.exists() and any(folder.iterdir())
     began = started_marker(folder)
     if resumed and began.is_file():  # (an interrupted folder of a version that kept no marker resumes unchecked)
-        before = json.loads(began.read_text())
-        if before["settings"] != settings:
-            raise StageMismatch(
-                f"{folder} holds a '{name}' stage interrupted under other settings "
-                f"({changed_keys(before['settings'], settings)}): rerun with those to finish it, or delete {folder} "
-                f"to start it afresh"
-            )
-        if before["upstream"] != made_from:
-            redone = changed_keys(before["upstream"], made_from)
-            raise StageMismatch(
-                f"{folder} holds a '{name}' stage interrupted while made from {redone} as it was before being "
-                f"redone: delete {folder} to start it afresh"
-            )
+        check_made_alike(folder, name, "an interrupted", json.loads(began.read_text()), settings, made_from)
     log(f"[demo] {name}: {'resuming' if resumed else 'running'} -> {folder}")
     folder.mkdir(parents=True, exist_ok=True)
     intent = {"stage": name, "settings": settings, "upstream": made_from}
